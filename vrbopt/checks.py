@@ -1,0 +1,241 @@
+"""Feasibility checks: certified clearance and actuator limits.
+
+Clearance is planned and certified in the VRB frame, where ``||p_i - p_j|| = ||r_i - r_j||``
+exactly (R_v is a rotation). On every piece of the local plan the squared distance of a pair is a
+polynomial; its Bernstein coefficients on sub-intervals bound it from below everywhere, so the
+reported minimum is a certificate between samples, not a sample minimum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .flatness import FlatState
+from .polynomial import PiecewisePolynomial, subdivided_bernstein
+from .vehicle import VehicleModel
+
+#: Sub-intervals per piece for the Bernstein lower bound, and the finer split used for pairs whose
+#: bound is inconclusive (lower bound below the limit, sampled minimum above it).
+CLEARANCE_SUBDIVISIONS = (32, 1024)
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One limit broken: by whom, when (worst time and the episode), what, how much, and the limit."""
+
+    vehicle: str
+    quantity: str
+    time_s: float
+    value: float
+    limit: float
+    start_s: float
+    end_s: float
+
+    def message(self) -> str:
+        span = "" if self.start_s == self.end_s else f" (from {self.start_s:.3f} s to {self.end_s:.3f} s)"
+        return (
+            f"{self.vehicle}: {self.quantity} = {self.value:.6g} at t = {self.time_s:.3f} s, "
+            f"limit {self.limit:.6g}{span}"
+        )
+
+
+@dataclass(frozen=True)
+class ClearanceReport:
+    """Minimum pairwise separation over the whole plan.
+
+    certified_m is a lower bound valid at every time; achieved_m is attained at ``time_s``
+    (they differ by the certificate's resolution).
+    """
+
+    certified_m: float
+    achieved_m: float
+    pair: tuple[str, str]
+    time_s: float
+    limit_m: float
+    violations: list[Violation] = field(default_factory=list)
+
+
+def _pair_sq_distance(coeffs: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Ascending coefficients (P, 2d+1) of ||r_i - r_j||^2 on one piece; coeffs (d+1, N, 3)."""
+    diff = coeffs[:, pairs[:, 0], :] - coeffs[:, pairs[:, 1], :]  # (d+1, P, 3)
+    n = diff.shape[0]
+    q = np.zeros((pairs.shape[0], 2 * n - 1))
+    for i in range(n):
+        q[:, i : i + n] += np.einsum("pa,jpa->pj", diff[i], diff)
+    return q
+
+
+def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower bound, sampled minimum and its tau for polynomials q (P, m+1) on [0, 1]."""
+    m = q.shape[1] - 1
+    b = np.einsum("qij,pj->pqi", subdivided_bernstein(m, n_sub), q)  # (P, n_sub, m+1)
+    lower = b.min(axis=(1, 2))
+    ends = np.concatenate([b[:, :, 0], b[:, -1:, -1]], axis=1)  # values at the n_sub+1 nodes
+    k = np.argmin(ends, axis=1)
+    return lower, ends[np.arange(q.shape[0]), k], k / n_sub
+
+
+def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:
+    """Pairs whose Bernstein hull boxes on the piece come within ``threshold`` (m)."""
+    n_veh = coeffs.shape[1]
+    if n_veh < 2:
+        return np.zeros((0, 2), dtype=int)
+    to_b = subdivided_bernstein(coeffs.shape[0] - 1, 1)[0]
+    hull = np.einsum("ij,jna->ina", to_b, coeffs)
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    radius = np.linalg.norm(half, axis=1)
+    tree = cKDTree(centre)
+    pairs = tree.query_pairs(threshold + 2.0 * float(radius.max()) + 1e-12, output_type="ndarray")
+    if pairs.size == 0:
+        return np.zeros((0, 2), dtype=int)
+    gap = np.maximum(np.abs(centre[pairs[:, 0]] - centre[pairs[:, 1]]) - half[pairs[:, 0]] - half[pairs[:, 1]], 0.0)
+    keep = np.linalg.norm(gap, axis=1) <= threshold
+    return pairs[keep]
+
+
+def certify_clearance(
+    local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str]
+) -> ClearanceReport:
+    """Certified minimum separation of a local plan (value shape (N, 3)) over its whole span.
+
+    Pairs are pruned with hull boxes and a k-d tree, so the cost grows with the number of pairs
+    that come close, not with N^2.
+    """
+    n_veh = local.value_shape[0]
+    limit_max = 2.0 * float(np.max(radii_m))
+    best = (np.inf, np.inf, (0, 1), local.start)  # certified, achieved, pair, time
+    violations: list[Violation] = []
+    h = local.durations
+    for s in range(local.n_pieces):
+        coeffs = local.coefficients[s]
+        start = coeffs[0]
+        # an upper bound on this piece's minimum from its start, so pruning keeps the true minimum
+        tree = cKDTree(start)
+        dist, idx = tree.query(start, k=2)
+        threshold = max(limit_max, min(best[1], float(dist[:, 1].min())))
+        pairs = _candidate_pairs(coeffs, threshold)
+        if pairs.size == 0:
+            continue
+        q = _pair_sq_distance(coeffs, pairs)
+        moving = np.any(np.abs(q[:, 1:]) > 0.0, axis=1)
+        lower = q[:, 0].copy()
+        achieved = q[:, 0].copy()
+        tau = np.zeros(pairs.shape[0])
+        if np.any(moving):
+            lo_m, ach_m, tau_m = _bernstein_bounds(q[moving], CLEARANCE_SUBDIVISIONS[0])
+            lower[moving], achieved[moving], tau[moving] = lo_m, ach_m, tau_m
+            limit_sq = (radii_m[pairs[:, 0]] + radii_m[pairs[:, 1]]) ** 2
+            unsure = moving & (lower < limit_sq) & (achieved >= limit_sq)
+            if np.any(unsure):
+                lo_f, ach_f, tau_f = _bernstein_bounds(q[unsure], CLEARANCE_SUBDIVISIONS[1])
+                lower[unsure], achieved[unsure], tau[unsure] = lo_f, ach_f, tau_f
+        t_min = local.breaks[s] + tau * h[s]
+        lower_m = np.sqrt(np.maximum(lower, 0.0))
+        achieved_m = np.sqrt(np.maximum(achieved, 0.0))
+        k = int(np.argmin(lower_m))
+        if lower_m[k] < best[0]:
+            i, j = sorted(pairs[k])
+            best = (float(lower_m[k]), float(achieved_m[k]), (int(i), int(j)), float(t_min[k]))
+        limit_pair = radii_m[pairs[:, 0]] + radii_m[pairs[:, 1]]
+        for p in np.flatnonzero(achieved_m < limit_pair):
+            i, j = sorted(pairs[p])
+            violations.append(Violation(
+                f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]), float(achieved_m[p]),
+                float(limit_pair[p]), float(local.breaks[s]), float(local.breaks[s + 1]),
+            ))
+    if n_veh < 2:
+        return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
+    i, j = best[2]
+    violations = _merge_piece_violations(violations)
+    return ClearanceReport(best[0], best[1], (names[i], names[j]), best[3],
+                           float(radii_m[i] + radii_m[j]), violations)
+
+
+def _merge_piece_violations(violations: list[Violation]) -> list[Violation]:
+    """Join a pair's violations on consecutive pieces into one episode with its worst point."""
+    merged: list[Violation] = []
+    for v in sorted(violations, key=lambda v: (v.vehicle, v.start_s)):
+        last = merged[-1] if merged else None
+        if last and last.vehicle == v.vehicle and abs(last.end_s - v.start_s) < 1e-9:
+            worst = v if v.value < last.value else last
+            merged[-1] = Violation(v.vehicle, v.quantity, worst.time_s, worst.value, worst.limit,
+                                   last.start_s, v.end_s)
+        else:
+            merged.append(v)
+    return sorted(merged, key=lambda v: (v.time_s, v.vehicle))
+
+
+# ------------------------------------------------------------------------------------- actuators
+@dataclass(frozen=True)
+class Margin:
+    """Worst margin of one quantity for one vehicle: limit minus value (negative = violated)."""
+
+    margin: float
+    value: float
+    limit: float
+    time_s: float
+
+
+def _episodes(bad: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end] index pairs of the runs of True in a 1-D bool array."""
+    if not np.any(bad):
+        return []
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
+
+
+def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per quantity: (value, margin, limit) arrays of shape (T, N) and whether high is bad.
+
+    The margin is how far the value is inside its limit; the rotor entry is the worst rotor.
+    """
+    u = state.rotor_force_n
+    low, high = u - vehicle.rotor_force_min_n, vehicle.rotor_force_max_n - u
+    rotor_margin = np.minimum(low, high)
+    worst_rotor = np.take_along_axis(u, np.argmin(rotor_margin, axis=-1)[..., None], axis=-1)[..., 0]
+    rotor_limit = np.where(np.min(low, axis=-1) < np.min(high, axis=-1), vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)
+    f = state.thrust_n
+    thrust_limit = np.where(f - vehicle.thrust_min_n < vehicle.thrust_max_n - f, vehicle.thrust_min_n, vehicle.thrust_max_n)
+    rate = np.linalg.norm(state.body_rate_radps, axis=-1)
+    return {
+        "rotor_force_n": (worst_rotor, rotor_margin.min(axis=-1), rotor_limit),
+        "thrust_n": (f, np.minimum(f - vehicle.thrust_min_n, vehicle.thrust_max_n - f), thrust_limit),
+        "tilt_rad": (state.tilt_rad, vehicle.max_tilt_rad - state.tilt_rad, np.full_like(f, vehicle.max_tilt_rad)),
+        "body_rate_radps": (rate, vehicle.max_body_rate_radps - rate, np.full_like(f, vehicle.max_body_rate_radps)),
+    }
+
+
+def check_actuators(
+    t: np.ndarray, state: FlatState, vehicle: VehicleModel, names: list[str]
+) -> tuple[dict[str, dict[str, Margin]], list[Violation]]:
+    """Worst margins per vehicle and quantity, and every violation as an episode.
+
+    ``t`` (T,) and ``state`` with leading shape (T, N). Free fall and heading singularities are
+    violations too (quantities ``free_fall`` and ``heading_singular``).
+    """
+    margins: dict[str, dict[str, Margin]] = {name: {} for name in names}
+    violations: list[Violation] = []
+    for quantity, (value, margin, limit) in actuator_quantities(state, vehicle).items():
+        for n, name in enumerate(names):
+            k = int(np.argmin(margin[:, n]))
+            margins[name][quantity] = Margin(float(margin[k, n]), float(value[k, n]), float(limit[k, n]), float(t[k]))
+            for a, b in _episodes(margin[:, n] < 0.0):
+                w = a + int(np.argmin(margin[a : b + 1, n]))
+                violations.append(Violation(name, quantity, float(t[w]), float(value[w, n]), float(limit[w, n]), float(t[a]), float(t[b])))
+    for quantity, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
+        for n, name in enumerate(names):
+            for a, b in _episodes(flag[:, n]):
+                violations.append(Violation(name, quantity, float(t[a]), 1.0, 0.0, float(t[a]), float(t[b])))
+    return margins, violations
+
+
+def merge_margins(a: dict[str, dict[str, Margin]], b: dict[str, dict[str, Margin]]) -> dict[str, dict[str, Margin]]:
+    """Worst of two margin tables (used when the check grid is processed in chunks)."""
+    out = {}
+    for name in a:
+        out[name] = {q: (a[name][q] if a[name][q].margin <= b[name][q].margin else b[name][q]) for q in a[name]}
+    return out

@@ -1,0 +1,127 @@
+"""Command line: ``vrbopt validate SPEC`` and ``vrbopt solve SPEC --out DIR``.
+
+Exit codes: 0 every check passed; 2 bad input (nothing written); 3 solved, but a check failed
+(outputs written, the first line says which); 1 a solver failed (nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .errors import SolverError, SpecError
+
+EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vrbopt", description="Virtual-rigid-body formation flight design for quadrotor teams.")
+    sub = p.add_subparsers(dest="command", required=True)
+    v = sub.add_parser("validate", help="check a show spec and report every problem")
+    v.add_argument("spec", help="show spec (YAML)")
+    s = sub.add_parser("solve", help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s.add_argument("spec", help="show spec (YAML)")
+    s.add_argument("--out", required=True, help="output folder (created if missing)")
+    s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
+    s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
+    s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
+    return p
+
+
+def _bad_input(problems: list[str]) -> int:
+    print(f"invalid spec: {len(problems)} problem{'s' if len(problems) != 1 else ''}", file=sys.stderr)
+    for line in problems:
+        print(line, file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _load(args) -> object:
+    from dataclasses import replace
+
+    from .spec import load_show
+
+    show = load_show(args.spec)
+    rate = getattr(args, "rate", None)
+    check_rate = getattr(args, "check_rate", None)
+    problems = []
+    for flag, value in (("--rate", rate), ("--check-rate", check_rate)):
+        if value is not None and not (0 < value < 1e6):
+            problems.append(f"{flag}: {value:g} Hz must be positive")
+    if problems:
+        raise SpecError(problems)
+    if rate is not None:
+        show = replace(show, rate_hz=rate, check_rate_hz=max(show.check_rate_hz, rate))
+    if check_rate is not None:
+        if check_rate < show.rate_hz:
+            raise SpecError([f"--check-rate: {check_rate:g} Hz is below the setpoint rate {show.rate_hz:g} Hz"])
+        show = replace(show, check_rate_hz=check_rate)
+    return show
+
+
+def _summary(result, elapsed_s: float) -> list[str]:
+    d = result.diagnostics
+    c = d.clearance
+    show = result.show
+    lines = []
+    if d.passed:
+        lines.append(f"OK: {show.name}: every check passed")
+    else:
+        kinds = sorted({v.quantity for v in c.violations + d.violations})
+        lines.append(f"CHECKS FAILED: {show.name}: {len(c.violations) + len(d.violations)} violation(s) of {', '.join(kinds)}")
+    lines.append(
+        f"{show.n_vehicles} vehicles, {len(result.phases)} phases, {result.vrb.end - result.vrb.start:g} s, "
+        f"{result.samples.t.size} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
+    )
+    if show.n_vehicles > 1:
+        lines.append(
+            f"min separation {c.certified_m:.4f} m (certified) between {c.pair[0]} and {c.pair[1]} "
+            f"at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
+        )
+    worst = {}
+    for qs in d.margins.values():
+        for q, m in qs.items():
+            if q not in worst or m.margin < worst[q].margin:
+                worst[q] = m
+    for q, m in worst.items():
+        lines.append(f"worst {q}: {m.value:.4g} at t = {m.time_s:.3f} s (limit {m.limit:.4g}, margin {m.margin:.4g})")
+    for v in (c.violations + d.violations)[:20]:
+        lines.append("violation: " + v.message())
+    extra = len(c.violations) + len(d.violations) - 20
+    if extra > 0:
+        lines.append(f"... and {extra} more violations (diagnostics.json lists them all)")
+    for w in d.warnings:
+        lines.append("warning: " + w)
+    lines.append(f"solved in {sum(d.timings_s.values()):.3f} s ({elapsed_s:.3f} s with loading and writing)")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        show = _load(args)
+    except SpecError as exc:
+        return _bad_input(exc.problems)
+    if args.command == "validate":
+        print(f"OK: {args.spec}: {show.n_vehicles} vehicles, {len(show.formations)} formations, "
+              f"{show.keyframe_times_s.size} keyframes, {len(show.phases)} phases")
+        for w in show.warnings:
+            print("warning: " + w)
+        return EXIT_OK
+    from .export import write_outputs
+    from .show import solve_show
+
+    try:
+        result = solve_show(show)
+    except SolverError as exc:
+        print(f"SOLVER FAILED: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    write_outputs(result, Path(args.out), timings=not args.no_timings)
+    print("\n".join(_summary(result, time.perf_counter() - t0)))
+    return EXIT_OK if result.diagnostics.passed else EXIT_CHECKS_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Differential flatness: flat outputs (p, psi) -> attitude, body rates, thrust, torque, rotor forces.
+
+The construction (vrb-math.md section 4) is evaluated on jets of order 2, so the body rates
+``[w]x = R^T R'`` and angular accelerations ``[w']x = R^T R'' - [w]x^2`` are exact derivatives of
+the very attitude that is output (no ``w_z = psi' z_W . z_B`` shortcut).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import jet
+from .vehicle import VehicleModel
+
+GRAVITY_MPS2 = 9.81
+#: Thrust acceleration ||p'' + g e_z|| below this (m/s^2) is free fall: the attitude is undefined.
+FREE_FALL_MPS2 = 1e-3 * GRAVITY_MPS2
+#: |z_B x x_C| below this: the body z axis is (nearly) parallel to the heading, yaw undefined.
+HEADING_SINGULAR = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class FlatState:
+    """Full state and inputs of vehicles sampled on a grid; leading shape ``(...)`` e.g. (T, N).
+
+    rotation (..., 3, 3) body to world;
+    body_rate_radps, body_acc_radps2 (..., 3) body frame; thrust_n (...,); torque_nm (..., 3) body
+    frame; rotor_force_n (..., 4) in the order f1..f4; tilt_rad (...,);
+    free_fall, heading_singular (...,) bool flags where the map is undefined (outputs there are
+    finite but meaningless and reported as violations).
+    """
+
+    rotation: np.ndarray
+    body_rate_radps: np.ndarray
+    body_acc_radps2: np.ndarray
+    thrust_n: np.ndarray
+    torque_nm: np.ndarray
+    rotor_force_n: np.ndarray
+    tilt_rad: np.ndarray
+    free_fall: np.ndarray
+    heading_singular: np.ndarray
+
+    def take(self, index) -> "FlatState":
+        """The state at some of the samples: ``index`` selects along the leading (time) axis."""
+        return FlatState(*(getattr(self, f.name)[index] for f in fields(self)))
+
+    @staticmethod
+    def concatenate(parts: list["FlatState"]) -> "FlatState":
+        """Join states along the leading (time) axis."""
+        return FlatState(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(FlatState)))
+
+
+def quaternions(rotation: np.ndarray) -> np.ndarray:
+    """Scalar-last unit quaternions (..., 4) with w >= 0 from rotation matrices (..., 3, 3)."""
+    quat = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).as_quat().reshape(rotation.shape[:-2] + (4,))
+    return np.where(quat[..., 3:4] < 0, -quat, quat) + 0.0
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched 3x3 matrix product as three broadcast terms (faster than matmul on tiny matrices)."""
+    return a[..., :, 0, None] * b[..., None, 0, :] + a[..., :, 1, None] * b[..., None, 1, :] + a[..., :, 2, None] * b[..., None, 2, :]
+
+
+def _vee(m: np.ndarray) -> np.ndarray:
+    """Vector of a (nearly) skew matrix, antisymmetric part only."""
+    return 0.5 * np.stack(
+        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], axis=-1
+    )
+
+
+def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) -> FlatState:
+    """Apply the flatness map.
+
+    Parameters
+    ----------
+    position : (5, ..., 3) position and its derivatives 1..4 (m, m/s, m/s^2, m/s^3, m/s^4).
+    yaw : (3, ...) yaw and its derivatives 1..2 (rad, rad/s, rad/s^2).
+    vehicle : mass, inertia and mixer.
+    """
+    thrust_acc = position[2:5].copy()
+    thrust_acc[0, ..., 2] += GRAVITY_MPS2
+    t_jet = jet.from_derivatives(thrust_acc)  # (3, ..., 3)
+    t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
+    free_fall = t_norm[0] < FREE_FALL_MPS2
+    if np.any(free_fall):
+        t_jet = t_jet.copy()
+        t_jet[0][free_fall] = np.array([0.0, 0.0, FREE_FALL_MPS2])
+        t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
+    z_b = jet.div(t_jet, t_norm[..., None])
+    s, c = jet.sin_cos(jet.from_derivatives(yaw))
+    x_c = np.stack([c, s, np.zeros_like(c)], axis=-1)
+    y_raw = jet.cross(z_b, x_c)
+    y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
+    heading_singular = y_norm[0] < HEADING_SINGULAR
+    if np.any(heading_singular):
+        # keep the numbers finite: where z_B is parallel to the heading, take the heading a
+        # quarter turn on (flagged, so never used silently)
+        y_raw = y_raw.copy()
+        x_c2 = np.stack([-s, c, np.zeros_like(c)], axis=-1)
+        y_raw[:, heading_singular] = jet.cross(z_b, x_c2)[:, heading_singular]
+        y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
+    y_b = jet.div(y_raw, y_norm[..., None])
+    x_b = jet.cross(y_b, z_b)
+    r_jet = np.stack([x_b, y_b, z_b], axis=-1)  # columns: (3, ..., 3, 3)
+    r0 = r_jet[0]
+    r0t = np.swapaxes(r0, -1, -2)
+    w_mat = _mm(r0t, r_jet[1])
+    w = _vee(w_mat)
+    w_dot = _vee(_mm(r0t, 2.0 * r_jet[2]) - _mm(w_mat, w_mat))
+    inertia = vehicle.inertia_kgm2
+    jw = w @ inertia.T
+    torque = w_dot @ inertia.T + np.cross(w, jw)
+    thrust = vehicle.mass_kg * t_norm[0]
+    wrench = np.concatenate([thrust[..., None], torque], axis=-1)
+    rotor = wrench @ vehicle.mixer_inverse.T
+    tilt = np.arccos(np.clip(z_b[0][..., 2], -1.0, 1.0))
+    return FlatState(r0, w, w_dot, thrust, torque, rotor, tilt, free_fall, heading_singular)

@@ -1,0 +1,64 @@
+"""Formations in the VRB frame: slot assignment and vehicle positions (paper Theorems 1 and 2).
+
+A *local plan* is one piecewise polynomial ``r(t)`` of value shape ``(N, 3)``: vehicle i's
+position in the VRB frame over the whole show (constant pieces during holds, moving pieces during
+transitions). Theorem 1 is the special case ``r' = 0`` of Theorem 2, and Theorem 2 is the Leibniz
+rule, i.e. a jet product: ``p_i = p_v + R_v r_i`` evaluated on jets gives p_i and its derivatives
+to snap exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from . import jet
+from .polynomial import PiecewisePolynomial
+from .vrb import K_MAX, VrbState
+
+
+def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
+    """Minimum total squared distance assignment of vehicles to the next formation's slots.
+
+    Parameters
+    ----------
+    current : (N, 3) the vehicles' current local positions, m.
+    goal_slots : (N, 3) the next formation's slots, in the formation's own order, m.
+
+    Returns
+    -------
+    (N,) int: the goal slot index of each vehicle.
+
+    The cost matrix is built with rows in a canonical order (lexicographic in the current
+    position), so ties resolve the same way whatever order the vehicles are listed in.
+    """
+    order = np.lexsort(current.T[::-1])
+    cost = np.sum((current[order][:, None, :] - goal_slots[None, :, :]) ** 2, axis=-1)
+    rows, cols = linear_sum_assignment(cost)
+    slot = np.empty(current.shape[0], dtype=int)
+    slot[order[rows]] = cols
+    return slot
+
+
+def hold(slots: np.ndarray, t0: float, t1: float) -> PiecewisePolynomial:
+    """A hold: constant local positions ``slots`` (N, 3) over [t0, t1]."""
+    return PiecewisePolynomial(np.array([t0, t1]), slots[None, None, :, :])
+
+
+def vehicle_positions(vrb: VrbState, local: PiecewisePolynomial, side: str = "right") -> np.ndarray:
+    """World positions and derivatives 0..4 of every vehicle (Theorem 2).
+
+    Parameters
+    ----------
+    vrb : the VRB sampled at times t (T,).
+    local : local plan with value shape (N, 3).
+    side : which one-sided limit of the local plan to take at its breaks (switch times).
+
+    Returns
+    -------
+    (5, T, N, 3): p_i^(k) = p_v^(k) + sum_j binom(k, j) R_v^(k-j) r_i^(j), k = 0..4.
+    """
+    r_jet = jet.from_derivatives(local.derivatives(vrb.t, K_MAX, side))  # (5, T, N, 3)
+    rot = vrb.rotation_jet()[:, :, None, :, :]  # (5, T, 1, 3, 3)
+    p_jet = vrb.position_jet()[:, :, None, :] + jet.matvec(rot, r_jet)
+    return jet.to_derivatives(p_jet)

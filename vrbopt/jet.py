@@ -1,0 +1,113 @@
+"""Taylor-mode ("jet") arithmetic on numpy arrays.
+
+A jet of order K is an array whose leading axis holds the normalised Taylor coefficients
+``a[k] = a^(k)(t) / k!`` for k = 0..K; the trailing axes are ordinary numpy broadcasting axes.
+Products follow the Cauchy product of the series, so chain and product rules are applied
+mechanically and exactly: evaluating a formula on jets gives all its time derivatives at once.
+This serves the VRB attitude (Euler angles -> R_v and its derivatives), Theorem 2 (the Leibniz
+rule is a jet product) and the flatness map.
+"""
+
+from __future__ import annotations
+
+from math import factorial
+
+import numpy as np
+
+
+def from_derivatives(derivs: np.ndarray) -> np.ndarray:
+    """Convert stacked derivatives ``(K+1, ...)`` into a jet (divide the k-th by k!)."""
+    derivs = np.asarray(derivs, dtype=float)
+    scale = np.array([1.0 / factorial(k) for k in range(derivs.shape[0])])
+    return derivs * scale.reshape((-1,) + (1,) * (derivs.ndim - 1))
+
+
+def to_derivatives(jet: np.ndarray) -> np.ndarray:
+    """Convert a jet ``(K+1, ...)`` back into stacked derivatives (multiply the k-th by k!)."""
+    scale = np.array([float(factorial(k)) for k in range(jet.shape[0])])
+    return jet * scale.reshape((-1,) + (1,) * (jet.ndim - 1))
+
+
+def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Product of two jets of the same order (Cauchy product), broadcasting trailing axes."""
+    order = a.shape[0]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for k in range(order):
+        acc = a[0] * b[k]
+        for j in range(1, k + 1):
+            acc = acc + a[j] * b[k - j]
+        out[k] = acc
+    return out
+
+
+def div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Quotient ``a / b`` of two jets; ``b[0]`` must be non-zero."""
+    order = max(a.shape[0], b.shape[0])
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    for k in range(order):
+        acc = a[k]
+        for j in range(1, k + 1):
+            acc = acc - b[j] * out[k - j]
+        out[k] = acc / b[0]
+    return out
+
+
+def sqrt(a: np.ndarray) -> np.ndarray:
+    """Square root of a jet; ``a[0]`` must be positive."""
+    out = np.empty_like(a, dtype=float)
+    out[0] = np.sqrt(a[0])
+    for k in range(1, a.shape[0]):
+        acc = a[k]
+        for j in range(1, k):
+            acc = acc - out[j] * out[k - j]
+        out[k] = acc / (2.0 * out[0])
+    return out
+
+
+def sin_cos(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sine and cosine of a jet, by the recurrences s' = c u', c' = -s u'."""
+    s = np.empty_like(u, dtype=float)
+    c = np.empty_like(u, dtype=float)
+    s[0] = np.sin(u[0])
+    c[0] = np.cos(u[0])
+    for k in range(1, u.shape[0]):
+        acc_s = 0.0
+        acc_c = 0.0
+        for j in range(1, k + 1):
+            acc_s = acc_s + j * u[j] * c[k - j]
+            acc_c = acc_c + j * u[j] * s[k - j]
+        s[k] = acc_s / k
+        c[k] = -acc_c / k
+    return s, c
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product over the last axis (length 3) of two vector jets."""
+    return np.sum(mul(a, b), axis=-1)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis of two vector jets ``(K+1, ..., 3)``."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack(
+        [mul(ay, bz) - mul(az, by), mul(az, bx) - mul(ax, bz), mul(ax, by) - mul(ay, bx)],
+        axis=-1,
+    )
+
+
+def _matvec0(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    # explicit 3-term sum: much faster than einsum with broadcasting for 3x3 batches
+    return m[..., :, 0] * v[..., None, 0] + m[..., :, 1] * v[..., None, 1] + m[..., :, 2] * v[..., None, 2]
+
+
+def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Matrix-vector product of jets: ``m`` is ``(K+1, ..., 3, 3)``, ``v`` is ``(K+1, ..., 3)``."""
+    order = m.shape[0]
+    out = np.empty(np.broadcast_shapes(m.shape[:-1], v.shape))
+    for k in range(order):
+        acc = _matvec0(m[0], v[k])
+        for j in range(1, k + 1):
+            acc = acc + _matvec0(m[j], v[k - j])
+        out[k] = acc
+    return out

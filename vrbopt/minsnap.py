@@ -1,0 +1,467 @@
+"""Minimum-snap (or any cost order) piecewise polynomials through keyframes.
+
+The problem is plain data (:class:`MinSnapProblem`); a back-end turns it into a
+:class:`MinSnapSolution`. Two back-ends sit behind :func:`solve`:
+
+- ``"banded"`` (default): equality constraints only. The KKT system, ordered knot by knot
+  (multipliers of knot 0, coefficients of segment 0, multipliers of knot 1, ...), is banded with a
+  half-bandwidth independent of the number of segments, so LAPACK's banded LU solves it in time
+  linear in the number of segments.
+- ``"clarabel"``: the same QP through cvxpy and Clarabel (see :mod:`vrbopt.qp`), which also takes
+  bounds on a coordinate over the whole trajectory.
+
+Coefficients are in ascending powers of normalised local time per segment (see
+:mod:`vrbopt.polynomial`); the cost of segment s is ``h_s^(1 - 2r) a^T Qhat a`` with ``Qhat`` on
+[0, 1], so nothing is raised to large powers of physical time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+from math import comb, factorial
+
+import numpy as np
+from scipy.linalg.lapack import dgbsv as _gbsv
+
+from .errors import SolverError
+from .polynomial import PiecewisePolynomial
+
+
+@dataclass(frozen=True, eq=False)
+class MinSnapProblem:
+    """A minimum-derivative spline problem over fixed times, for D independent axes.
+
+    Attributes
+    ----------
+    breaks : (M+1,) float, s. Keyframe times, strictly increasing.
+    values : (M+1, D) float. Keyframe values (every keyframe fixes every axis).
+    fixed : (M+1, K, D) float. ``fixed[j, k-1, d]`` is the prescribed k-th derivative of axis d
+        at keyframe j, NaN where free (rest conditions already filled in).
+    cost_order : int. r: the cost is the integrated squared r-th derivative (4 = snap).
+    degree : int. Polynomial degree of every segment.
+    continuity : int. Derivatives 1..continuity are continuous at interior keyframes.
+    lower, upper : (D,) float or None. Bounds on each axis over the whole trajectory (NaN = none).
+    """
+
+    breaks: np.ndarray
+    values: np.ndarray
+    fixed: np.ndarray
+    cost_order: int
+    degree: int
+    continuity: int
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+
+    @property
+    def n_segments(self) -> int:
+        return self.breaks.size - 1
+
+    @property
+    def n_axes(self) -> int:
+        return self.values.shape[1]
+
+    @property
+    def has_bounds(self) -> bool:
+        return any(b is not None and np.any(np.isfinite(b)) for b in (self.lower, self.upper))
+
+
+@dataclass(frozen=True, eq=False)
+class MinSnapSolution:
+    """Result of a solve: the trajectory, its cost per axis, and how the solve went."""
+
+    trajectory: PiecewisePolynomial
+    cost: np.ndarray  # (D,) integrated squared r-th derivative per axis
+    status: str
+    backend: str
+    solve_time_s: float
+    max_constraint_residual: float
+
+
+def auto_degree(n_segments: int, cost_order: int, rest_order: int) -> int:
+    """Smallest odd degree >= 2r-1 whose coefficient count can meet the conditions.
+
+    A single segment with rest to order ``q`` at both ends needs ``2(q+1)`` coefficients.
+    """
+    degree = 2 * cost_order - 1
+    if n_segments == 1:
+        degree = max(degree, 2 * rest_order + 1)
+    return degree
+
+
+def make_problem(
+    breaks: np.ndarray,
+    values: np.ndarray,
+    derivatives: np.ndarray | None = None,
+    *,
+    cost_order: int = 4,
+    rest_order: int | None = None,
+    degree: int | None = None,
+    continuity: int | None = None,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
+) -> MinSnapProblem:
+    """Validate inputs and fill rest conditions into a :class:`MinSnapProblem`.
+
+    Parameters
+    ----------
+    breaks : (M+1,) keyframe times, s, strictly increasing, M >= 1.
+    values : (M+1,) or (M+1, D) keyframe values.
+    derivatives : (M+1, K, D) optional; ``derivatives[j, k-1, d]`` fixes the k-th derivative of
+        axis d at keyframe j; NaN leaves it free.
+    cost_order : r, the derivative whose square is integrated (4 = snap).
+    rest_order : derivatives 1..rest_order are zero at the first and last keyframe unless
+        ``derivatives`` gives them; default ``cost_order``; 0 leaves the ends free.
+    degree : polynomial degree; default :func:`auto_degree`.
+    continuity : derivatives 1..continuity continuous at interior keyframes; default ``cost_order``.
+    lower, upper : (D,) bounds over the whole trajectory (NaN = none); need the clarabel back-end.
+    """
+    breaks = np.asarray(breaks, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values[:, None]
+    if breaks.ndim != 1 or breaks.size < 2:
+        raise ValueError("need at least two keyframe times")
+    if not np.all(np.isfinite(breaks)) or not np.all(np.diff(breaks) > 0):
+        raise ValueError("keyframe times must be finite and strictly increasing")
+    if values.shape[0] != breaks.size or not np.all(np.isfinite(values)):
+        raise ValueError("values must be finite with one row per keyframe time")
+    if cost_order < 1:
+        raise ValueError("cost_order must be at least 1")
+    rest_order = cost_order if rest_order is None else int(rest_order)
+    continuity = cost_order if continuity is None else int(continuity)
+    if continuity < cost_order - 1:
+        raise ValueError("continuity must be at least cost_order - 1 for a unique optimum")
+    n_seg, n_axes = breaks.size - 1, values.shape[1]
+    degree = auto_degree(n_seg, cost_order, rest_order) if degree is None else int(degree)
+    if degree < cost_order or degree < continuity:
+        raise ValueError(f"degree {degree} is too low for cost order {cost_order} and continuity {continuity}")
+
+    k_max = max(rest_order, 0 if derivatives is None else np.asarray(derivatives).shape[1])
+    fixed = np.full((breaks.size, k_max, n_axes), np.nan)
+    if derivatives is not None:
+        derivatives = np.asarray(derivatives, dtype=float)
+        if derivatives.ndim != 3 or derivatives.shape[0] != breaks.size or derivatives.shape[2] != n_axes:
+            raise ValueError("derivatives must have shape (keyframes, K, axes)")
+        if np.any(np.isinf(derivatives)):
+            raise ValueError("derivatives must be finite or NaN (free)")
+        fixed[:, : derivatives.shape[1]] = derivatives
+    for j in (0, breaks.size - 1):
+        rest = fixed[j, :rest_order]
+        rest[np.isnan(rest)] = 0.0
+    given = ~np.isnan(fixed)
+    if np.any(given[:, degree:]):
+        raise ValueError(f"a fixed derivative is of order above the degree {degree}")
+    if breaks.size > 2 and np.any(given[1:-1, continuity:]):
+        raise ValueError(f"interior keyframes may fix derivatives up to order {continuity} only")
+    # A polynomial of degree < r has no cost; the constraints must pin it down (Hermite count).
+    for d in range(n_axes):
+        pins = breaks.size + sum(int(np.sum(given[j, : cost_order - 1, d])) for j in range(breaks.size))
+        if pins < cost_order:
+            raise ValueError(
+                f"axis {d}: {pins} conditions do not determine a unique trajectory of cost order "
+                f"{cost_order} (need {cost_order}); add keyframes, derivatives or rest conditions"
+            )
+
+    def _bound(b):
+        if b is None:
+            return None
+        b = np.broadcast_to(np.asarray(b, dtype=float), (n_axes,)).copy()
+        return b if np.any(np.isfinite(b)) else None
+
+    return MinSnapProblem(breaks, values, fixed, cost_order, degree, continuity, _bound(lower), _bound(upper))
+
+
+# ---------------------------------------------------------------------------------- structure
+@lru_cache(maxsize=64)
+def _binomials(degree: int) -> np.ndarray:
+    """(degree+1, degree+1) table comb(i, k), read-only."""
+    table = np.array([[comb(i, k) for k in range(degree + 1)] for i in range(degree + 1)], dtype=float)
+    table.setflags(write=False)
+    return table
+
+
+@lru_cache(maxsize=64)
+def segment_cost_matrix(degree: int, cost_order: int) -> np.ndarray:
+    """Qhat on tau in [0, 1]: ``a^T Qhat a = integral_0^1 (d^r p / dtau^r)^2 dtau``."""
+    r = cost_order
+    i = np.arange(degree + 1)
+    f = np.ones(degree + 1)
+    for m in range(r):
+        f = f * (i - m)
+    f[i < r] = 0.0
+    denom = i[:, None] + i[None, :] - 2 * r + 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.where(denom > 0, np.outer(f, f) / np.where(denom > 0, denom, 1.0), 0.0)
+    q.setflags(write=False)
+    return q
+
+
+@dataclass(frozen=True, eq=False)
+class EqualitySystem:
+    """Constraints ``A x = b`` in natural variable order ``x = [a_0; a_1; ...]`` (segment-major).
+
+    Rows are grouped by keyframe: ``row_start[j]`` is the first row of keyframe j. ``rows, cols,
+    vals`` are COO triplets; ``rhs`` is ``(n_rows, n_axes_in_group)``.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    vals: np.ndarray
+    rhs: np.ndarray
+    row_start: np.ndarray  # (M+2,)
+    n_vars: int
+
+
+def equality_system(problem: MinSnapProblem, axes: np.ndarray) -> EqualitySystem:
+    """Build the constraints for a group of axes that share one pattern of fixed derivatives."""
+    h = np.diff(problem.breaks)
+    n_seg = h.size
+    d = problem.degree
+    n = d + 1
+    c = problem.continuity
+    pattern = ~np.isnan(problem.fixed[:, :, axes[0]])  # (M+1, K)
+    n_fixed = pattern.sum(axis=1)
+    base = np.full(n_seg + 1, 2 + c)
+    base[0] = base[-1] = 1
+    binomials = _binomials(d)
+    m = base + n_fixed
+    row_start = np.concatenate([[0], np.cumsum(m)])
+    n_rows = int(row_start[-1])
+    rhs = np.zeros((n_rows, axes.size))
+    rows, cols, vals = [], [], []
+    seg = np.arange(n_seg)
+    ones_i = np.arange(n)
+
+    # values: start of each segment, end of each segment
+    start_rows = row_start[seg] + np.where(seg == 0, 0, 1)
+    rows.append(start_rows)
+    cols.append(seg * n)
+    vals.append(np.ones(n_seg))
+    rhs[start_rows] = problem.values[:-1][:, axes]
+    end_rows = row_start[seg + 1]
+    rows.append(np.repeat(end_rows, n))
+    cols.append((seg[:, None] * n + ones_i[None, :]).ravel())
+    vals.append(np.ones(n_seg * n))
+    rhs[end_rows] = problem.values[1:][:, axes]
+
+    # continuity of derivatives 1..c at interior knots, rows scaled by hmin^k / k!
+    if n_seg > 1:
+        knots = np.arange(1, n_seg)
+        hl, hr = h[knots - 1], h[knots]
+        hmin = np.minimum(hl, hr)
+        for k in range(1, c + 1):
+            r_k = row_start[knots] + 2 + (k - 1)
+            i_k = np.arange(k, n)
+            binom = binomials[k:, k]
+            left = (hmin / hl) ** k
+            rows.append(np.repeat(r_k, i_k.size))
+            cols.append(((knots - 1)[:, None] * n + i_k[None, :]).ravel())
+            vals.append((left[:, None] * binom[None, :]).ravel())
+            rows.append(r_k)
+            cols.append(knots * n + k)
+            vals.append(-((hmin / hr) ** k))
+
+    # fixed derivatives, rows scaled by h^k / k! so the unknown is a plain coefficient
+    for j in np.flatnonzero(n_fixed):
+        ks = np.flatnonzero(pattern[j]) + 1
+        for q, k in enumerate(ks):
+            row = row_start[j] + base[j] + q
+            if j < n_seg:
+                s, hk = j, h[j]
+                rows.append(np.array([row]))
+                cols.append(np.array([s * n + k]))
+                vals.append(np.ones(1))
+            else:
+                s, hk = n_seg - 1, h[n_seg - 1]
+                i_k = np.arange(k, n)
+                rows.append(np.full(i_k.size, row))
+                cols.append(s * n + i_k)
+                vals.append(binomials[k:, k])
+            rhs[row] = problem.fixed[j, k - 1, axes] * hk**k / factorial(int(k))
+    return EqualitySystem(
+        np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), rhs, row_start, n_seg * n
+    )
+
+
+def axis_groups(problem: MinSnapProblem) -> list[np.ndarray]:
+    """Axes grouped by their pattern of fixed derivatives (one factorisation per group)."""
+    groups: dict[bytes, list[int]] = {}
+    for a in range(problem.n_axes):
+        key = np.packbits(~np.isnan(problem.fixed[:, :, a])).tobytes()
+        groups.setdefault(key, []).append(a)
+    return [np.array(g) for g in groups.values()]
+
+
+def segment_weights(problem: MinSnapProblem) -> np.ndarray:
+    """(S,) cost weights h_s^(1-2r) of each segment in normalised time."""
+    return np.diff(problem.breaks) ** (1 - 2 * problem.cost_order)
+
+
+def _to_trajectory(problem: MinSnapProblem, x: np.ndarray) -> PiecewisePolynomial:
+    coeffs = x.reshape(problem.n_segments, problem.degree + 1, problem.n_axes)
+    return PiecewisePolynomial(problem.breaks, coeffs)
+
+
+def _cost(problem: MinSnapProblem, x: np.ndarray) -> np.ndarray:
+    """(D,) cost of coefficients ``x`` (S*(d+1), D)."""
+    qhat = segment_cost_matrix(problem.degree, problem.cost_order)
+    a = x.reshape(problem.n_segments, problem.degree + 1, -1)
+    return np.einsum("s,sid,ij,sjd->d", segment_weights(problem), a, qhat, a)
+
+
+def _residual(eq: EqualitySystem, x: np.ndarray) -> float:
+    """Largest violation of ``A x = b`` relative to the largest right-hand side; x (n_vars, G)."""
+    n_rows = eq.rhs.shape[0]
+    worst = 0.0
+    for g in range(eq.rhs.shape[1]):
+        ax = np.bincount(eq.rows, weights=eq.vals * x[eq.cols, g], minlength=n_rows)
+        worst = max(worst, float(np.max(np.abs(ax - eq.rhs[:, g]))))
+    return worst / (1.0 + float(np.max(np.abs(eq.rhs))))
+
+
+def constraint_residual(problem: MinSnapProblem, x: np.ndarray) -> float:
+    """Largest relative violation of the equality constraints by coefficients x (S*(d+1), D)."""
+    return max(_residual(equality_system(problem, axes), x[:, axes]) for axes in axis_groups(problem))
+
+
+# ---------------------------------------------------------------------------------- banded back-end
+def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
+    """Solve every axis group's KKT system by banded LU.
+
+    Returns x ``(S*(d+1), D)`` and the largest relative constraint residual.
+    """
+    n_seg, d, r = problem.n_segments, problem.degree, problem.cost_order
+    n = d + 1
+    qhat = segment_cost_matrix(d, r)
+    w = segment_weights(problem)
+    qi, qj = np.nonzero(qhat)
+    q_vals = qhat[qi, qj] / float(np.max(np.abs(qhat)))
+    x = np.zeros((n_seg * n, problem.n_axes))
+    residual = 0.0
+    for axes in axis_groups(problem):
+        eq = equality_system(problem, axes)
+        rs = eq.row_start
+        m = np.diff(rs)
+        n_rows = int(rs[-1])
+        lam_off = rs[:-1] + np.arange(n_seg + 1) * n  # KKT position of knot j's multipliers
+        var_off = rs[1:-1] + np.arange(n_seg) * n  # KKT position of segment s's coefficients
+        size = n_rows + n_seg * n
+        # natural constraint row -> KKT position
+        lam_rows = np.arange(n_rows) + np.repeat(lam_off - rs[:-1], m)
+        seg_rows = (var_off[:, None] + np.arange(n)[None, :]).ravel()
+        lam_pos = lam_rows[eq.rows]
+        var_pos = seg_rows[eq.cols]
+        # Scaling: the stationarity rows of segment s are divided by w_s * max|Qhat|; the
+        # multipliers of knot j are measured in units of min(w_{j-1}, w_j) * max|Qhat|, so every
+        # entry of the scaled matrix is at most 1 in magnitude whatever the segment lengths.
+        w_pad = np.concatenate([[np.inf], w, [np.inf]])
+        w_knot = np.repeat(np.minimum(w_pad[:-1], w_pad[1:]), m)[eq.rows]
+        w_var = w[eq.cols // n]
+        ki = np.concatenate([(var_off[:, None] + qi[None, :]).ravel(), lam_pos, var_pos])
+        kj = np.concatenate([(var_off[:, None] + qj[None, :]).ravel(), var_pos, lam_pos])
+        kv = np.concatenate([np.tile(q_vals, n_seg), eq.vals, eq.vals * (w_knot / w_var)])
+        kl = int(np.max(ki - kj))
+        ku = int(np.max(kj - ki))
+        ab = np.zeros((2 * kl + ku + 1, size))  # LAPACK storage with kl rows for fill-in
+        ab[kl + ku + ki - kj, kj] = kv
+        b = np.zeros((size, axes.size))
+        b[lam_rows] = eq.rhs
+        _, _, z, info = _gbsv(kl, ku, ab, b, overwrite_ab=True, overwrite_b=True)
+        if info != 0:
+            raise SolverError(
+                "min-snap: the keyframe conditions are inconsistent or too many for degree "
+                f"{d} (singular KKT system, LAPACK gbsv info={info})"
+            )
+        xg = z[seg_rows]
+        x[:, axes] = xg
+        residual = max(residual, _residual(eq, xg))
+    return x, residual
+
+
+def bounds_certified(problem: MinSnapProblem, x: np.ndarray, subdivisions: int = 4) -> bool:
+    """Whether coefficients x (S*(d+1), D) keep every bounded axis within its bounds at every time.
+
+    Uses the Bernstein hull of each segment split into ``subdivisions`` parts (sufficient).
+    """
+    from .polynomial import subdivided_bernstein
+
+    d = problem.degree
+    hull = subdivided_bernstein(d, subdivisions).reshape(-1, d + 1)
+    b = np.einsum("ij,sjd->sid", hull, x.reshape(problem.n_segments, d + 1, problem.n_axes))
+    lo = -np.inf if problem.lower is None else np.where(np.isfinite(problem.lower), problem.lower, -np.inf)
+    hi = np.inf if problem.upper is None else np.where(np.isfinite(problem.upper), problem.upper, np.inf)
+    return bool(np.all(b >= lo - 1e-12) and np.all(b <= hi + 1e-12))
+
+
+def solve(problem: MinSnapProblem, backend: str = "auto") -> MinSnapSolution:
+    """Solve a min-snap problem.
+
+    ``backend``: ``"banded"`` (equality constraints only), ``"clarabel"`` (cvxpy + Clarabel, takes
+    bounds) or ``"auto"``: banded, and when the problem has bounds that the banded optimum does not
+    provably satisfy, Clarabel. (An optimum that satisfies the bounds is the bounded optimum too.)
+    Raises :class:`SolverError` when no valid solution is found.
+    """
+    t0 = time.perf_counter()
+    if backend == "auto":
+        x, residual = _solve_banded(problem)
+        backend, status = "banded", "solved"
+        if problem.has_bounds:
+            if bounds_certified(problem, x):
+                status = "solved (bounds inactive, certified)"
+            else:
+                backend = "clarabel"
+    elif backend == "banded":
+        if problem.has_bounds:
+            raise ValueError("the banded back-end takes equality constraints only; use 'clarabel' or 'auto'")
+        x, residual = _solve_banded(problem)
+        status = "solved"
+    elif backend != "clarabel":
+        raise ValueError(f"unknown min-snap back-end {backend!r}")
+    if backend == "clarabel":
+        from .qp import solve_min_snap_qp
+
+        x, status = solve_min_snap_qp(problem)
+        residual = constraint_residual(problem, x)
+    elapsed = time.perf_counter() - t0
+    if not np.all(np.isfinite(x)):
+        raise SolverError(f"min-snap ({backend}): the solution is not finite")
+    tol = 1e-6 if backend == "clarabel" else 1e-8
+    if residual > tol:
+        raise SolverError(
+            f"min-snap ({backend}): constraints violated by {residual:.3g} (relative) after solve; "
+            "the keyframe conditions are inconsistent or ill-posed"
+        )
+    return MinSnapSolution(_to_trajectory(problem, x), _cost(problem, x), status, backend, elapsed, residual)
+
+
+def min_snap(
+    breaks: np.ndarray,
+    values: np.ndarray,
+    derivatives: np.ndarray | None = None,
+    *,
+    cost_order: int = 4,
+    rest_order: int | None = None,
+    degree: int | None = None,
+    continuity: int | None = None,
+    lower: np.ndarray | None = None,
+    upper: np.ndarray | None = None,
+    backend: str = "auto",
+) -> PiecewisePolynomial:
+    """Minimum-snap piecewise polynomial through keyframes at fixed times.
+
+    See :func:`make_problem` for the parameters. Returns a :class:`PiecewisePolynomial` with
+    breaks at the keyframe times and value shape ``(D,)``.
+
+    Example
+    -------
+    >>> pp = min_snap([0.0, 1.0, 3.0], [[0.0], [1.0], [0.0]])
+    >>> float(pp(1.0)[0])
+    1.0
+    """
+    problem = make_problem(
+        breaks, values, derivatives, cost_order=cost_order, rest_order=rest_order,
+        degree=degree, continuity=continuity, lower=lower, upper=upper,
+    )
+    return solve(problem, backend).trajectory

@@ -1,0 +1,252 @@
+"""Piecewise polynomials: the one value type for every trajectory in vrbopt.
+
+Vocabulary (as in Drake): *breaks* are the times that bound the pieces; a piece's polynomial is
+stored in ascending powers of its **normalised local time** ``tau = (t - breaks[s]) / h[s]`` in
+[0, 1], where ``h[s] = breaks[s+1] - breaks[s]``. Normalised time keeps every coefficient in the
+units of the value (metres, radians) whatever the piece length, so nothing overflows for pieces of
+milliseconds or of hours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb, factorial
+
+import numpy as np
+
+
+def _falling(j: np.ndarray | int, k: int) -> np.ndarray:
+    """j (j-1) ... (j-k+1): the factor the k-th derivative puts on tau^j."""
+    out = np.ones_like(np.asarray(j, dtype=float))
+    for i in range(k):
+        out = out * (np.asarray(j) - i)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class PiecewisePolynomial:
+    """A piecewise polynomial with array values.
+
+    Parameters
+    ----------
+    breaks : (S+1,) float, s
+        Strictly increasing break times.
+    coefficients : (S, degree+1, *value_shape) float
+        Per piece, coefficients in ascending powers of normalised local time ``tau``.
+
+    Calling ``pp(t, k)`` evaluates the k-th time derivative at times ``t`` (any shape), giving an
+    array of shape ``t.shape + value_shape``. Times must lie in ``[breaks[0], breaks[-1]]`` (to
+    within 1e-9 of the span); at a break the piece to the right is used, at the last break the last
+    piece.
+    """
+
+    breaks: np.ndarray
+    coefficients: np.ndarray
+
+    def __post_init__(self) -> None:
+        breaks = np.array(self.breaks, dtype=float)
+        coefficients = np.array(self.coefficients, dtype=float)
+        if breaks.ndim != 1 or breaks.size < 2:
+            raise ValueError("breaks must be a 1-D array of at least two times")
+        if not np.all(np.diff(breaks) > 0):
+            raise ValueError("breaks must be strictly increasing")
+        if coefficients.ndim < 2 or coefficients.shape[0] != breaks.size - 1:
+            raise ValueError("coefficients must have shape (pieces, degree+1, ...)")
+        if not (np.all(np.isfinite(breaks)) and np.all(np.isfinite(coefficients))):
+            raise ValueError("breaks and coefficients must be finite")
+        breaks.setflags(write=False)
+        coefficients.setflags(write=False)
+        object.__setattr__(self, "breaks", breaks)
+        object.__setattr__(self, "coefficients", coefficients)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def degree(self) -> int:
+        return self.coefficients.shape[1] - 1
+
+    @property
+    def n_pieces(self) -> int:
+        return self.coefficients.shape[0]
+
+    @property
+    def value_shape(self) -> tuple[int, ...]:
+        return self.coefficients.shape[2:]
+
+    @property
+    def durations(self) -> np.ndarray:
+        """(S,) piece lengths h, s."""
+        return np.diff(self.breaks)
+
+    @property
+    def start(self) -> float:
+        return float(self.breaks[0])
+
+    @property
+    def end(self) -> float:
+        return float(self.breaks[-1])
+
+    # ------------------------------------------------------------------ evaluation
+    def piece_index(self, t: np.ndarray, side: str = "right") -> np.ndarray:
+        """Index of the piece that owns each time: right-continuous (last piece closed) or, with
+        ``side="left"``, left-continuous (first piece closed) for one-sided limits at breaks."""
+        t = np.asarray(t, dtype=float)
+        span = self.end - self.start
+        tol = 1e-9 * max(span, 1.0)
+        if np.any(t < self.start - tol) or np.any(t > self.end + tol):
+            raise ValueError(
+                f"time outside the trajectory [{self.start:g}, {self.end:g}] s: "
+                f"[{float(np.min(t)):g}, {float(np.max(t)):g}] s"
+            )
+        if side == "left":
+            idx = np.searchsorted(self.breaks, t, side="left") - 1
+        else:
+            idx = np.searchsorted(self.breaks, t, side="right") - 1
+        return np.clip(idx, 0, self.n_pieces - 1)
+
+    def __call__(self, t: np.ndarray | float, k: int = 0, side: str = "right") -> np.ndarray:
+        """Evaluate the k-th derivative at times ``t``; returns ``t.shape + value_shape``.
+
+        At a break the right-hand piece is used; ``side="left"`` takes the left-hand limit.
+        """
+        return self.derivatives(t, k, side, k_min=k)[0]
+
+    def derivatives(
+        self, t: np.ndarray | float, k_max: int, side: str = "right", k_min: int = 0
+    ) -> np.ndarray:
+        """Derivatives k_min..k_max stacked on a new leading axis:
+        ``(k_max-k_min+1,) + t.shape + value_shape``.
+
+        Times are grouped by piece, and each piece's derivatives are one matrix product of
+        powers of tau (with the derivative factors) by its coefficients.
+        """
+        t = np.asarray(t, dtype=float)
+        shape = t.shape
+        t = t.ravel()
+        idx = self.piece_index(t, side)
+        deg = self.degree
+        n_k = k_max - k_min + 1
+        value_size = int(np.prod(self.value_shape, dtype=int))
+        out = np.zeros((n_k, t.size, value_size))
+        if t.size:
+            order = np.argsort(idx, kind="stable")
+            sorted_idx = idx[order]
+            cuts = np.flatnonzero(np.diff(sorted_idx)) + 1
+            powers = np.arange(deg + 1)
+            h_all = self.durations
+            coeffs = self.coefficients.reshape(self.n_pieces, deg + 1, value_size)
+            for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [t.size]])):
+                s = sorted_idx[a]
+                sel = order[a:b]
+                tau = (t[sel] - self.breaks[s]) / h_all[s]
+                for q, k in enumerate(range(k_min, k_max + 1)):
+                    if k > deg:
+                        continue
+                    factor = _falling(powers[k:], k) / h_all[s] ** k
+                    weights = tau[:, None] ** (powers[k:] - k)[None, :] * factor[None, :]
+                    out[q, sel] = weights @ coeffs[s, k:]
+        return out.reshape((n_k,) + shape + self.value_shape)
+
+    def derivative(self, k: int = 1) -> "PiecewisePolynomial":
+        """The k-th derivative as a new piecewise polynomial (degree reduced by k, at least 0)."""
+        deg = self.degree
+        if k == 0:
+            return self
+        if k > deg:
+            return PiecewisePolynomial(self.breaks, np.zeros((self.n_pieces, 1) + self.value_shape))
+        powers = np.arange(k, deg + 1)
+        factor = _falling(powers, k).reshape((1, -1) + (1,) * len(self.value_shape))
+        h = self.durations.reshape((-1, 1) + (1,) * len(self.value_shape))
+        return PiecewisePolynomial(self.breaks, self.coefficients[:, k:] * factor / h**k)
+
+    def cost(self, k: int) -> np.ndarray:
+        """Exact integral over the whole span of the squared k-th derivative, per value component.
+
+        Returns ``value_shape`` array, units of value^2 / s^(2k-1).
+        """
+        d = self.derivative(k)
+        c = d.coefficients  # (S, m+1, ...)
+        m = d.degree
+        i = np.arange(m + 1)
+        gram = 1.0 / (i[:, None] + i[None, :] + 1.0)
+        per_piece = np.einsum("si...,ij,sj...->s...", c, gram, c)
+        h = self.durations.reshape((-1,) + (1,) * len(self.value_shape))
+        return np.sum(per_piece * h, axis=0)
+
+    # ------------------------------------------------------------------ construction
+    def with_degree(self, degree: int) -> "PiecewisePolynomial":
+        """The same function stored with a higher degree (zero-padded coefficients)."""
+        if degree < self.degree:
+            raise ValueError("cannot lower the degree of a piecewise polynomial")
+        pad = [(0, 0), (0, degree - self.degree)] + [(0, 0)] * len(self.value_shape)
+        return PiecewisePolynomial(self.breaks, np.pad(self.coefficients, pad))
+
+    @staticmethod
+    def concatenate(parts: list["PiecewisePolynomial"]) -> "PiecewisePolynomial":
+        """Join piecewise polynomials that meet end to start, in time order, into one."""
+        degree = max(p.degree for p in parts)
+        for a, b in zip(parts[:-1], parts[1:]):
+            if abs(a.end - b.start) > 1e-9 * max(1.0, abs(a.end)):
+                raise ValueError(f"pieces do not meet: {a.end:g} s then {b.start:g} s")
+        breaks = np.concatenate([parts[0].breaks] + [p.breaks[1:] for p in parts[1:]])
+        coefficients = np.concatenate([p.with_degree(degree).coefficients for p in parts])
+        return PiecewisePolynomial(breaks, coefficients)
+
+    def on_interval(self, s: int, lo: float, hi: float) -> np.ndarray:
+        """Coefficients of piece ``s`` re-expressed on the sub-interval ``tau in [lo, hi]``.
+
+        Returns ``(degree+1, *value_shape)`` coefficients in powers of ``u`` with
+        ``tau = lo + (hi - lo) u``, u in [0, 1].
+        """
+        deg = self.degree
+        width = hi - lo
+        # tau^j = sum_i comb(j, i) lo^(j-i) width^i u^i
+        basis = np.zeros((deg + 1, deg + 1))
+        for j in range(deg + 1):
+            for i in range(j + 1):
+                basis[i, j] = comb(j, i) * lo ** (j - i) * width**i
+        return np.tensordot(basis, self.coefficients[s], axes=(1, 0))
+
+
+def monomial_to_bernstein(degree: int) -> np.ndarray:
+    """Matrix M with ``b = M @ a``: Bernstein coefficients on [0, 1] from ascending monomials.
+
+    b_i = sum_{j<=i} comb(i, j) / comb(n, j) a_j. A polynomial lies within the hull of its
+    Bernstein coefficients on [0, 1], which certifies bounds between samples.
+    """
+    n = degree
+    m = np.zeros((n + 1, n + 1))
+    for i in range(n + 1):
+        for j in range(i + 1):
+            m[i, j] = comb(i, j) / comb(n, j)
+    return m
+
+
+def subdivided_bernstein(degree: int, n_sub: int) -> np.ndarray:
+    """Matrix ``(n_sub, degree+1, degree+1)``: Bernstein coefficients of each of ``n_sub`` equal
+    sub-intervals of [0, 1] from the ascending monomial coefficients on [0, 1]."""
+    to_b = monomial_to_bernstein(degree)
+    out = np.empty((n_sub, degree + 1, degree + 1))
+    width = 1.0 / n_sub
+    for q in range(n_sub):
+        lo = q * width
+        basis = np.zeros((degree + 1, degree + 1))
+        for j in range(degree + 1):
+            for i in range(j + 1):
+                basis[i, j] = comb(j, i) * lo ** (j - i) * width**i
+        out[q] = to_b @ basis
+    return out
+
+
+def smoothstep_coefficients(rest_order: int = 4) -> np.ndarray:
+    """Ascending coefficients of the polynomial s(tau) on [0, 1] with s(0)=0, s(1)=1 and
+    derivatives 1..rest_order zero at both ends (degree 2*rest_order+1)."""
+    n = 2 * rest_order + 1
+    rows, rhs = [], []
+    for end in (0.0, 1.0):
+        for k in range(rest_order + 1):
+            row = np.zeros(n + 1)
+            for j in range(k, n + 1):
+                row[j] = factorial(j) / factorial(j - k) * (end ** (j - k) if j > k else 1.0)
+            rows.append(row)
+            rhs.append(1.0 if (end == 1.0 and k == 0) else 0.0)
+    return np.linalg.solve(np.array(rows), np.array(rhs))

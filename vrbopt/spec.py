@@ -1,0 +1,384 @@
+"""Show specs: YAML -> a validated, frozen :class:`Show` (the only module that imports pydantic).
+
+Every problem is reported, one line each, with its place in the spec (``keyframes[3].t_s: ...``).
+Degrees are converted to radians here; everything downstream is SI.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .errors import SpecError
+from .vehicle import PRESETS, VehicleModel, build_vehicle
+
+FORMAT = "vrbopt-show/1"
+COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
+DERIVATIVE_NAMES = ("velocity", "acceleration", "jerk", "snap")
+#: Keyframe pitch within this of +-90 degrees draws a warning (Euler angles are singular there).
+PITCH_WARNING_DEG = 80.0
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+class VehicleSpec(_Strict):
+    preset: Literal["crazyflie", "hummingbird"] | None = None
+    mass_kg: Positive | None = None
+    inertia_kgm2: Annotated[list[Finite], Field(min_length=3, max_length=3)] | Annotated[list[Vec3], Field(min_length=3, max_length=3)] | None = None
+    arm_length_m: Positive | None = None
+    layout: Literal["x", "plus"] | None = None
+    spins: Annotated[list[Literal[1, -1]], Field(min_length=4, max_length=4)] | None = None
+    torque_to_thrust_m: Positive | None = None
+    rotor_force_min_n: NonNegative | None = None
+    rotor_force_max_n: Positive | None = None
+    max_body_rate_dps: Positive | None = None
+    max_tilt_deg: Annotated[float, Field(gt=0, le=180, allow_inf_nan=False)] | None = None
+
+
+class TeamMember(_Strict):
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
+    clearance_m: Positive
+    slot: Annotated[int, Field(ge=0)]
+
+
+class Derivative(_Strict):
+    x: Finite | None = None
+    y: Finite | None = None
+    z: Finite | None = None
+    roll: Finite | None = None
+    pitch: Finite | None = None
+    yaw: Finite | None = None
+
+
+class Keyframe(_Strict):
+    t_s: Finite
+    position_m: Vec3
+    euler_deg: Vec3
+    velocity: Derivative | None = None
+    acceleration: Derivative | None = None
+    jerk: Derivative | None = None
+    snap: Derivative | None = None
+
+
+class Step(_Strict):
+    hold: str | None = None
+    transition: str | None = None
+    duration_s: Positive
+    method: Literal["straight"] | None = None
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "Step":
+        if (self.hold is None) == (self.transition is None):
+            raise ValueError("give exactly one of 'hold' or 'transition'")
+        if self.hold is not None and self.method is not None:
+            raise ValueError("'method' belongs to transitions only")
+        return self
+
+
+class SplineSpec(_Strict):
+    degree: Annotated[int, Field(ge=1, le=15)] | None = None
+    cost_order: Annotated[int, Field(ge=1, le=6)] = 4
+    rest_at_ends: bool = True
+    floor_z_m: Finite | None = None
+
+
+class OutputSpec(_Strict):
+    rate_hz: Annotated[float, Field(gt=0, le=10000, allow_inf_nan=False)] = 100.0
+    check_rate_hz: Annotated[float, Field(gt=0, le=100000, allow_inf_nan=False)] = 500.0
+
+
+class ShowSpec(_Strict):
+    format: Literal["vrbopt-show/1"]
+    name: Annotated[str, Field(min_length=1, max_length=200)]
+    description: str | None = None
+    vehicle: VehicleSpec
+    team: Annotated[list[TeamMember], Field(min_length=1)]
+    formations: Annotated[dict[str, Annotated[list[Vec3], Field(min_length=1)]], Field(min_length=1)]
+    keyframes: Annotated[list[Keyframe], Field(min_length=2)]
+    sequence: Annotated[list[Step], Field(min_length=1)]
+    spline: SplineSpec = SplineSpec()
+    output: OutputSpec = OutputSpec()
+
+
+# ------------------------------------------------------------------------------------ the result
+@dataclass(frozen=True)
+class Phase:
+    """One entry of the sequence, with its time window."""
+
+    kind: Literal["hold", "transition"]
+    formation: str
+    start_s: float
+    end_s: float
+    method: str | None  # transitions only
+
+
+@dataclass(frozen=True, eq=False)
+class Show:
+    """A validated show in SI units (angles in radians)."""
+
+    name: str
+    vehicle: VehicleModel
+    vehicle_names: tuple[str, ...]
+    clearance_m: np.ndarray  # (N,)
+    initial_slots: np.ndarray  # (N,) slot of each vehicle in the first formation
+    formations: dict[str, np.ndarray]  # name -> (N, 3) m
+    keyframe_times_s: np.ndarray  # (M,)
+    keyframe_values: np.ndarray  # (M, 6) x, y, z (m), roll, pitch, yaw (rad)
+    keyframe_derivatives: np.ndarray  # (M, 4, 6), NaN = free; SI (m/s^k, rad/s^k)
+    phases: tuple[Phase, ...]
+    spline_degree: int | None
+    cost_order: int
+    rest_at_ends: bool
+    floor_z_m: float | None
+    rate_hz: float
+    check_rate_hz: float
+    warnings: tuple[str, ...]
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicle_names)
+
+
+# ------------------------------------------------------------------------------------- loading
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate mapping keys instead of keeping the last one."""
+
+
+def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
+    seen: dict = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first at line {seen[key] + 1})", key_node.start_mark
+            )
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def _place(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in ("function-after", "list[float]", "list[list[float]]") or "[" in str(part):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _pydantic_problems(exc: ValidationError) -> list[str]:
+    lines, seen = [], set()
+    for err in exc.errors():
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p.startswith("function-") or p.startswith("list[") or p.startswith("nullable"))))
+        place = _place(loc)
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "missing"
+        else:
+            msg = err["msg"]
+            if "input" in err and err["type"] not in ("value_error",) and not isinstance(err["input"], (dict, list)):
+                msg += f" (got {err['input']!r})"
+        line = f"{place}: {msg}"
+        if line not in seen:  # unions report each branch; one line per place and message
+            seen.add(line)
+            lines.append(line)
+    return lines
+
+
+def load_yaml(path: str | Path) -> dict:
+    """Read a spec file as plain data; duplicate keys and syntax errors are SpecErrors."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError([f"{path}: no such file"]) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError([f"{path}: cannot read: {exc}"]) from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise SpecError([f"{path}: {where}: {problem}"]) from None
+    if not isinstance(data, dict):
+        raise SpecError([f"{path}: the spec must be a mapping at the top level"])
+    return data
+
+
+def load_show(path: str | Path) -> Show:
+    """Load and validate a show spec file. Raises :class:`SpecError` listing every problem."""
+    return parse_show(load_yaml(path))
+
+
+def parse_show(data: dict) -> Show:
+    """Validate plain spec data into a :class:`Show`."""
+    try:
+        spec = ShowSpec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(_pydantic_problems(exc)) from None
+    problems: list[str] = []
+    vehicle = _resolve_vehicle(spec.vehicle, problems)
+    team = spec.team
+    n = len(team)
+    names = [m.name for m in team]
+    for i, m in enumerate(team):
+        if names.index(m.name) != i:
+            problems.append(f"team[{i}].name: {m.name!r} is already used by team[{names.index(m.name)}]")
+    slots = [m.slot for m in team]
+    for i, m in enumerate(team):
+        if m.slot >= n:
+            problems.append(f"team[{i}].slot: {m.slot} is out of range (the team has {n} vehicles: 0..{n - 1})")
+        elif slots.index(m.slot) != i:
+            problems.append(f"team[{i}].slot: {m.slot} is already taken by team[{slots.index(m.slot)}]")
+    radii = np.array([m.clearance_m for m in team])
+    # any vehicle may end up in any slot: the two largest radii bound every pair
+    worst_pair = float(np.sum(np.sort(radii)[-2:])) if n > 1 else 0.0
+    formations = {}
+    for fname, fslots in spec.formations.items():
+        arr = np.array(fslots, dtype=float)
+        formations[fname] = arr
+        if len(fslots) != n:
+            problems.append(f"formations.{fname}: has {len(fslots)} slots, the team has {n} vehicles")
+            continue
+        d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1)
+        for i in range(n):
+            for j in range(i + 1, n):
+                if d[i, j] < worst_pair - 1e-12:
+                    problems.append(
+                        f"formations.{fname}: slots {i} and {j} are {d[i, j]:.4g} m apart, "
+                        f"clearance needs {worst_pair:.4g} m"
+                    )
+    kf = spec.keyframes
+    times = np.array([k.t_s for k in kf])
+    for j in range(1, len(kf)):
+        if not times[j] > times[j - 1]:
+            problems.append(f"keyframes[{j}].t_s: {times[j]:g} s is not after keyframes[{j - 1}].t_s = {times[j - 1]:g} s")
+    values = np.array([k.position_m + [math.radians(a) for a in k.euler_deg] for k in kf])
+    derivs = np.full((len(kf), 4, 6), np.nan)
+    for j, k in enumerate(kf):
+        for order, dname in enumerate(DERIVATIVE_NAMES):
+            d = getattr(k, dname)
+            if d is None:
+                continue
+            for c, cname in enumerate(COORDINATES):
+                v = getattr(d, cname)
+                if v is not None:
+                    derivs[j, order, c] = v if c < 3 else math.radians(v)
+            if 0 < j < len(kf) - 1 and order + 1 > spec.spline.cost_order:
+                problems.append(
+                    f"keyframes[{j}].{dname}: interior keyframes may fix derivatives up to order "
+                    f"{spec.spline.cost_order} (spline.cost_order)"
+                )
+    warnings = []
+    for j, k in enumerate(kf):
+        if abs(abs(k.euler_deg[1]) % 180.0 - 90.0) < 90.0 - PITCH_WARNING_DEG:
+            warnings.append(
+                f"keyframes[{j}].euler_deg: pitch {k.euler_deg[1]:g} deg is near +-90 deg, where Euler "
+                "angles need large rates for small rotations"
+            )
+    phases = _resolve_sequence(spec, times, formations, problems)
+    if spec.output.check_rate_hz < spec.output.rate_hz:
+        problems.append(
+            f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz is below output.rate_hz = {spec.output.rate_hz:g} Hz"
+        )
+    if problems:
+        raise SpecError(problems)
+    return Show(
+        name=spec.name,
+        vehicle=vehicle,
+        vehicle_names=tuple(names),
+        clearance_m=radii,
+        initial_slots=np.array(slots),
+        formations=formations,
+        keyframe_times_s=times,
+        keyframe_values=values,
+        keyframe_derivatives=derivs,
+        phases=tuple(phases),
+        spline_degree=spec.spline.degree,
+        cost_order=spec.spline.cost_order,
+        rest_at_ends=spec.spline.rest_at_ends,
+        floor_z_m=spec.spline.floor_z_m,
+        rate_hz=spec.output.rate_hz,
+        check_rate_hz=spec.output.check_rate_hz,
+        warnings=tuple(warnings),
+    )
+
+
+def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | None:
+    params = dict(PRESETS[vs.preset]) if vs.preset else {}
+    for key, value in vs.model_dump(exclude_none=True).items():
+        if key != "preset":
+            params[key] = value
+    required = ["mass_kg", "inertia_kgm2", "arm_length_m", "layout", "spins", "torque_to_thrust_m",
+                "rotor_force_min_n", "rotor_force_max_n", "max_body_rate_dps", "max_tilt_deg"]
+    missing = [k for k in required if k not in params]
+    for k in missing:
+        problems.append(f"vehicle.{k}: missing (give it or name a preset)")
+    if missing:
+        return None
+    if params["rotor_force_max_n"] <= params["rotor_force_min_n"]:
+        problems.append(
+            f"vehicle.rotor_force_max_n: {params['rotor_force_max_n']:g} N is not above "
+            f"rotor_force_min_n = {params['rotor_force_min_n']:g} N"
+        )
+    inertia = np.asarray(params["inertia_kgm2"], dtype=float)
+    inertia = np.diag(inertia) if inertia.shape == (3,) else inertia
+    if not np.allclose(inertia, inertia.T) or np.min(np.linalg.eigvalsh(0.5 * (inertia + inertia.T))) <= 0:
+        problems.append("vehicle.inertia_kgm2: must be symmetric positive definite")
+        return None
+    if sorted(params["spins"]) != [-1, -1, 1, 1]:
+        problems.append("vehicle.spins: needs two rotors of each spin direction")
+        return None
+    return build_vehicle(vs.preset or "custom", params)
+
+
+def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, problems: list[str]) -> list[Phase]:
+    phases = []
+    t = float(times[0])
+    current = None
+    for i, step in enumerate(spec.sequence):
+        kind = "hold" if step.hold is not None else "transition"
+        fname = step.hold if step.hold is not None else step.transition
+        if fname not in formations:
+            problems.append(f"sequence[{i}].{kind}: unknown formation {fname!r}")
+        if i == 0 and kind != "hold":
+            problems.append("sequence[0]: the show must start with a hold (it names the first formation)")
+        if kind == "hold" and current is not None and fname != current:
+            problems.append(
+                f"sequence[{i}].hold: formation {fname!r} follows {current!r} without a transition"
+            )
+        method = (step.method or "straight") if kind == "transition" else None
+        phases.append(Phase(kind, fname, t, t + step.duration_s, method))
+        t += step.duration_s
+        current = fname
+    span = float(times[-1] - times[0])
+    total = t - float(times[0])
+    if abs(total - span) > 1e-9 * max(1.0, span):
+        problems.append(
+            f"sequence: durations add up to {total:g} s, the keyframes span {span:g} s "
+            f"(from {times[0]:g} s to {times[-1]:g} s)"
+        )
+    elif phases:
+        last = phases[-1]
+        phases[-1] = Phase(last.kind, last.formation, last.start_s, float(times[-1]), last.method)
+    return phases
