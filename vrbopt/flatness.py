@@ -59,16 +59,15 @@ def quaternions(rotation: np.ndarray) -> np.ndarray:
     return np.where(quat[..., 3:4] < 0, -quat, quat) + 0.0
 
 
-def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Batched 3x3 matrix product as three broadcast terms (faster than matmul on tiny matrices)."""
-    return a[..., :, 0, None] * b[..., None, 0, :] + a[..., :, 1, None] * b[..., None, 1, :] + a[..., :, 2, None] * b[..., None, 2, :]
+def _body_rate(x_b: np.ndarray, y_b: np.ndarray, z_b: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray) -> np.ndarray:
+    """vee(R^T dR) for R = [x_b y_b z_b] and dR = [dx dy dz] (columns), antisymmetrised.
 
+    With R' this is the body rate w; with R'' it is w' (since vee(W^2) = 0 for skew W).
+    """
+    def d(a, b):
+        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
-def _vee(m: np.ndarray) -> np.ndarray:
-    """Vector of a (nearly) skew matrix, antisymmetric part only."""
-    return 0.5 * np.stack(
-        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], axis=-1
-    )
+    return 0.5 * np.stack([d(z_b, dy) - d(y_b, dz), d(x_b, dz) - d(z_b, dx), d(y_b, dx) - d(x_b, dy)], axis=-1)
 
 
 def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) -> FlatState:
@@ -104,12 +103,9 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
         y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
     y_b = jet.div(y_raw, y_norm[..., None])
     x_b = jet.cross(y_b, z_b)
-    r_jet = np.stack([x_b, y_b, z_b], axis=-1)  # columns: (3, ..., 3, 3)
-    r0 = r_jet[0]
-    r0t = np.swapaxes(r0, -1, -2)
-    w_mat = _mm(r0t, r_jet[1])
-    w = _vee(w_mat)
-    w_dot = _vee(_mm(r0t, 2.0 * r_jet[2]) - _mm(w_mat, w_mat))
+    r0 = np.stack([x_b[0], y_b[0], z_b[0]], axis=-1)  # columns x_B, y_B, z_B
+    w = _body_rate(x_b[0], y_b[0], z_b[0], x_b[1], y_b[1], z_b[1])
+    w_dot = _body_rate(x_b[0], y_b[0], z_b[0], 2.0 * x_b[2], 2.0 * y_b[2], 2.0 * z_b[2])
     inertia = vehicle.inertia_kgm2
     jw = w @ inertia.T
     torque = w_dot @ inertia.T + np.cross(w, jw)

@@ -90,10 +90,11 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis of two vector jets ``(K+1, ..., 3)``."""
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack(
-        [mul(ay, bz) - mul(az, by), mul(az, bx) - mul(ax, bz), mul(ax, by) - mul(ay, bx)],
-        axis=-1,
-    )
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = mul(ay, bz) - mul(az, by)
+    out[..., 1] = mul(az, bx) - mul(ax, bz)
+    out[..., 2] = mul(ax, by) - mul(ay, bx)
+    return out
 
 
 def _matvec0(m: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -104,10 +105,10 @@ def _matvec0(m: np.ndarray, v: np.ndarray) -> np.ndarray:
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Matrix-vector product of jets: ``m`` is ``(K+1, ..., 3, 3)``, ``v`` is ``(K+1, ..., 3)``."""
     order = m.shape[0]
-    out = np.empty(np.broadcast_shapes(m.shape[:-1], v.shape))
+    out = np.zeros(np.broadcast_shapes(m.shape[:-1], v.shape))
+    live = [bool(np.any(v[k])) for k in range(order)]  # a hold's r has no moving terms: skip them
     for k in range(order):
-        acc = _matvec0(m[0], v[k])
-        for j in range(1, k + 1):
-            acc = acc + _matvec0(m[j], v[k - j])
-        out[k] = acc
+        for j in range(k + 1):
+            if live[k - j]:
+                out[k] += _matvec0(m[j], v[k - j])
     return out

@@ -24,6 +24,7 @@ from math import comb, factorial
 
 import numpy as np
 from scipy.linalg.lapack import dgbsv as _gbsv
+from scipy.linalg.lapack import dgbtrs as _gbtrs
 
 from .errors import SolverError
 from .polynomial import PiecewisePolynomial
@@ -174,6 +175,10 @@ def make_problem(
 
 
 # ---------------------------------------------------------------------------------- structure
+#: Steps of iterative refinement of the banded solve at most.
+REFINEMENT_STEPS = 4
+
+
 @lru_cache(maxsize=64)
 def _binomials(degree: int) -> np.ndarray:
     """(degree+1, degree+1) table comb(i, k), read-only."""
@@ -368,15 +373,29 @@ def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
         ab[kl + ku + ki - kj, kj] = kv
         b = np.zeros((size, axes.size))
         b[lam_rows] = eq.rhs
-        _, _, z, info = _gbsv(kl, ku, ab, b, overwrite_ab=True, overwrite_b=True)
+        lub, piv, z, info = _gbsv(kl, ku, ab, b.copy())
         if info != 0:
             raise SolverError(
                 "min-snap: the keyframe conditions are inconsistent or too many for degree "
                 f"{d} (singular KKT system, LAPACK gbsv info={info})"
             )
         xg = z[seg_rows]
+        res = _residual(eq, xg)
+        # Iterative refinement when segment lengths differ by orders of magnitude and the scaled
+        # system is still ill-conditioned (a no-op for ordinary problems).
+        for _ in range(REFINEMENT_STEPS):
+            if res <= 1e-12:
+                break
+            kz = np.stack([np.bincount(ki, weights=kv * z[kj, g], minlength=size) for g in range(z.shape[1])], axis=1)
+            dz, info = _gbtrs(lub, kl, ku, b - kz, piv)
+            z_new = z + dz
+            res_new = _residual(eq, z_new[seg_rows])
+            if not res_new < res:
+                break
+            z, res = z_new, res_new
+            xg = z[seg_rows]
         x[:, axes] = xg
-        residual = max(residual, _residual(eq, xg))
+        residual = max(residual, res)
     return x, residual
 
 
