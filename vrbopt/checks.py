@@ -20,6 +20,8 @@ from .vehicle import VehicleModel
 #: Sub-intervals per piece for the Bernstein lower bound, and the finer split used for pairs whose
 #: bound is inconclusive (lower bound below the limit, sampled minimum above it).
 CLEARANCE_SUBDIVISIONS = (32, 1024)
+#: Samples of the refined search for the attained minimum around the best node.
+FINE_SAMPLES = 257
 
 
 @dataclass(frozen=True)
@@ -69,13 +71,26 @@ def _pair_sq_distance(coeffs: np.ndarray, pairs: np.ndarray) -> np.ndarray:
 
 
 def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Lower bound, sampled minimum and its tau for polynomials q (P, m+1) on [0, 1]."""
+    """For polynomials q (P, m+1) on [0, 1]: a certified lower bound, an attained value close to
+    the minimum, and the tau where it is attained.
+
+    The lower bound is the least Bernstein coefficient over ``n_sub`` sub-intervals. The attained
+    value is refined on a fine grid around the best node, so it approaches the true minimum.
+    """
     m = q.shape[1] - 1
     b = np.einsum("qij,pj->pqi", subdivided_bernstein(m, n_sub), q)  # (P, n_sub, m+1)
     lower = b.min(axis=(1, 2))
     ends = np.concatenate([b[:, :, 0], b[:, -1:, -1]], axis=1)  # values at the n_sub+1 nodes
     k = np.argmin(ends, axis=1)
-    return lower, ends[np.arange(q.shape[0]), k], k / n_sub
+    lo = np.maximum(k - 1, 0) / n_sub
+    hi = np.minimum(k + 1, n_sub) / n_sub
+    tau = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, FINE_SAMPLES)[None, :]
+    vals = np.zeros_like(tau)
+    for j in range(m, -1, -1):  # Horner, one pair per row
+        vals = vals * tau + q[:, j : j + 1]
+    best = np.argmin(vals, axis=1)
+    rows = np.arange(q.shape[0])
+    return np.minimum(lower, vals[rows, best]), vals[rows, best], tau[rows, best]
 
 
 def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:

@@ -82,25 +82,22 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     thrust_acc = position[2:5].copy()
     thrust_acc[0, ..., 2] += GRAVITY_MPS2
     t_jet = jet.from_derivatives(thrust_acc)  # (3, ..., 3)
-    t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
-    free_fall = t_norm[0] < FREE_FALL_MPS2
+    free_fall = np.linalg.norm(t_jet[0], axis=-1) < FREE_FALL_MPS2
     if np.any(free_fall):
-        t_jet = t_jet.copy()
+        # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)
         t_jet[0][free_fall] = np.array([0.0, 0.0, FREE_FALL_MPS2])
-        t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
+    t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
     z_b = jet.div(t_jet, t_norm[..., None])
     s, c = jet.sin_cos(jet.from_derivatives(yaw))
     x_c = np.stack([c, s, np.zeros_like(c)], axis=-1)
     y_raw = jet.cross(z_b, x_c)
-    y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
-    heading_singular = y_norm[0] < HEADING_SINGULAR
+    heading_singular = np.linalg.norm(y_raw[0], axis=-1) < HEADING_SINGULAR
     if np.any(heading_singular):
         # keep the numbers finite: where z_B is parallel to the heading, take the heading a
         # quarter turn on (flagged, so never used silently)
-        y_raw = y_raw.copy()
         x_c2 = np.stack([-s, c, np.zeros_like(c)], axis=-1)
         y_raw[:, heading_singular] = jet.cross(z_b, x_c2)[:, heading_singular]
-        y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
+    y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
     y_b = jet.div(y_raw, y_norm[..., None])
     x_b = jet.cross(y_b, z_b)
     r0 = np.stack([x_b[0], y_b[0], z_b[0]], axis=-1)  # columns x_B, y_B, z_B
