@@ -157,13 +157,12 @@ def make_problem(
     if breaks.size > 2 and np.any(given[1:-1, continuity:]):
         raise ValueError(f"interior keyframes may fix derivatives up to order {continuity} only")
     # A polynomial of degree < r has no cost; the constraints must pin it down (Hermite count).
-    for d in range(n_axes):
-        pins = breaks.size + sum(int(np.sum(given[j, : cost_order - 1, d])) for j in range(breaks.size))
-        if pins < cost_order:
-            raise ValueError(
-                f"axis {d}: {pins} conditions do not determine a unique trajectory of cost order "
-                f"{cost_order} (need {cost_order}); add keyframes, derivatives or rest conditions"
-            )
+    pins = breaks.size + given[:, : max(cost_order - 1, 0), :].sum(axis=(0, 1))  # (D,)
+    for d in np.flatnonzero(pins < cost_order):
+        raise ValueError(
+            f"axis {d}: {pins[d]} conditions do not determine a unique trajectory of cost order "
+            f"{cost_order} (need {cost_order}); add keyframes, derivatives or rest conditions"
+        )
 
     def _bound(b):
         if b is None:
@@ -219,75 +218,135 @@ class EqualitySystem:
     n_vars: int
 
 
-def equality_system(problem: MinSnapProblem, axes: np.ndarray) -> EqualitySystem:
-    """Build the constraints for a group of axes that share one pattern of fixed derivatives."""
-    h = np.diff(problem.breaks)
-    n_seg = h.size
-    d = problem.degree
-    n = d + 1
-    c = problem.continuity
-    pattern = ~np.isnan(problem.fixed[:, :, axes[0]])  # (M+1, K)
+@dataclass(frozen=True, eq=False)
+class _Structure:
+    """What the constraints and the KKT system look like, independent of the times and values.
+
+    Built once per (segments, degree, continuity, cost order, pattern of fixed derivatives) and
+    cached, so repeated solves of one shape only fill in numbers. Constraint entry e has value
+    ``base[e] * (hmin / h_side)^power[e]`` (continuity rows) or ``base[e]``; ``knot[e]`` and
+    ``seg[e]`` say where it sits.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    base: np.ndarray
+    power: np.ndarray  # 0 except on continuity entries
+    knot: np.ndarray  # keyframe whose row holds the entry
+    seg: np.ndarray  # segment whose coefficient the entry multiplies
+    row_start: np.ndarray
+    start_rows: np.ndarray  # (S,) rows "segment s starts at value s"
+    end_rows: np.ndarray  # (S,) rows "segment s ends at value s+1"
+    fixed_rows: np.ndarray  # rows of fixed derivatives
+    fixed_knot: np.ndarray
+    fixed_k: np.ndarray
+    # banded KKT
+    ki: np.ndarray
+    kj: np.ndarray
+    n_q: int  # the first n_q KKT entries are the (constant, scaled) cost blocks
+    q_vals: np.ndarray
+    lam_rows: np.ndarray  # KKT position of each natural constraint row
+    seg_rows: np.ndarray  # KKT positions of the coefficients, segment-major
+    size: int
+    kl: int
+    ku: int
+    ab_index: tuple[np.ndarray, np.ndarray]
+
+
+@lru_cache(maxsize=32)
+def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, pattern_bits: bytes, pattern_shape: tuple) -> _Structure:
+    pattern = np.unpackbits(np.frombuffer(pattern_bits, dtype=np.uint8), count=int(np.prod(pattern_shape))).reshape(pattern_shape).astype(bool)
+    n = degree + 1
+    c = continuity
+    binomials = _binomials(degree)
     n_fixed = pattern.sum(axis=1)
-    base = np.full(n_seg + 1, 2 + c)
-    base[0] = base[-1] = 1
-    binomials = _binomials(d)
-    m = base + n_fixed
+    base_count = np.full(n_seg + 1, 2 + c)
+    base_count[0] = base_count[-1] = 1
+    m = base_count + n_fixed
     row_start = np.concatenate([[0], np.cumsum(m)])
-    n_rows = int(row_start[-1])
-    rhs = np.zeros((n_rows, axes.size))
-    rows, cols, vals = [], [], []
     seg = np.arange(n_seg)
-    ones_i = np.arange(n)
+    parts = []  # (rows, cols, base, power, knot, seg)
 
-    # values: start of each segment, end of each segment
+    def add(rows, cols, base, power, knot, segs):
+        size = np.broadcast(rows, cols).size
+        parts.append([np.broadcast_to(np.asarray(a), (size,)) for a in (rows, cols, base, power, knot, segs)])
+
     start_rows = row_start[seg] + np.where(seg == 0, 0, 1)
-    rows.append(start_rows)
-    cols.append(seg * n)
-    vals.append(np.ones(n_seg))
-    rhs[start_rows] = problem.values[:-1][:, axes]
+    add(start_rows, seg * n, 1.0, 0, seg, seg)
     end_rows = row_start[seg + 1]
-    rows.append(np.repeat(end_rows, n))
-    cols.append((seg[:, None] * n + ones_i[None, :]).ravel())
-    vals.append(np.ones(n_seg * n))
-    rhs[end_rows] = problem.values[1:][:, axes]
-
-    # continuity of derivatives 1..c at interior knots, rows scaled by hmin^k / k!
+    add(np.repeat(end_rows, n), (seg[:, None] * n + np.arange(n)[None, :]).ravel(), 1.0, 0, np.repeat(seg + 1, n), np.repeat(seg, n))
     if n_seg > 1:
         knots = np.arange(1, n_seg)
-        hl, hr = h[knots - 1], h[knots]
-        hmin = np.minimum(hl, hr)
         for k in range(1, c + 1):
             r_k = row_start[knots] + 2 + (k - 1)
             i_k = np.arange(k, n)
-            binom = binomials[k:, k]
-            left = (hmin / hl) ** k
-            rows.append(np.repeat(r_k, i_k.size))
-            cols.append(((knots - 1)[:, None] * n + i_k[None, :]).ravel())
-            vals.append((left[:, None] * binom[None, :]).ravel())
-            rows.append(r_k)
-            cols.append(knots * n + k)
-            vals.append(-((hmin / hr) ** k))
-
-    # fixed derivatives, rows scaled by h^k / k! so the unknown is a plain coefficient
+            add(np.repeat(r_k, i_k.size), ((knots - 1)[:, None] * n + i_k[None, :]).ravel(),
+                np.tile(binomials[k:, k], knots.size), k, np.repeat(knots, i_k.size), np.repeat(knots - 1, i_k.size))
+            add(r_k, knots * n + k, -1.0, k, knots, knots)
+    fixed_rows, fixed_knot, fixed_k = [], [], []
     for j in np.flatnonzero(n_fixed):
-        ks = np.flatnonzero(pattern[j]) + 1
-        for q, k in enumerate(ks):
-            row = row_start[j] + base[j] + q
+        for q, k in enumerate(np.flatnonzero(pattern[j]) + 1):
+            row = row_start[j] + base_count[j] + q
+            fixed_rows.append(row), fixed_knot.append(j), fixed_k.append(k)
             if j < n_seg:
-                s, hk = j, h[j]
-                rows.append(np.array([row]))
-                cols.append(np.array([s * n + k]))
-                vals.append(np.ones(1))
+                add(row, j * n + k, 1.0, 0, j, j)
             else:
-                s, hk = n_seg - 1, h[n_seg - 1]
                 i_k = np.arange(k, n)
-                rows.append(np.full(i_k.size, row))
-                cols.append(s * n + i_k)
-                vals.append(binomials[k:, k])
-            rhs[row] = problem.fixed[j, k - 1, axes] * hk**k / factorial(int(k))
-    return EqualitySystem(
-        np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), rhs, row_start, n_seg * n
+                add(np.full(i_k.size, row), (n_seg - 1) * n + i_k, binomials[k:, k], 0, j, n_seg - 1)
+    rows, cols, base, power, knot, segs = (np.concatenate([p[i] for p in parts]) for i in range(6))
+    power = power.astype(int)
+
+    # KKT ordering: multipliers of knot 0, coefficients of segment 0, multipliers of knot 1, ...
+    n_rows = int(row_start[-1])
+    lam_off = row_start[:-1] + np.arange(n_seg + 1) * n
+    var_off = row_start[1:-1] + np.arange(n_seg) * n
+    lam_rows = np.arange(n_rows) + np.repeat(lam_off - row_start[:-1], m)
+    seg_rows = (var_off[:, None] + np.arange(n)[None, :]).ravel()
+    qhat = segment_cost_matrix(degree, cost_order)
+    qi, qj = np.nonzero(qhat)
+    lam_pos, var_pos = lam_rows[rows], seg_rows[cols]
+    ki = np.concatenate([(var_off[:, None] + qi[None, :]).ravel(), lam_pos, var_pos])
+    kj = np.concatenate([(var_off[:, None] + qj[None, :]).ravel(), var_pos, lam_pos])
+    kl, ku = int(np.max(ki - kj)), int(np.max(kj - ki))
+    q_vals = np.tile(qhat[qi, qj] / float(np.max(np.abs(qhat))), n_seg)
+    return _Structure(
+        rows, cols, base.astype(float), power, knot.astype(int), segs.astype(int), row_start, start_rows, end_rows,
+        np.array(fixed_rows, dtype=int), np.array(fixed_knot, dtype=int), np.array(fixed_k, dtype=int),
+        ki, kj, q_vals.size, q_vals, lam_rows, seg_rows, n_rows + n_seg * n, kl, ku, (kl + ku + ki - kj, kj),
     )
+
+
+def _structure_for(problem: MinSnapProblem, axes: np.ndarray) -> _Structure:
+    pattern = ~np.isnan(problem.fixed[:, :, axes[0]])
+    return _structure(problem.n_segments, problem.degree, problem.cost_order, problem.continuity,
+                      np.packbits(pattern).tobytes(), pattern.shape)
+
+
+def _values(st: _Structure, problem: MinSnapProblem, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Constraint values (entries) and right-hand sides (rows, axes) for this problem's numbers.
+
+    Continuity rows are scaled by hmin^k / k! and fixed-derivative rows by h^k / k!, so every
+    entry is at most a binomial coefficient and every unknown a plain coefficient.
+    """
+    h = np.diff(problem.breaks)
+    h_pad = np.concatenate([[np.inf], h, [np.inf]])
+    hmin = np.minimum(h_pad[:-1], h_pad[1:])  # per knot
+    vals = st.base * (hmin[st.knot] / h[st.seg]) ** st.power
+    rhs = np.zeros((st.row_start[-1], axes.size))
+    rhs[st.start_rows] = problem.values[:-1][:, axes]
+    rhs[st.end_rows] = problem.values[1:][:, axes]
+    if st.fixed_rows.size:
+        h_fix = h[np.minimum(st.fixed_knot, h.size - 1)]
+        scale = h_fix**st.fixed_k / np.array([factorial(int(k)) for k in st.fixed_k])
+        rhs[st.fixed_rows] = problem.fixed[st.fixed_knot, st.fixed_k - 1][:, axes] * scale[:, None]
+    return vals, rhs
+
+
+def equality_system(problem: MinSnapProblem, axes: np.ndarray) -> EqualitySystem:
+    """The constraints for a group of axes that share one pattern of fixed derivatives."""
+    st = _structure_for(problem, axes)
+    vals, rhs = _values(st, problem, axes)
+    return EqualitySystem(st.rows, st.cols, vals, rhs, st.row_start, problem.n_segments * (problem.degree + 1))
 
 
 def axis_groups(problem: MinSnapProblem) -> list[np.ndarray]:
@@ -313,7 +372,8 @@ def _cost(problem: MinSnapProblem, x: np.ndarray) -> np.ndarray:
     """(D,) cost of coefficients ``x`` (S*(d+1), D)."""
     qhat = segment_cost_matrix(problem.degree, problem.cost_order)
     a = x.reshape(problem.n_segments, problem.degree + 1, -1)
-    return np.einsum("s,sid,ij,sjd->d", segment_weights(problem), a, qhat, a)
+    per_segment = np.sum(a * np.matmul(qhat, a), axis=1)  # (S, D)
+    return segment_weights(problem) @ per_segment
 
 
 def _residual(eq: EqualitySystem, x: np.ndarray) -> float:
@@ -337,63 +397,45 @@ def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
 
     Returns x ``(S*(d+1), D)`` and the largest relative constraint residual.
     """
-    n_seg, d, r = problem.n_segments, problem.degree, problem.cost_order
-    n = d + 1
-    qhat = segment_cost_matrix(d, r)
+    n_seg, n = problem.n_segments, problem.degree + 1
     w = segment_weights(problem)
-    qi, qj = np.nonzero(qhat)
-    q_vals = qhat[qi, qj] / float(np.max(np.abs(qhat)))
+    w_pad = np.concatenate([[np.inf], w, [np.inf]])
+    w_knot = np.minimum(w_pad[:-1], w_pad[1:])
     x = np.zeros((n_seg * n, problem.n_axes))
     residual = 0.0
     for axes in axis_groups(problem):
-        eq = equality_system(problem, axes)
-        rs = eq.row_start
-        m = np.diff(rs)
-        n_rows = int(rs[-1])
-        lam_off = rs[:-1] + np.arange(n_seg + 1) * n  # KKT position of knot j's multipliers
-        var_off = rs[1:-1] + np.arange(n_seg) * n  # KKT position of segment s's coefficients
-        size = n_rows + n_seg * n
-        # natural constraint row -> KKT position
-        lam_rows = np.arange(n_rows) + np.repeat(lam_off - rs[:-1], m)
-        seg_rows = (var_off[:, None] + np.arange(n)[None, :]).ravel()
-        lam_pos = lam_rows[eq.rows]
-        var_pos = seg_rows[eq.cols]
+        st = _structure_for(problem, axes)
+        vals, rhs = _values(st, problem, axes)
+        eq = EqualitySystem(st.rows, st.cols, vals, rhs, st.row_start, n_seg * n)
         # Scaling: the stationarity rows of segment s are divided by w_s * max|Qhat|; the
         # multipliers of knot j are measured in units of min(w_{j-1}, w_j) * max|Qhat|, so every
         # entry of the scaled matrix is at most 1 in magnitude whatever the segment lengths.
-        w_pad = np.concatenate([[np.inf], w, [np.inf]])
-        w_knot = np.repeat(np.minimum(w_pad[:-1], w_pad[1:]), m)[eq.rows]
-        w_var = w[eq.cols // n]
-        ki = np.concatenate([(var_off[:, None] + qi[None, :]).ravel(), lam_pos, var_pos])
-        kj = np.concatenate([(var_off[:, None] + qj[None, :]).ravel(), var_pos, lam_pos])
-        kv = np.concatenate([np.tile(q_vals, n_seg), eq.vals, eq.vals * (w_knot / w_var)])
-        kl = int(np.max(ki - kj))
-        ku = int(np.max(kj - ki))
-        ab = np.zeros((2 * kl + ku + 1, size))  # LAPACK storage with kl rows for fill-in
-        ab[kl + ku + ki - kj, kj] = kv
-        b = np.zeros((size, axes.size))
-        b[lam_rows] = eq.rhs
-        lub, piv, z, info = _gbsv(kl, ku, ab, b.copy())
+        kv = np.concatenate([st.q_vals, vals, vals * (w_knot[st.knot] / w[st.seg])])
+        ab = np.zeros((2 * st.kl + st.ku + 1, st.size))  # LAPACK storage, kl rows for fill-in
+        ab[st.ab_index] = kv
+        b = np.zeros((st.size, axes.size))
+        b[st.lam_rows] = rhs
+        lub, piv, z, info = _gbsv(st.kl, st.ku, ab, b)
         if info != 0:
             raise SolverError(
                 "min-snap: the keyframe conditions are inconsistent or too many for degree "
-                f"{d} (singular KKT system, LAPACK gbsv info={info})"
+                f"{problem.degree} (singular KKT system, LAPACK gbsv info={info})"
             )
-        xg = z[seg_rows]
+        xg = z[st.seg_rows]
         res = _residual(eq, xg)
         # Iterative refinement when segment lengths differ by orders of magnitude and the scaled
         # system is still ill-conditioned (a no-op for ordinary problems).
         for _ in range(REFINEMENT_STEPS):
             if res <= 1e-12:
                 break
-            kz = np.stack([np.bincount(ki, weights=kv * z[kj, g], minlength=size) for g in range(z.shape[1])], axis=1)
-            dz, info = _gbtrs(lub, kl, ku, b - kz, piv)
+            kz = np.stack([np.bincount(st.ki, weights=kv * z[st.kj, g], minlength=st.size) for g in range(z.shape[1])], axis=1)
+            dz, info = _gbtrs(lub, st.kl, st.ku, b - kz, piv)
             z_new = z + dz
-            res_new = _residual(eq, z_new[seg_rows])
+            res_new = _residual(eq, z_new[st.seg_rows])
             if not res_new < res:
                 break
             z, res = z_new, res_new
-            xg = z[seg_rows]
+            xg = z[st.seg_rows]
         x[:, axes] = xg
         residual = max(residual, res)
     return x, residual

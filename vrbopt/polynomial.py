@@ -127,23 +127,28 @@ class PiecewisePolynomial:
         n_k = k_max - k_min + 1
         value_size = int(np.prod(self.value_shape, dtype=int))
         out = np.zeros((n_k, t.size, value_size))
-        if t.size:
+        if t.size and k_min <= deg:
             order = np.argsort(idx, kind="stable")
             sorted_idx = idx[order]
             cuts = np.flatnonzero(np.diff(sorted_idx)) + 1
-            powers = np.arange(deg + 1)
             h_all = self.durations
             coeffs = self.coefficients.reshape(self.n_pieces, deg + 1, value_size)
+            # derivative k of sum_j c_j tau^j is sum_i c_(i+k) (i+k)!/i! tau^i / h^k: shift the
+            # coefficients once per order, then one matrix product per piece does every order
+            ks = [k for k in range(k_min, k_max + 1) if k <= deg]
+            shift = np.zeros((len(ks), deg + 1, deg + 1))  # (k, i, j): picks c_j for tau^i
+            for q, k in enumerate(ks):
+                i = np.arange(deg + 1 - k)
+                shift[q, i, i + k] = _falling(i + k, k)
             for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [t.size]])):
                 s = sorted_idx[a]
                 sel = order[a:b]
                 tau = (t[sel] - self.breaks[s]) / h_all[s]
-                for q, k in enumerate(range(k_min, k_max + 1)):
-                    if k > deg:
-                        continue
-                    factor = _falling(powers[k:], k) / h_all[s] ** k
-                    weights = tau[:, None] ** (powers[k:] - k)[None, :] * factor[None, :]
-                    out[q, sel] = weights @ coeffs[s, k:]
+                vander = np.cumprod(np.concatenate([np.ones((tau.size, 1)), np.repeat(tau[:, None], deg, axis=1)], axis=1), axis=1)
+                scale = h_all[s] ** -np.array(ks, dtype=float)
+                mats = (shift @ coeffs[s]) * scale[:, None, None]  # (k, i, V)
+                vals = vander @ mats.transpose(1, 0, 2).reshape(deg + 1, -1)  # (T_s, k*V)
+                out[ks[0] - k_min : ks[-1] - k_min + 1, sel] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
         return out.reshape((n_k,) + shape + self.value_shape)
 
     def derivative(self, k: int = 1) -> "PiecewisePolynomial":

@@ -1,0 +1,168 @@
+"""The command line and the spec: bad input classes, outputs, exit codes, reproducibility."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from vrbopt.cli import main
+from vrbopt.export import SETPOINT_COLUMNS, vrb_columns
+
+from conftest import PROBLEMS
+
+SMALL = PROBLEMS / "two_vehicle.yaml"
+
+
+def small_spec() -> dict:
+    return yaml.safe_load(SMALL.read_text())
+
+
+def run(tmp_path, data_or_text, *extra, command="solve"):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(data_or_text if isinstance(data_or_text, str) else yaml.safe_dump(data_or_text))
+    out = tmp_path / "out"
+    args = [command, str(spec)] + (["--out", str(out)] if command == "solve" else []) + list(extra)
+    return main(args), out
+
+
+def mutate(fn):
+    data = small_spec()
+    fn(data)
+    return data
+
+
+BAD = {
+    "unknown key": (lambda d: d["vehicle"].update(colour="red"), "vehicle.colour: unknown key"),
+    "unknown top key": (lambda d: d.update(extra=1), "extra: unknown key"),
+    "wrong type": (lambda d: d["team"][0].update(clearance_m="0.1"), "team[0].clearance_m"),
+    "nan": (lambda d: d["keyframes"][1].update(position_m=[float("nan"), 0, 1]), "keyframes[1].position_m[0]"),
+    "infinity": (lambda d: d["formations"]["in_line"][0].__setitem__(0, float("inf")), "formations.in_line[0][0]"),
+    "non-increasing times": (lambda d: d["keyframes"][2].update(t_s=2.0), "keyframes[2].t_s"),
+    "formation size": (lambda d: d["formations"]["in_line"].append([1, 1, 1]), "formations.in_line: has 3 slots"),
+    "formation clearance": (lambda d: d["formations"].update(in_line=[[0, 0, 0], [0.15, 0, 0]]),
+                            "formations.in_line: slots 0 and 1 are 0.15 m apart, clearance needs 0.2 m"),
+    "unknown formation": (lambda d: d["sequence"][1].update(transition="nowhere"), "sequence[1].transition: unknown formation 'nowhere'"),
+    "non-positive duration": (lambda d: d["sequence"][0].update(duration_s=0), "sequence[0].duration_s"),
+    "span mismatch": (lambda d: d["sequence"][2].update(duration_s=4), "sequence: durations add up to 11 s, the keyframes span 12 s"),
+    "duplicate vehicle": (lambda d: d["team"][1].update(name="cf1"), "team[1].name"),
+    "slot taken": (lambda d: d["team"][1].update(slot=0), "team[1].slot"),
+    "missing key": (lambda d: d.pop("keyframes"), "keyframes: missing"),
+    "bad method": (lambda d: d["sequence"][1].update(method="teleport"), "sequence[1].method"),
+    "unknown coordinate": (lambda d: d["keyframes"][1].update(velocity={"w": 1.0}), "keyframes[1].velocity.w: unknown key"),
+    "wrong format": (lambda d: d.update(format="vrbopt-show/9"), "format"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_names_the_place_and_writes_nothing(case, tmp_path, capsys):
+    fn, expected = BAD[case]
+    code, out = run(tmp_path, mutate(fn))
+    err = capsys.readouterr().err
+    assert code == 2
+    assert expected in err, err
+    assert not out.exists()
+
+
+def test_several_problems_are_all_reported_one_per_line(tmp_path, capsys):
+    def fn(d):
+        d["keyframes"][2]["t_s"] = 2.0
+        d["sequence"][1]["transition"] = "nowhere"
+        d["team"][1]["slot"] = 0
+    code, _ = run(tmp_path, mutate(fn))
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and lines[0].startswith("invalid spec: ") and len(lines) >= 4
+
+
+def test_duplicate_yaml_keys(tmp_path, capsys):
+    text = SMALL.read_text().replace("name: two_vehicle", "name: two_vehicle\nname: again")
+    code, out = run(tmp_path, text)
+    err = capsys.readouterr().err
+    assert code == 2 and "duplicate key 'name'" in err and not out.exists()
+
+
+def test_missing_file(tmp_path, capsys):
+    code = main(["solve", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "out")])
+    assert code == 2 and "no such file" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_rate_flag(tmp_path, capsys):
+    code, out = run(tmp_path, small_spec(), "--rate", "-5")
+    assert code == 2 and "--rate" in capsys.readouterr().err and not out.exists()
+
+
+def test_validate_ok(tmp_path, capsys):
+    code, _ = run(tmp_path, small_spec(), command="validate")
+    assert code == 0 and capsys.readouterr().out.startswith("OK:")
+
+
+def test_solve_writes_the_four_outputs(tmp_path, capsys):
+    code, out = run(tmp_path, small_spec())
+    assert code == 0
+    stdout = capsys.readouterr().out
+    assert stdout.startswith("OK: two_vehicle: every check passed")
+    assert sorted(p.name for p in out.iterdir()) == ["diagnostics.json", "plan.json", "setpoints.csv", "vrb.csv"]
+    with open(out / "setpoints.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == SETPOINT_COLUMNS
+    body = np.array([[float(x) for i, x in enumerate(r) if i != 1] for r in rows[1:]])
+    names = [r[1] for r in rows[1:]]
+    assert len(rows) - 1 == 1201 * 2
+    assert names[:4] == ["cf1", "cf2", "cf1", "cf2"]
+    t = body[:, 0]
+    assert np.all(np.diff(t) >= 0) and t[-1] == pytest.approx(12.0)
+    # the first sample sits at rest on the ground: identity attitude, thrust = m g, equal rotors
+    first = dict(zip([c for c in SETPOINT_COLUMNS if c != "vehicle"], body[0]))
+    assert first["qw"] == pytest.approx(1.0) and first["qz"] == pytest.approx(0.0, abs=1e-12)
+    assert first["thrust_n"] == pytest.approx(0.027 * 9.81, rel=1e-9)
+    for f_ in ("f1_n", "f2_n", "f3_n", "f4_n"):
+        assert first[f_] == pytest.approx(0.027 * 9.81 / 4, rel=1e-9)
+    with open(out / "vrb.csv") as f:
+        header = next(csv.reader(f))
+    assert header == vrb_columns() and header[:7] == ["t_s", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad"]
+    plan = json.loads((out / "plan.json").read_text())
+    assert [p["kind"] for p in plan["phases"]] == ["hold", "transition", "hold"]
+    assert plan["vehicle_model"]["mass_kg"] == 0.027 and len(plan["vehicle_model"]["rotors"]) == 4
+    assert set(plan["phases"][1]["slots"]) == {"cf1", "cf2"}
+    diag = json.loads((out / "diagnostics.json").read_text())
+    assert diag["passed"] and diag["min_separation"]["certified_m"] >= 0.2
+    assert set(diag["timings_s"]) >= {"vrb_spline", "transitions", "sampling_flatness_and_checks"}
+
+
+def test_same_spec_gives_byte_identical_files(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    assert run(a, small_spec(), "--no-timings")[0] == 0
+    assert run(b, small_spec(), "--no-timings")[0] == 0
+    for name in ("setpoints.csv", "vrb.csv", "plan.json", "diagnostics.json"):
+        assert (a / "out" / name).read_bytes() == (b / "out" / name).read_bytes(), name
+
+
+def test_actuator_violation_is_named_and_exit_code_3(tmp_path, capsys):
+    def fn(d):  # a far, fast hop for a Crazyflie: its rotors cannot deliver it
+        d["keyframes"][2]["position_m"] = [60.0, 40.0, 1.2]
+    code, out = run(tmp_path, mutate(fn))
+    stdout = capsys.readouterr().out
+    assert code == 3 and stdout.startswith("CHECKS FAILED")
+    diag = json.loads((out / "diagnostics.json").read_text())
+    assert not diag["passed"]
+    v = next(v for v in diag["violations"] if v["quantity"] == "rotor_force_n")
+    assert v["vehicle"] in ("cf1", "cf2") and v["limit"] in (0.0, 0.144)
+    assert (v["value"] > v["limit"]) if v["limit"] > 0 else (v["value"] < v["limit"])
+    assert v["start_s"] <= v["time_s"] <= v["end_s"]
+    assert "violation: " + v["message"] in stdout or len(diag["violations"]) > 20
+
+
+def test_paper_show_outputs(tmp_path):
+    out = tmp_path / "paper"
+    code = main(["solve", str(PROBLEMS / "paper_airshow.yaml"), "--out", str(out)])
+    diag = json.loads((out / "diagnostics.json").read_text())
+    assert code == (0 if diag["passed"] else 3)
+    assert sum(1 for _ in open(out / "setpoints.csv")) == 1 + 7101 * 3
+    # every violation names a vehicle or pair, a time, a quantity, a value and a limit
+    for v in diag["violations"]:
+        assert {"vehicle", "time_s", "quantity", "value", "limit"} <= set(v)
+    plan = json.loads((out / "plan.json").read_text())
+    assert len(plan["phases"]) == 11 and sum(p["kind"] == "transition" for p in plan["phases"]) == 5
