@@ -166,16 +166,18 @@ def two_vehicle() -> None:
         formations={"side_by_side": line(1, 0.4, 2), "in_line": line(0, 0.4, 2)},
         keyframes=[
             {"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
-            {"t_s": 3, "position_m": [0.5, 0, 1.0], "euler_deg": [0, 0, 30]},
+            {"t_s": 3, "position_m": [0.5, 0, 1.0], "euler_deg": [0, 0, 30], "velocity": {"z": 0.4, "yaw": 20}},
             {"t_s": 6, "position_m": [1.5, 1.0, 1.2], "euler_deg": [10, 0, 90]},
             {"t_s": 9, "position_m": [1.5, 2.0, 1.0], "euler_deg": [0, 0, 120]},
             {"t_s": 12, "position_m": [1.0, 2.5, 0.0], "euler_deg": [0, 0, 120]},
         ],
         sequence=[
-            {"hold": "side_by_side", "duration_s": 4}, {"transition": "in_line", "duration_s": 3},
+            {"hold": "side_by_side", "duration_s": 4},
+            {"transition": "in_line", "duration_s": 3, "method": "straight"},
             {"hold": "in_line", "duration_s": 5},
         ],
         spline={"floor_z_m": 0.0},
+        output={"rate_hz": 100, "check_rate_hz": 500},
     )
 
 

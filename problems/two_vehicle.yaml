@@ -22,6 +22,7 @@ keyframes:
   - t_s: 3
     position_m: [0.5, 0, 1]
     euler_deg: [0, 0, 30]
+    velocity: {z: 0.4, yaw: 20}
   - t_s: 6
     position_m: [1.5, 1, 1.2]
     euler_deg: [10, 0, 90]
@@ -33,7 +34,10 @@ keyframes:
     euler_deg: [0, 0, 120]
 sequence:
   - {hold: side_by_side, duration_s: 4}
-  - {transition: in_line, duration_s: 3}
+  - {transition: in_line, duration_s: 3, method: straight}
   - {hold: in_line, duration_s: 5}
 spline:
   floor_z_m: 0.0
+output:
+  rate_hz: 100
+  check_rate_hz: 500

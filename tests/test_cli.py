@@ -166,3 +166,11 @@ def test_paper_show_outputs(tmp_path):
         assert {"vehicle", "time_s", "quantity", "value", "limit"} <= set(v)
     plan = json.loads((out / "plan.json").read_text())
     assert len(plan["phases"]) == 11 and sum(p["kind"] == "transition" for p in plan["phases"]) == 5
+
+
+def test_readme_example_is_the_shipped_two_vehicle_show():
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    assert yaml.safe_load(block) == yaml.safe_load(SMALL.read_text())
