@@ -234,17 +234,20 @@ def check_actuators(
     """
     margins: dict[str, dict[str, Margin]] = {name: {} for name in names}
     violations: list[Violation] = []
+    cols = np.arange(len(names))
     for quantity, (value, margin, limit) in actuator_quantities(state, vehicle).items():
+        k = np.argmin(margin, axis=0)  # worst sample of every vehicle at once
+        worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
         for n, name in enumerate(names):
-            k = int(np.argmin(margin[:, n]))
-            margins[name][quantity] = Margin(float(margin[k, n]), float(value[k, n]), float(limit[k, n]), float(t[k]))
+            margins[name][quantity] = Margin(float(worst_m[n]), float(worst_v[n]), float(worst_l[n]), float(t[k[n]]))
+        for n in np.flatnonzero(worst_m < 0.0):
             for a, b in _episodes(margin[:, n] < 0.0):
                 w = a + int(np.argmin(margin[a : b + 1, n]))
-                violations.append(Violation(name, quantity, float(t[w]), float(value[w, n]), float(limit[w, n]), float(t[a]), float(t[b])))
+                violations.append(Violation(names[n], quantity, float(t[w]), float(value[w, n]), float(limit[w, n]), float(t[a]), float(t[b])))
     for quantity, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
-        for n, name in enumerate(names):
+        for n in np.flatnonzero(np.any(flag, axis=0)):
             for a, b in _episodes(flag[:, n]):
-                violations.append(Violation(name, quantity, float(t[a]), 1.0, 0.0, float(t[a]), float(t[b])))
+                violations.append(Violation(names[n], quantity, float(t[a]), 1.0, 0.0, float(t[a]), float(t[b])))
     return margins, violations
 
 

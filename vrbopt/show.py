@@ -21,7 +21,7 @@ from .transition import METHODS, TransitionPlan
 from .vrb import VrbState, VrbTrajectory
 
 #: Check-grid samples evaluated at once (bounds memory for large teams).
-CHECK_CHUNK_SAMPLES = 6_000
+CHECK_CHUNK_SAMPLES = 8_000
 
 
 @dataclass(frozen=True, eq=False)
