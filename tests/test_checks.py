@@ -4,13 +4,13 @@ from scipy.optimize import minimize_scalar
 
 from vrbopt.checks import certify_clearance
 from vrbopt.polynomial import PiecewisePolynomial, smoothstep_coefficients
-from vrbopt.transition import StraightTransition
+from vrbopt.transition import StraightTransition, TransitionRequest
 
 
 def crossing(offset_z=0.05, t0=0.0, t1=2.0):
     start = np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, offset_z], [3.0, 3.0, 0.0]])
     goal = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, offset_z], [3.0, 4.0, 0.0]])
-    return StraightTransition().plan(start, goal, t0, t1, np.full(3, 0.1)).local
+    return StraightTransition().plan(TransitionRequest(start, goal, t0, t1, np.full(3, 0.1))).local
 
 
 def true_min(local, i, j):
@@ -46,7 +46,7 @@ def test_certificate_bound_is_valid_on_random_transitions():
     rng = np.random.default_rng(4)
     for _ in range(20):
         start, goal = rng.normal(size=(2, 6, 3))
-        local = StraightTransition().plan(start, goal, 0.0, 1.0, np.full(6, 0.05)).local
+        local = StraightTransition().plan(TransitionRequest(start, goal, 0.0, 1.0, np.full(6, 0.05))).local
         rep = certify_clearance(local, np.full(6, 0.05), [str(i) for i in range(6)])
         tt = np.linspace(0, 1, 4001)
         p = local(tt)

@@ -17,7 +17,7 @@ from .formation import assign_slots, hold, vehicle_positions
 from .minsnap import make_problem, solve
 from .polynomial import PiecewisePolynomial
 from .spec import Phase, Show
-from .transition import METHODS, TransitionPlan
+from .transition import TransitionPlan, TransitionRequest, method
 from .vrb import VrbState, VrbTrajectory
 
 #: Check-grid samples evaluated at once (bounds memory for large teams).
@@ -91,7 +91,7 @@ def solve_vrb(show: Show) -> VrbTrajectory:
     return VrbTrajectory(solution.trajectory, solution)
 
 
-def plan_phases(show: Show) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
+def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
     """Assign slots and plan every transition; returns the phases and the local plan r(t)."""
     first = show.formations[show.phases[0].formation]
     local_now = first[show.initial_slots]
@@ -105,9 +105,16 @@ def plan_phases(show: Show) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
             continue
         slots_next = assign_slots(local_now, formation)
         goal = formation[slots_next]
+        # Plan in a canonical vehicle order (by start slot), so that listing the vehicles in
+        # another order gives bit-for-bit the same flight.
+        order = np.lexsort(local_now.T[::-1])
+        names = tuple(show.vehicle_names[i] for i in order)
+        request = TransitionRequest(local_now[order], goal[order], phase.start_s, phase.end_s,
+                                    show.clearance_m[order], names, vrb, show.vehicle)
         t0 = time.perf_counter()
-        plan: TransitionPlan = METHODS[phase.method].plan(local_now, goal, phase.start_s, phase.end_s, show.clearance_m)
-        pieces.append(plan.local)
+        plan: TransitionPlan = method(phase.method, show.method_options[phase.method]).plan(request)
+        inverse = np.argsort(order)
+        pieces.append(PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse]))
         planned.append(PlannedPhase(phase, local_now, goal, slots_next, plan.status, time.perf_counter() - t0))
         local_now, slots_now = goal, slots_next
     return planned, PiecewisePolynomial.concatenate(pieces)
@@ -200,7 +207,7 @@ def solve_show(show: Show) -> ShowResult:
     timings["vrb_spline"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    phases, local = plan_phases(show)
+    phases, local = plan_phases(show, vrb)
     timings["transitions"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -77,7 +77,7 @@ class Step(_Strict):
     hold: str | None = None
     transition: str | None = None
     duration_s: Positive
-    method: Literal["straight"] | None = None
+    method: Literal["straight", "vector_field", "optimized"] | None = None
 
     @model_validator(mode="after")
     def _one_kind(self) -> "Step":
@@ -86,6 +86,27 @@ class Step(_Strict):
         if self.hold is not None and self.method is not None:
             raise ValueError("'method' belongs to transitions only")
         return self
+
+
+class VectorFieldSpec(_Strict):
+    influence_m: Positive | None = None
+    repulsion_gain_mps: Positive = 1.0
+    swirl: NonNegative = 0.0
+    knots: Annotated[int, Field(ge=3, le=1000)] = 33
+
+
+class OptimizedSpec(_Strict):
+    basis_degree: Annotated[int, Field(ge=1, le=12)] = 6
+    samples: Annotated[int, Field(ge=4, le=2000)] = 40
+    max_iterations: Annotated[int, Field(ge=1, le=100000)] = 300
+    max_time_s: Positive = 60.0
+    limits: bool = True
+
+
+class TransitionsSpec(_Strict):
+    default_method: Literal["straight", "vector_field", "optimized"] = "vector_field"
+    vector_field: VectorFieldSpec = VectorFieldSpec()
+    optimized: OptimizedSpec = OptimizedSpec()
 
 
 class SplineSpec(_Strict):
@@ -110,6 +131,7 @@ class ShowSpec(_Strict):
     keyframes: Annotated[list[Keyframe], Field(min_length=2)]
     sequence: Annotated[list[Step], Field(min_length=1)]
     spline: SplineSpec = SplineSpec()
+    transitions: TransitionsSpec = TransitionsSpec()
     output: OutputSpec = OutputSpec()
 
 
@@ -146,6 +168,7 @@ class Show:
     rate_hz: float
     check_rate_hz: float
     warnings: tuple[str, ...]
+    method_options: dict  # transition method name -> options
 
     @property
     def n_vehicles(self) -> int:
@@ -321,6 +344,11 @@ def parse_show(data: dict) -> Show:
         rate_hz=spec.output.rate_hz,
         check_rate_hz=spec.output.check_rate_hz,
         warnings=tuple(warnings),
+        method_options={
+            "straight": {},
+            "vector_field": spec.transitions.vector_field.model_dump(),
+            "optimized": {**spec.transitions.optimized.model_dump(), "seed": spec.transitions.vector_field.model_dump()},
+        },
     )
 
 
@@ -367,7 +395,7 @@ def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, probl
             problems.append(
                 f"sequence[{i}].hold: formation {fname!r} follows {current!r} without a transition"
             )
-        method = (step.method or "straight") if kind == "transition" else None
+        method = (step.method or spec.transitions.default_method) if kind == "transition" else None
         phases.append(Phase(kind, fname, t, t + step.duration_s, method))
         t += step.duration_s
         current = fname

@@ -1,19 +1,73 @@
 """Transitions between formations: the seam every transition method plugs into.
 
-A method takes the vehicles' start and goal local positions and the time window and returns a
-:class:`TransitionPlan`: the local positions ``r_i(t)`` as a piecewise polynomial with value shape
-(N, 3) whose derivatives 1..4 vanish at both ends (vrb-math.md eq. 4-6), so the vehicles'
+A method takes a :class:`TransitionRequest` (start and goal local positions, the time window, the
+clearance radii, the VRB and the vehicle model) and returns a :class:`TransitionPlan`: the local
+positions ``r_i(t)`` as a piecewise polynomial with value shape (N, 3) that starts and ends exactly
+at the slots with derivatives 1..4 zero at both ends (vrb-math.md eq. 4-6), so the vehicles'
 trajectories stay C^4 through both switches.
+
+Methods: ``straight`` (straight lines) and ``vector_field`` (the paper's joint vector field) here;
+``optimized`` (a CasADi NLP seeded by the vector field) in :mod:`vrbopt.optimize`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+from scipy.spatial import cKDTree
 
+from .minsnap import make_problem, solve
 from .polynomial import PiecewisePolynomial, smoothstep_coefficients
+
+if TYPE_CHECKING:
+    from .vehicle import VehicleModel
+    from .vrb import VrbTrajectory
+
+#: Tolerances of the vector-field integration (the flown curve is the spline through its samples,
+#: and the clearance certificate checks that curve, not the integration).
+ODE_RTOL, ODE_ATOL = 1e-4, 1e-6
+
+#: A vehicle whose progress along its way falls behind s(tau) by more than this is stalled.
+STALL_LAG = 0.25
+
+#: Ascending coefficients of the rest-to-rest progress s(tau): derivatives 1..4 vanish at 0 and 1.
+PROGRESS = smoothstep_coefficients(4)
+
+
+def progress(tau: np.ndarray, k: int = 0) -> np.ndarray:
+    """k-th derivative (in tau) of the progress polynomial s at tau in [0, 1]."""
+    c = np.polynomial.polynomial.polyder(PROGRESS, k) if k else PROGRESS
+    return np.polynomial.polynomial.polyval(tau, c)
+
+
+@dataclass(frozen=True, eq=False)
+class TransitionRequest:
+    """Move N vehicles from ``start`` to ``goal`` ((N, 3) each, VRB frame, m) over [t0, t1] s."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    t0: float
+    t1: float
+    clearance_m: np.ndarray  # (N,) radii s_i
+    names: tuple[str, ...] = ()
+    vrb: "VrbTrajectory | None" = None
+    vehicle: "VehicleModel | None" = None
+
+    @property
+    def duration_s(self) -> float:
+        return self.t1 - self.t0
+
+    @property
+    def n_vehicles(self) -> int:
+        return self.start.shape[0]
+
+    def pair_limits(self) -> np.ndarray:
+        """(N, N) s_i + s_j."""
+        return self.clearance_m[:, None] + self.clearance_m[None, :]
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,34 +78,249 @@ class TransitionPlan:
     method: str
     status: str
     solve_time_s: float = 0.0
+    info: dict = field(default_factory=dict)
 
 
 class TransitionMethod(Protocol):
-    """A way to move N vehicles from ``start`` to ``goal`` (both (N, 3), VRB frame, m)."""
-
     name: str
 
-    def plan(
-        self, start: np.ndarray, goal: np.ndarray, t0: float, t1: float, clearance_m: np.ndarray
-    ) -> TransitionPlan: ...
+    def plan(self, request: TransitionRequest) -> TransitionPlan: ...
+
+
+def straight_plan(request: TransitionRequest) -> PiecewisePolynomial:
+    """``r_i(t) = a_i + s(tau) (b_i - a_i)``: one degree-9 piece, rest to snap at both ends."""
+    a, b = request.start, request.goal
+    coeffs = PROGRESS[:, None, None] * (b - a)[None, :, :]
+    coeffs[0] += a
+    return PiecewisePolynomial(np.array([request.t0, request.t1]), coeffs[None])
 
 
 class StraightTransition:
-    """Straight lines in the VRB frame, all vehicles on one rest-to-rest profile.
-
-    ``r_i(t) = a_i + s(tau) (b_i - a_i)`` with ``s`` the degree-9 polynomial whose derivatives
-    1..4 vanish at tau = 0 and 1. No clearance is enforced: the certificate in
-    :mod:`vrbopt.checks` reports what it achieves.
-    """
+    """Straight lines in the VRB frame, all vehicles on one rest-to-rest profile. No clearance is
+    enforced: the certificate in :mod:`vrbopt.checks` reports what it achieves."""
 
     name = "straight"
 
-    def plan(self, start, goal, t0, t1, clearance_m):
-        s = smoothstep_coefficients(4)  # (10,)
-        coeffs = s[:, None, None] * (goal - start)[None, :, :]
-        coeffs[0] += start
-        return TransitionPlan(PiecewisePolynomial(np.array([t0, t1]), coeffs[None]), self.name, "solved")
+    def plan(self, request: TransitionRequest) -> TransitionPlan:
+        t0 = time.perf_counter()
+        local = straight_plan(request)
+        return TransitionPlan(local, self.name, "solved", time.perf_counter() - t0)
 
 
-#: Transition methods by the name a spec uses.
-METHODS: dict[str, TransitionMethod] = {"straight": StraightTransition()}
+@dataclass(frozen=True)
+class VectorFieldTransition:
+    """The paper's joint vector field (eq. 7-9), with the details it leaves open settled.
+
+    Each vehicle follows ``r_i(tau) = n_i(tau) + (1 - s(tau)) q_i(tau)``, tau = (t - t0) / T, where
+    ``n_i = a_i + s(tau) (b_i - a_i)`` is the transformation field's straight path with the
+    rest-to-rest progress ``s`` (degree 9; the paper's sine does not zero the acceleration) and
+    ``q_i`` collects the repulsion:
+
+        dq_i/dtau = 4 T s(tau) v_Ri,   v_Ri = sum_{j: d_ij <= D} B ((D - d_ij)/(D - s_i - s_j))^2 (e_ij + c e_ij x z)
+
+    with ``d_ij = |r_i - r_j|``, ``e_ij = (r_i - r_j)/d_ij`` and an optional swirl ``c`` that turns
+    the push to the right about the VRB z axis (it breaks the symmetry of head-on swaps). This is
+    the velocity field ``v_i = s'(b_i - r_i)/((1 - s) T) + 4 s (1 - s) v_Ri``: the transformation
+    field steered at the goal plus the repelling field faded in and out by ``4 s (1 - s)``, so the
+    repulsion vanishes at both ends, every derivative 1..4 of ``r_i`` does, and ``r_i(1) = b_i``
+    exactly whatever the repulsion did. The field is integrated with an adaptive Runge-Kutta
+    method (rtol 1e-4), and the flown curve is the C^4 min-snap spline through ``knots`` samples
+    of it, with rest to snap at both ends.
+
+    Neighbours come from a k-d tree once the team is larger than 48 vehicles. A vehicle held back
+    by more than a quarter of its way (progress behind s(tau) by ``STALL_LAG``) is reported as a
+    stall: the symmetric head-on swap, where the push is along the way, is the typical case.
+    """
+
+    influence_m: float | None = None  # D; default 1.25 * max(s_i + s_j)
+    repulsion_gain_mps: float = 1.0  # B
+    swirl: float = 0.0
+    knots: int = 33
+    name: str = "vector_field"
+
+    def influence(self, request: TransitionRequest) -> float:
+        limit = float(np.max(request.pair_limits())) if request.n_vehicles > 1 else 0.0
+        return self.influence_m if self.influence_m is not None else 1.25 * limit
+
+    def repulsion_field(self, request: TransitionRequest):
+        """The repelling velocity as a function of local positions: r (N, 3) -> (N, 3), m/s.
+
+        Everything that does not depend on r is computed once here: the field is evaluated a few
+        hundred times per transition.
+        """
+        n = request.n_vehicles
+        d_inf = self.influence(request)
+        limits = request.pair_limits()
+        gain = self.repulsion_gain_mps
+        inv_band = 1.0 / np.maximum(d_inf - limits, 1e-9)  # 1 / (D - s_i - s_j)
+        swirl = self.swirl
+
+        if n <= 48:  # dense pair matrices are cheapest for small teams
+            self_pairs = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
+
+            def field(r):
+                diff = r[:, None, :] - r[None, :, :]
+                d = np.sqrt((diff * diff).sum(axis=-1)) + self_pairs
+                x = np.maximum((d_inf - d) * inv_band, 0.0)
+                mag = gain * x * x  # |v_R^j|, zero on the diagonal
+                v = np.einsum("ij,ija->ia", mag / d, diff)
+                if swirl:
+                    v += swirl * np.einsum("ij,ija->ia", mag, _side(diff))
+                return v
+
+            return field
+
+        def field(r):
+            out = np.zeros_like(r)
+            pairs = cKDTree(r).query_pairs(d_inf, output_type="ndarray")
+            if pairs.size == 0:
+                return out
+            i, j = pairs[:, 0], pairs[:, 1]
+            diff = r[i] - r[j]
+            d = np.linalg.norm(diff, axis=1)
+            x = np.maximum((d_inf - d) * inv_band[i, j], 0.0)
+            push = diff / d[:, None]
+            if swirl:
+                push = push + swirl * _side(diff)
+            v = (gain * x * x)[:, None] * push
+            np.add.at(out, i, v)
+            np.add.at(out, j, -v)  # e_ji = -e_ij and its side turns with it: the exact opposite push
+            return out
+
+        return field
+
+    def field_samples(self, request: TransitionRequest) -> tuple[np.ndarray, np.ndarray, object]:
+        """Integrate the field; returns tau (K,), r (K, N, 3) and the ODE solver's result."""
+        a, b = request.start, request.goal
+        n = request.n_vehicles
+        gain = 4.0 * request.duration_s
+        field = self.repulsion_field(request)
+        coeffs = PROGRESS[::-1].tolist()
+        span = b - a
+
+        def rhs(tau, q_flat):
+            s = 0.0
+            for c in coeffs:  # Horner on a Python float: the cheapest way to a scalar
+                s = s * tau + c
+            r = a + s * span + (1.0 - s) * q_flat.reshape(n, 3)
+            return (gain * s) * field(r).ravel()
+
+        tau = np.linspace(0.0, 1.0, self.knots)
+        sol = integrate_to_knots(rhs, np.zeros(n * 3), tau)
+        if not sol.success:
+            return tau, None, sol
+        q = sol.y.reshape(-1, n, 3)
+        s = progress(tau)[:, None, None]
+        r = a[None] + s * span[None] + (1.0 - s) * q
+        r[-1] = b  # (1 - s) = 0 at the end: exact arrival
+        return tau, r, sol
+
+    def plan(self, request: TransitionRequest) -> TransitionPlan:
+        t_start = time.perf_counter()
+        tau, r, sol = self.field_samples(request)
+        if r is None:
+            return TransitionPlan(straight_plan(request), self.name, f"failed: ODE solver: {sol.message}",
+                                  time.perf_counter() - t_start)
+        n = request.n_vehicles
+        times = request.t0 + tau * request.duration_s
+        spline = solve(make_problem(times, r.reshape(tau.size, n * 3), rest_order=4))
+        coeffs = spline.trajectory.coefficients.reshape(tau.size - 1, -1, n, 3)
+        local = PiecewisePolynomial(times, coeffs)
+        status, info = "solved", {"ode_evaluations": int(sol.nfev)}
+        stall = _stall(request, tau, r)
+        if stall:
+            status = "stalled: " + stall
+        return TransitionPlan(local, self.name, status, time.perf_counter() - t_start, info)
+
+
+@dataclass(frozen=True)
+class OdeResult:
+    y: np.ndarray  # (K, n) states at the knots
+    nfev: int
+    success: bool
+    message: str
+
+
+def integrate_to_knots(rhs, y0: np.ndarray, knots: np.ndarray, rtol: float = ODE_RTOL,
+                       atol: float = ODE_ATOL, max_steps: int = 100_000) -> OdeResult:
+    """Adaptive Bogacki-Shampine 3(2) integration of y' = rhs(t, y), landing on every knot.
+
+    A small explicit pair with first-same-as-last: three field evaluations per step and no
+    interpolation, so the samples at the knots are integration points (scipy's solve_ivp costs
+    more in overhead than the field itself for a handful of vehicles).
+    """
+    y = np.array(y0, dtype=float)
+    out = np.empty((knots.size, y.size))
+    out[0] = y
+    t, k = float(knots[0]), 1
+    f1 = rhs(t, y)
+    nfev = 1
+    h = float(knots[1] - knots[0])
+    for _ in range(max_steps):
+        if k == knots.size:
+            return OdeResult(out, nfev, True, "ok")
+        h = min(h, float(knots[k]) - t)
+        f2 = rhs(t + 0.5 * h, y + 0.5 * h * f1)
+        f3 = rhs(t + 0.75 * h, y + 0.75 * h * f2)
+        y_new = y + h * (2.0 * f1 + 3.0 * f2 + 4.0 * f3) / 9.0
+        f4 = rhs(t + h, y_new)
+        nfev += 3
+        err_vec = (h * (-5.0 / 72.0 * f1 + f2 / 12.0 + f3 / 9.0 - 0.125 * f4)) / (atol + rtol * np.abs(y_new))
+        err = math.sqrt(float(err_vec @ err_vec) / err_vec.size)
+        if err <= 1.0:
+            t, y, f1 = t + h, y_new, f4
+            if abs(t - knots[k]) <= 1e-12:
+                t = float(knots[k])
+                out[k] = y
+                k += 1
+        if not np.isfinite(err):
+            return OdeResult(out, nfev, False, "the field is not finite")
+        h *= min(5.0, max(0.2, 0.9 * (err if err > 0 else 1e-10) ** (-1.0 / 3.0)))
+        if h < 1e-12:
+            return OdeResult(out, nfev, False, "step size underflow")
+    return OdeResult(out, nfev, False, "too many steps")
+
+
+def _side(e: np.ndarray) -> np.ndarray:
+    """Unit vectors to the right of directions e (..., 3) about the VRB z axis, e x z (about x,
+    e x x, when e is along z); zero where e is zero."""
+    ex, ey, ez = e[..., 0], e[..., 1], e[..., 2]
+    horizontal = np.hypot(ex, ey)
+    along_z = horizontal < 1e-6 * (np.abs(ez) + 1e-300)
+    side = np.where(along_z[..., None], np.stack([np.zeros_like(ez), ez, -ey], axis=-1),
+                    np.stack([ey, -ex, np.zeros_like(ez)], axis=-1))
+    norm = np.where(along_z, np.hypot(ez, ey), horizontal)[..., None]
+    return np.divide(side, norm, out=np.zeros_like(side), where=norm > 0)
+
+
+def _stall(request: TransitionRequest, tau: np.ndarray, r: np.ndarray) -> str:
+    """Name the vehicle held back the most, if any fell behind its progress by more than STALL_LAG."""
+    a, b = request.start, request.goal
+    span = b - a
+    length2 = np.sum(span**2, axis=1)
+    moving = length2 > 1e-12
+    if not np.any(moving):
+        return ""
+    p = np.einsum("kna,na->kn", r - a[None], span) / np.where(moving, length2, 1.0)[None]
+    lag = progress(tau)[:, None] - p
+    lag[:, ~moving] = 0.0
+    k, i = np.unravel_index(np.argmax(lag), lag.shape)
+    if lag[k, i] <= STALL_LAG:
+        return ""
+    name = request.names[i] if request.names else f"vehicle {i}"
+    t = request.t0 + tau[k] * request.duration_s
+    return f"{name} held back by {lag[k, i]:.2f} of its way at t = {t:.3f} s"
+
+
+def method(name: str, options: dict | None = None) -> TransitionMethod:
+    """A transition method by the name a spec uses, with its options."""
+    options = options or {}
+    if name == "straight":
+        return StraightTransition()
+    if name == "vector_field":
+        return VectorFieldTransition(**options)
+    if name == "optimized":
+        from .optimize import OptimizedTransition
+
+        return OptimizedTransition(**options)
+    raise ValueError(f"unknown transition method {name!r}")
