@@ -35,6 +35,7 @@ class Violation:
     limit: float
     start_s: float
     end_s: float
+    indices: tuple = ()  # the vehicle indices of a pair (clearance violations)
 
     def message(self) -> str:
         span = "" if self.start_s == self.end_s else f" (from {self.start_s:.3f} s to {self.end_s:.3f} s)"
@@ -160,7 +161,7 @@ def certify_clearance(
             i, j = sorted(pairs[p])
             violations.append(Violation(
                 f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]), float(achieved_m[p]),
-                float(limit_pair[p]), float(local.breaks[s]), float(local.breaks[s + 1]),
+                float(limit_pair[p]), float(local.breaks[s]), float(local.breaks[s + 1]), (int(i), int(j)),
             ))
     if n_veh < 2:
         return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
@@ -178,7 +179,7 @@ def _merge_piece_violations(violations: list[Violation]) -> list[Violation]:
         if last and last.vehicle == v.vehicle and abs(last.end_s - v.start_s) < 1e-9:
             worst = v if v.value < last.value else last
             merged[-1] = Violation(v.vehicle, v.quantity, worst.time_s, worst.value, worst.limit,
-                                   last.start_s, v.end_s)
+                                   last.start_s, v.end_s, v.indices)
         else:
             merged.append(v)
     return sorted(merged, key=lambda v: (v.time_s, v.vehicle))

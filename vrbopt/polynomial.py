@@ -10,6 +10,7 @@ milliseconds or of hours.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from math import comb, factorial
 
 import numpy as np
@@ -212,6 +213,7 @@ class PiecewisePolynomial:
         return np.tensordot(basis, self.coefficients[s], axes=(1, 0))
 
 
+@lru_cache(maxsize=64)
 def monomial_to_bernstein(degree: int) -> np.ndarray:
     """Matrix M with ``b = M @ a``: Bernstein coefficients on [0, 1] from ascending monomials.
 
@@ -223,9 +225,11 @@ def monomial_to_bernstein(degree: int) -> np.ndarray:
     for i in range(n + 1):
         for j in range(i + 1):
             m[i, j] = comb(i, j) / comb(n, j)
+    m.setflags(write=False)
     return m
 
 
+@lru_cache(maxsize=64)
 def subdivided_bernstein(degree: int, n_sub: int) -> np.ndarray:
     """Matrix ``(n_sub, degree+1, degree+1)``: Bernstein coefficients of each of ``n_sub`` equal
     sub-intervals of [0, 1] from the ascending monomial coefficients on [0, 1]."""
@@ -239,6 +243,7 @@ def subdivided_bernstein(degree: int, n_sub: int) -> np.ndarray:
             for i in range(j + 1):
                 basis[i, j] = comb(j, i) * lo ** (j - i) * width**i
         out[q] = to_b @ basis
+    out.setflags(write=False)
     return out
 
 

@@ -97,14 +97,14 @@ class VectorFieldSpec(_Strict):
 
 class OptimizedSpec(_Strict):
     basis_degree: Annotated[int, Field(ge=1, le=12)] = 6
-    samples: Annotated[int, Field(ge=4, le=2000)] = 40
+    samples: Annotated[int, Field(ge=4, le=2000)] = 16
     max_iterations: Annotated[int, Field(ge=1, le=100000)] = 300
     max_time_s: Positive = 60.0
     limits: bool = True
 
 
 class TransitionsSpec(_Strict):
-    default_method: Literal["straight", "vector_field", "optimized"] = "vector_field"
+    default_method: Literal["straight", "vector_field", "optimized"] = "optimized"
     vector_field: VectorFieldSpec = VectorFieldSpec()
     optimized: OptimizedSpec = OptimizedSpec()
 

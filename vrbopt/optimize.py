@@ -1,0 +1,321 @@
+"""Optimised transitions: a CasADi + IPOPT NLP seeded by the vector field (the only casadi importer).
+
+Each vehicle's local path is ``r_i(tau) = a_i + s(tau)(b_i - a_i) + phi(tau) sum_m C_im beta_m(tau)``
+with ``phi = tau^5 (1 - tau)^5`` and ``beta_m`` the Bernstein basis of degree ``basis_degree``:
+every candidate meets the boundary conditions (slots at both ends, derivatives 1..4 zero) by
+construction, so the NLP has no equality constraints. Variables: the coefficients C (N, 3, p+1).
+
+- Objective: the integrated squared snap of r_i in the VRB frame, summed over vehicles,
+  normalised by the straight-line value (1.0 = straight lines).
+- Clearance: ``|r_i - r_j|^2 >= ((s_i + s_j)(1 + pad))^2`` at ``samples`` interior times, only for
+  pairs that come within reach (pruned on the seed and the straight paths). The result is
+  certified between samples with Bernstein bounds; a pair or an inter-sample dip the samples
+  missed adds that pair or doubles the samples, and the NLP is solved again (warm-started).
+- Limits, in the world frame through Theorem 2: the thrust acceleration
+  ``a_i = p_v'' + R_v'' r_i + 2 R_v' r_i' + R_v r_i'' + g e_z`` obeys
+  ``(f_min/m)^2 <= |a_i|^2 <= (f_max/m)^2`` and the tilt ``a_z >= cos(tilt_max) |a_i|``.
+  (Rotor forces and body rates are checked afterwards by the flatness map, not constrained.)
+
+IPOPT's status is read every time. When it fails, the vector-field seed is used if it passes the
+transition's checks (status ``fallback``); otherwise the failure is reported (status ``failed``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from math import comb
+
+import numpy as np
+
+from .checks import certify_clearance, check_actuators
+from .flatness import GRAVITY_MPS2, flat_to_state
+from .formation import vehicle_positions
+from .polynomial import PiecewisePolynomial
+from .transition import PROGRESS, TransitionPlan, TransitionRequest, VectorFieldTransition, straight_plan
+
+P = np.polynomial.polynomial
+
+#: Relative padding of the clearance constraint at the sample times.
+CLEARANCE_PAD = 0.01
+#: Pairs whose seed or straight path comes within this factor of (s_i + s_j) get constraints.
+PAIR_REACH = 1.5
+#: Rounds of "solve, certify, add what was missed".
+MAX_ROUNDS = 4
+
+
+def _basis_polys(p: int) -> np.ndarray:
+    """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p."""
+    phi = P.polymul(P.polypow([0.0, 1.0], 5), P.polypow([1.0, -1.0], 5))
+    out = np.zeros((p + 1, p + 11))
+    for m in range(p + 1):
+        beta = comb(p, m) * P.polymul(P.polypow([0.0, 1.0], m), P.polypow([1.0, -1.0], p - m))
+        c = P.polymul(phi, beta)
+        out[m, : c.size] = c
+    return out
+
+
+def _integral_product(a: np.ndarray, b: np.ndarray) -> float:
+    prod = P.polymul(a, b)
+    return float(np.sum(prod / np.arange(1, prod.size + 1)))
+
+
+@dataclass(frozen=True, eq=False)
+class _Nlp:
+    """A built NLP, reused for every transition of the same shape (vehicles, constrained pairs,
+    samples, basis, limits): all numbers enter as parameters.
+
+    Variables z = [C (coefficients, N*3*(p+1)); D (pair differences at the samples, P*K*3);
+    A (thrust accelerations at the samples, N*K*3)]. D and A are tied to C by linear equalities,
+    so every inequality is a simple quadratic of a few lifted variables and the Hessian of the
+    Lagrangian is block-diagonal: cheap for IPOPT's linear solver and for CasADi to build.
+    """
+
+    solver: object
+    n_coeff: int
+    lift_fn: object
+    n_samples: int
+    with_limits: bool
+
+    def parameters(self, request: TransitionRequest, pairs: tuple):
+        """The parameter vector and the constraint bounds (lbg, ubg) for a request."""
+        n = request.n_vehicles
+        tau = np.arange(1, self.n_samples) / self.n_samples
+        k = tau.size
+        limits = request.pair_limits()
+        pair_lim = np.array([(limits[i, j] * (1.0 + CLEARANCE_PAD)) ** 2 for i, j in pairs])
+        parts = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
+        n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)
+        lbg = [np.zeros(n_eq), np.repeat(pair_lim, k)]
+        ubg = [np.zeros(n_eq), np.full(len(pairs) * k, np.inf)]
+        if self.with_limits:
+            veh = request.vehicle
+            st = request.vrb.state(request.t0 + tau * request.duration_s)
+            acc_v = st.position[2] + np.array([0.0, 0.0, GRAVITY_MPS2])
+            parts += [st.rotation[0].reshape(k, 9), st.rotation[1].reshape(k, 9), st.rotation[2].reshape(k, 9),
+                      acc_v, [np.cos(veh.max_tilt_rad) ** 2]]
+            lo, hi = (veh.thrust_min_n / veh.mass_kg) ** 2, (veh.thrust_max_n / veh.mass_kg) ** 2
+            lbg += [np.full(n * k, lo), np.zeros(n * k), np.zeros(n * k)]
+            ubg += [np.full(n * k, hi), np.full(n * k, np.inf), np.full(n * k, np.inf)]
+        return np.concatenate([np.ravel(x) for x in parts]), (np.concatenate(lbg), np.concatenate(ubg))
+
+    def lift(self, coeffs: np.ndarray, params: np.ndarray) -> np.ndarray:
+        """A starting point for all variables from the coefficients (D and A consistent with C)."""
+        return np.array(self.lift_fn(coeffs, params)).ravel()
+
+
+@lru_cache(maxsize=16)
+def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
+               max_iterations: int, max_time_s: float) -> _Nlp:
+    import casadi as ca
+
+    basis = _basis_polys(p)
+    tau = np.arange(1, n_samples) / n_samples
+    k = tau.size
+    phi_b = [ca.DM(np.stack([P.polyval(tau, P.polyder(basis[m], d) if d else basis[m])
+                             for m in range(p + 1)], axis=1)) for d in range(3)]  # (K, p+1)
+    s_k = [ca.DM(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS)) for d in range(3)]  # (K, 1)
+
+    n_coeff = n * 3 * (p + 1)
+    c = ca.SX.sym("c", n_coeff)
+    n_par = 6 * n + 1 + (30 * k + 1 if with_limits else 0)
+    par = ca.SX.sym("p", n_par)
+    a = ca.reshape(par[: 3 * n], 3, n).T  # (N, 3), numpy row-major order
+    b = ca.reshape(par[3 * n: 6 * n], 3, n).T
+    big_t = par[6 * n]
+    off = 6 * n + 1
+
+    def coeff(i, ax):
+        start = (i * 3 + ax) * (p + 1)
+        return c[start: start + p + 1]
+
+    def path(i, d):
+        """(K, 3): d-th tau-derivative of r_i at the samples."""
+        cols = []
+        for ax in range(3):
+            base = s_k[d] * (b[i, ax] - a[i, ax]) + (a[i, ax] if d == 0 else 0)
+            cols.append(base + ca.mtimes(phi_b[d], coeff(i, ax)))
+        return ca.horzcat(*cols)
+
+    # objective: integrated squared snap (in tau) summed over vehicle-axes, over the straight lines'
+    d4 = [P.polyder(basis[m], 4) for m in range(p + 1)]
+    gram = ca.DM([[_integral_product(d4[m], d4[q]) for q in range(p + 1)] for m in range(p + 1)])
+    s4 = P.polyder(PROGRESS, 4)
+    lin = ca.DM([_integral_product(s4, d4[m]) for m in range(p + 1)])
+    straight = _integral_product(s4, s4) * ca.sumsqr(b - a)
+    obj = straight
+    for i in range(n):
+        for ax in range(3):
+            cc = coeff(i, ax)
+            obj += ca.bilin(gram, cc, cc) + 2.0 * (b[i, ax] - a[i, ax]) * ca.dot(lin, cc)
+    obj = obj / ca.fmax(straight, 1e-12)
+
+    r0 = [path(i, 0) for i in range(n)]
+    d_var = ca.SX.sym("d", len(pairs) * k * 3)
+    a_var = ca.SX.sym("a", n * k * 3 if with_limits else 0)
+    eq, lifted = [], []
+    for q, (i, j) in enumerate(pairs):
+        diff = ca.reshape((r0[i] - r0[j]).T, -1, 1)  # sample-major (x, y, z per sample)
+        lifted.append(diff)
+        eq.append(d_var[q * k * 3:(q + 1) * k * 3] - diff)
+    if with_limits:
+        rot = [ca.reshape(par[off + o * 9 * k: off + (o + 1) * 9 * k], 9, k).T for o in range(3)]  # (K, 9)
+        acc_v = ca.reshape(par[off + 27 * k: off + 30 * k], 3, k).T  # (K, 3)
+        for i in range(n):
+            r, dr, ddr = r0[i], path(i, 1) / big_t, path(i, 2) / big_t**2
+            rows = []
+            for row in range(3):
+                acc = acc_v[:, row]
+                for col in range(3):
+                    e = row * 3 + col
+                    acc = acc + rot[2][:, e] * r[:, col] + 2.0 * rot[1][:, e] * dr[:, col] + rot[0][:, e] * ddr[:, col]
+                rows.append(acc)
+            acc_i = ca.reshape(ca.horzcat(*rows).T, -1, 1)
+            lifted.append(acc_i)
+            eq.append(a_var[i * k * 3:(i + 1) * k * 3] - acc_i)
+    g = list(eq)
+    if pairs:
+        d3 = ca.reshape(d_var, 3, -1)
+        g.append(ca.sum1(d3 * d3).T)
+    if with_limits:
+        a3 = ca.reshape(a_var, 3, -1)
+        norm2 = ca.sum1(a3 * a3).T
+        cos2 = par[off + 30 * k]
+        g += [norm2, a3[2, :].T, (a3[2, :] * a3[2, :]).T - cos2 * norm2]
+    z = ca.vertcat(c, d_var, a_var)
+    problem = {"x": z, "f": obj, "p": par}
+    if g:
+        problem["g"] = ca.vertcat(*g)
+    options = {
+        "print_time": False,
+        "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iterations, "max_cpu_time": max_time_s,
+                  "tol": 1e-8},
+    }
+    solver = ca.nlpsol("transition", "ipopt", problem, options)
+    lift_fn = ca.Function("lift", [c, par], [ca.vertcat(c, *lifted)])
+    return _Nlp(solver, n_coeff, lift_fn, n_samples, with_limits)
+
+
+@dataclass(frozen=True)
+class OptimizedTransition:
+    """See the module docstring. Options are the spec's ``transitions.optimized`` keys."""
+
+    basis_degree: int = 6
+    samples: int = 16
+    max_iterations: int = 300
+    max_time_s: float = 60.0
+    limits: bool = True
+    seed: dict = field(default_factory=dict)  # options of the vector-field seed
+    name: str = "optimized"
+
+    # ------------------------------------------------------------------ pieces
+    def _local(self, request: TransitionRequest, coeffs: np.ndarray) -> PiecewisePolynomial:
+        """One polynomial piece over the window from the coefficients C (N, 3, p+1)."""
+        basis = _basis_polys(self.basis_degree)  # (p+1, deg+1)
+        deg = basis.shape[1] - 1
+        a, b = request.start, request.goal
+        poly = np.einsum("nam,mj->jna", coeffs, basis)  # (deg+1, N, 3)
+        poly[: PROGRESS.size] += PROGRESS[:, None, None] * (b - a)[None]
+        poly[0] += a
+        return PiecewisePolynomial(np.array([request.t0, request.t1]), poly[None, : deg + 1])
+
+    def _seed_coeffs(self, request: TransitionRequest, seed: PiecewisePolynomial) -> np.ndarray:
+        """Least-squares fit of the seed's deviation from the straight path in the basis."""
+        p = self.basis_degree
+        tau = np.linspace(0.0, 1.0, 8 * (p + 1) + 2)[1:-1]
+        t = request.t0 + tau * request.duration_s
+        basis = _basis_polys(p)
+        phi_b = np.stack([P.polyval(tau, basis[m]) for m in range(p + 1)], axis=1)  # (K, p+1)
+        dev = seed(t) - straight_plan(request)(t)  # (K, N, 3)
+        sol, *_ = np.linalg.lstsq(phi_b, dev.reshape(tau.size, -1), rcond=None)
+        return sol.reshape(p + 1, request.n_vehicles, 3).transpose(1, 2, 0)
+
+    def check(self, request: TransitionRequest, local: PiecewisePolynomial) -> list[str]:
+        """Independent re-check of a transition: certified clearance and, when the request has a
+        VRB and a vehicle, every actuator limit on a 500 Hz grid over the window."""
+        names = list(request.names) or [str(i) for i in range(request.n_vehicles)]
+        problems = [v.message() for v in certify_clearance(local, request.clearance_m, names).violations]
+        if request.vrb is not None and request.vehicle is not None:
+            n_t = max(int(np.ceil(request.duration_s * 500.0)), 8) + 1
+            t = np.linspace(request.t0, request.t1, n_t)
+            state = request.vrb.state(t)
+            pos = vehicle_positions(state, local)
+            yaw = np.repeat(state.angles[:3, :, 2][:, :, None], request.n_vehicles, axis=2)
+            _, violations = check_actuators(t, flat_to_state(pos, yaw, request.vehicle), request.vehicle, names)
+            problems += [v.message() for v in violations]
+        return problems
+
+    # ------------------------------------------------------------------ the NLP
+    def _candidate_pairs(self, request: TransitionRequest, paths: list[PiecewisePolynomial]) -> set[tuple[int, int]]:
+        tau = np.linspace(0.0, 1.0, 65)
+        t = request.t0 + tau * request.duration_s
+        limits = request.pair_limits()
+        pairs: set[tuple[int, int]] = set()
+        for path in paths:
+            r = path(t)  # (K, N, 3)
+            d = np.linalg.norm(r[:, :, None] - r[:, None, :], axis=-1).min(axis=0)
+            i, j = np.nonzero(np.triu(d < PAIR_REACH * limits, 1))
+            pairs |= set(zip(i.tolist(), j.tolist()))
+        return pairs
+
+    def _solve_nlp(self, request, pairs, n_samples, x0):
+        """Solve the NLP for the given pairs and samples from x0 (the coefficients, flattened).
+
+        Returns the coefficients, IPOPT's statistics and the objective.
+        """
+        with_limits = bool(self.limits and request.vrb is not None and request.vehicle is not None)
+        pairs = tuple(sorted(pairs))
+        nlp = _build_nlp(request.n_vehicles, pairs, n_samples, self.basis_degree, with_limits,
+                         self.max_iterations, self.max_time_s)
+        params, (lbg, ubg) = nlp.parameters(request, pairs)
+        sol = nlp.solver(x0=nlp.lift(x0, params), p=params, lbg=lbg, ubg=ubg)
+        stats = nlp.solver.stats()
+        z = np.array(sol["x"]).ravel()
+        return z[: nlp.n_coeff], stats, float(sol["f"])
+
+    # ------------------------------------------------------------------ the method
+    def plan(self, request: TransitionRequest) -> TransitionPlan:
+        t_start = time.perf_counter()
+        seed_plan = VectorFieldTransition(**self.seed).plan(request)
+        seed = seed_plan.local
+        x0 = self._seed_coeffs(request, seed).ravel()
+        pairs = self._candidate_pairs(request, [seed, straight_plan(request)])
+        n_samples = self.samples
+        history = []
+        status_text, result, problems = "", None, []
+        names = list(request.names) or [str(i) for i in range(request.n_vehicles)]
+        for _ in range(MAX_ROUNDS):
+            x, stats, obj = self._solve_nlp(request, pairs, n_samples, x0)
+            ret = stats.get("return_status", "unknown")
+            history.append({"status": ret, "iterations": int(stats.get("iter_count", -1)),
+                            "pairs": len(pairs), "samples": n_samples, "objective": obj})
+            if not stats.get("success", False) or not np.all(np.isfinite(x)):
+                status_text = ret
+                result = None
+                break
+            result = self._local(request, x.reshape(request.n_vehicles, 3, self.basis_degree + 1))
+            report = certify_clearance(result, request.clearance_m, names)
+            missed = {v.indices for v in report.violations}
+            if not missed:
+                status_text = ret
+                break
+            if missed <= pairs:
+                n_samples *= 2  # a dip between the samples of a constrained pair
+            pairs |= missed
+            x0 = x
+            status_text = ret
+        info = {"rounds": history, "seed_status": seed_plan.status, "pairs": len(pairs)}
+        elapsed = time.perf_counter() - t_start
+        if result is not None:
+            problems = self.check(request, result)
+            if not problems:
+                it = history[-1]["iterations"]
+                return TransitionPlan(result, self.name, f"optimal (IPOPT {status_text}, {it} iterations)", elapsed, info)
+        seed_problems = self.check(request, seed)
+        why = f"IPOPT {status_text}" if result is None else f"its result fails a check: {problems[0]}"
+        if not seed_problems and not seed_plan.status.startswith(("failed", "stalled")):
+            return TransitionPlan(seed, self.name, f"fallback to vector_field ({why})", elapsed, info)
+        return TransitionPlan(result if result is not None else seed, self.name,
+                              f"failed ({why}; the vector field fails too: {(seed_problems or [seed_plan.status])[0]})",
+                              elapsed, info)
