@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 ODE_RTOL, ODE_ATOL = 1e-4, 1e-6
 
 #: A vehicle whose progress along its way falls behind s(tau) by more than this is stalled.
-STALL_LAG = 0.25
+STALL_LAG = 0.45
 
 #: Ascending coefficients of the rest-to-rest progress s(tau): derivatives 1..4 vanish at 0 and 1.
 PROGRESS = smoothstep_coefficients(4)
@@ -128,7 +128,7 @@ class VectorFieldTransition:
     of it, with rest to snap at both ends.
 
     Neighbours come from a k-d tree once the team is larger than 48 vehicles. A vehicle held back
-    by more than a quarter of its way (progress behind s(tau) by ``STALL_LAG``) is reported as a
+    by more than 45 % of its way (progress behind s(tau) by ``STALL_LAG``) is reported as a
     stall: the symmetric head-on swap, where the push is along the way, is the typical case.
     """
 

@@ -1,0 +1,122 @@
+"""Transitions: boundary conditions, exact arrival, certified clearance, the NLP re-checked."""
+
+import numpy as np
+import pytest
+
+from vrbopt.checks import certify_clearance
+from vrbopt.formation import assign_slots
+from vrbopt.optimize import OptimizedTransition
+from vrbopt.polynomial import PiecewisePolynomial
+from vrbopt.transition import StraightTransition, TransitionRequest, VectorFieldTransition
+from vrbopt.vehicle import preset
+from vrbopt.vrb import VrbTrajectory
+
+HOVER = VrbTrajectory(PiecewisePolynomial(np.array([0.0, 100.0]), np.array([[[0, 0, 2.0, 0, 0, 0]]], float)))
+LINE = np.array([[0.0, -0.7, 0.0], [0.0, 0.0, 0.0], [0.0, 0.7, 0.0]])
+TRIANGLE = np.array([[0.0, 0.404145, 0.0], [-0.35, -0.202073, 0.0], [0.35, -0.202073, 0.0]])
+METHODS = [StraightTransition(), VectorFieldTransition(), OptimizedTransition()]
+
+
+def request(start, goal, radius=0.3, t0=1.0, t1=4.0, vrb=HOVER, vehicle="hummingbird"):
+    goal = goal[assign_slots(start, goal)]
+    n = len(start)
+    return TransitionRequest(start, goal, t0, t1, np.full(n, radius), tuple(f"v{i}" for i in range(n)),
+                             vrb, preset(vehicle) if vehicle else None)
+
+
+FIG8 = request(LINE, TRIANGLE)
+SWAP = request(np.array([[-1.0, 0, 0], [1.0, 0, 0], [0, 1.5, 0]]), np.array([[1.0, 0.1, 0], [-1.0, -0.1, 0], [0, 1.5, 0]]))
+
+
+@pytest.mark.parametrize("m", METHODS, ids=lambda m: m.name)
+@pytest.mark.parametrize("req", [FIG8, SWAP], ids=["fig8", "crossing"])
+def test_boundary_conditions_and_exact_arrival(m, req):
+    local = m.plan(req).local
+    assert local.start == req.t0 and local.end == req.t1
+    assert np.max(np.abs(local(req.t0) - req.start)) < 1e-12
+    assert np.max(np.abs(local(req.t1, side="left") - req.goal)) < 1e-9
+    for k in range(1, 5):
+        for t in (req.t0, req.t1):
+            assert np.max(np.abs(local(t, k, side="left" if t == req.t1 else "right"))) < 1e-6, (k, t)
+
+
+def test_fig8_straight_breaks_clearance_the_others_keep_it():
+    """The paper's Fig. 8 in spirit: s_i + s_j = 0.6 m, D = 0.7 m."""
+    names = ["v0", "v1", "v2"]
+    d = {}
+    for m in [StraightTransition(), VectorFieldTransition(influence_m=0.7), OptimizedTransition()]:
+        plan = m.plan(FIG8)
+        d[m.name] = certify_clearance(plan.local, FIG8.clearance_m, names).certified_m
+        assert not plan.status.startswith(("failed", "stalled")), plan.status
+    assert d["straight"] < 0.6 <= d["vector_field"] and 0.6 <= d["optimized"]
+    snap = {m.name: float(m.plan(FIG8).local.cost(4).sum()) for m in [VectorFieldTransition(influence_m=0.7), OptimizedTransition()]}
+    assert snap["optimized"] < snap["vector_field"]
+
+
+def test_closest_approach_between_samples_is_caught_and_optimised_away():
+    """A crossing whose straight-line closest approach falls between the NLP's sample times."""
+    a = np.array([[-3.0, 0.0, 0.0], [0.4, -3.0, 0.05]])
+    b = np.array([[3.0, 0.0, 0.0], [0.4, 3.0, 0.05]])
+    req = TransitionRequest(a, b, 0.0, 3.0, np.full(2, 0.15), ("v0", "v1"), HOVER, preset("hummingbird"))
+    straight = StraightTransition().plan(req).local
+    samples = np.arange(1, 16) / 16 * 3.0  # the NLP's default sample times
+    p = straight(samples)
+    assert np.min(np.linalg.norm(p[:, 0] - p[:, 1], axis=1)) > 0.4  # the samples see no problem
+    assert certify_clearance(straight, req.clearance_m, ["v0", "v1"]).certified_m < 0.28  # but there is one
+    for m in (VectorFieldTransition(), OptimizedTransition()):
+        plan = m.plan(req)
+        rep = certify_clearance(plan.local, req.clearance_m, ["v0", "v1"])
+        assert rep.certified_m >= 0.3 - 1e-9, (m.name, rep)
+
+
+def test_optimised_solution_satisfies_its_constraints_on_a_dense_grid():
+    from vrbopt.flatness import flat_to_state
+    from vrbopt.formation import vehicle_positions
+
+    req = SWAP
+    plan = OptimizedTransition().plan(req)
+    assert plan.status.startswith("optimal"), plan.status
+    t = np.linspace(req.t0, req.t1, 20001)
+    r = plan.local(t)
+    d = np.linalg.norm(r[:, :, None] - r[:, None, :], axis=-1) + np.eye(3) * 1e9
+    assert d.min() >= 0.6 - 1e-9
+    st = req.vrb.state(t)
+    pos = vehicle_positions(st, plan.local)
+    state = flat_to_state(pos, np.zeros((3,) + pos.shape[1:3]), req.vehicle)
+    veh = req.vehicle
+    assert np.all(state.thrust_n <= veh.thrust_max_n + 1e-9) and np.all(state.thrust_n >= veh.thrust_min_n - 1e-9)
+    assert np.all(state.tilt_rad <= veh.max_tilt_rad + 1e-9)
+
+
+def test_head_on_swap_is_reported_not_frozen():
+    req = request(np.array([[-1.0, 0, 0], [1.0, 0, 0]]), np.array([[1.0, 0, 0], [-1.0, 0, 0]]), vehicle=None)
+    req = TransitionRequest(req.start, req.start[::-1].copy(), req.t0, req.t1, req.clearance_m, req.names)
+    plan = VectorFieldTransition().plan(req)
+    rep = certify_clearance(plan.local, req.clearance_m, list(req.names))
+    assert plan.status.startswith("stalled") and "held back" in plan.status
+    assert rep.violations  # and the collision it leads to is named by the certificate
+    # the swirl breaks the symmetry
+    swirl = VectorFieldTransition(swirl=0.5, repulsion_gain_mps=3.0).plan(req)
+    assert swirl.status == "solved"
+    assert certify_clearance(swirl.local, req.clearance_m, list(req.names)).certified_m >= 0.6
+
+
+def test_infeasible_transition_is_a_named_failure():
+    """Two 0.5 kg vehicles swapping head-on in 0.4 s with 0.6 m between them: no plan keeps the
+    clearance within the thrust limits, and neither method pretends it does."""
+    a = np.array([[-0.35, 0, 0], [0.35, 0, 0]])
+    req = TransitionRequest(a, a[::-1].copy(), 1.0, 1.4, np.full(2, 0.3), ("v0", "v1"), HOVER, preset("hummingbird"))
+    plan = OptimizedTransition(max_iterations=200).plan(req)
+    assert plan.status.startswith("failed"), plan.status
+    assert "vector field fails too" in plan.status
+
+
+def test_vector_field_speed_and_progress():
+    plan = VectorFieldTransition().plan(FIG8)
+    assert plan.info["ode_evaluations"] < 2000
+    tau = np.linspace(0, 1, 101)
+    t = FIG8.t0 + tau * (FIG8.t1 - FIG8.t0)
+    r = plan.local(t)
+    # everyone ends where it should and the paths stay near the straight ones (repulsion is local)
+    dev = np.linalg.norm(r - StraightTransition().plan(FIG8).local(t), axis=-1)
+    assert dev.max() < 0.5
