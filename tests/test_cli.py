@@ -174,3 +174,24 @@ def test_readme_example_is_the_shipped_two_vehicle_show():
     text = (ROOT / "README.md").read_text()
     block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
     assert yaml.safe_load(block) == yaml.safe_load(SMALL.read_text())
+
+
+def test_compare_on_the_fig8_problem(tmp_path, capsys):
+    """Straight < 0.6 m <= vector field and optimised; optimised snap below the vector field's."""
+    out = tmp_path / "cmp"
+    code = main(["compare", str(PROBLEMS / "fig8_transition.yaml"), "--out", str(out)])
+    assert code == 0
+    rows = {r["method"]: r for r in json.loads((out / "comparison.json").read_text())["rows"]}
+    assert rows["straight"]["min_separation_m"] < 0.6 <= rows["vector_field"]["min_separation_m"]
+    assert rows["optimized"]["min_separation_m"] >= 0.6
+    assert rows["optimized"]["snap_integral_m2ps7"] < rows["vector_field"]["snap_integral_m2ps7"]
+    assert rows["optimized"]["status"].startswith("optimal") and rows["optimized"]["feasible"]
+    assert not rows["straight"]["feasible"]
+    for name in ("comparison.csv", "comparison.txt", "transition_01_paths.png", "transition_01_distance.png"):
+        assert (out / name).stat().st_size > 0
+    assert "optimized" in capsys.readouterr().out
+
+
+def test_compare_rejects_unknown_methods(tmp_path, capsys):
+    code = main(["compare", str(SMALL), "--out", str(tmp_path / "c"), "--methods", "straight,teleport"])
+    assert code == 2 and "teleport" in capsys.readouterr().err and not (tmp_path / "c").exists()

@@ -1,4 +1,5 @@
-"""Command line: ``vrbopt validate SPEC`` and ``vrbopt solve SPEC --out DIR``.
+"""Command line: ``vrbopt validate SPEC``, ``vrbopt solve SPEC --out DIR`` and
+``vrbopt compare SPEC --out DIR``.
 
 Exit codes: 0 every check passed; 2 bad input (nothing written); 3 solved, but a check failed
 (outputs written, the first line says which); 1 a solver failed (nothing written).
@@ -27,6 +28,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
     s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
+    c = sub.add_parser("compare", help="plan every transition with each method and compare them")
+    c.add_argument("spec", help="show spec (YAML)")
+    c.add_argument("--out", required=True, help="output folder (created if missing)")
+    c.add_argument("--methods", default="straight,vector_field,optimized",
+                   help="comma-separated methods (default: straight,vector_field,optimized)")
+    c.add_argument("--no-figures", action="store_true", help="write the tables only")
     return p
 
 
@@ -110,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         for w in show.warnings:
             print("warning: " + w)
         return EXIT_OK
+    if args.command == "compare":
+        return _compare(args, show)
     from .export import write_outputs
     from .show import solve_show
 
@@ -121,6 +130,46 @@ def main(argv: list[str] | None = None) -> int:
     write_outputs(result, Path(args.out), timings=not args.no_timings)
     print("\n".join(_summary(result, time.perf_counter() - t0)))
     return EXIT_OK if result.diagnostics.passed else EXIT_CHECKS_FAILED
+
+
+def _compare(args, show) -> int:
+    import csv
+    import io
+    import json
+
+    from .compare import METHOD_NAMES, compare_show, table
+    from .export import write_atomic
+
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
+    unknown = [m for m in methods if m not in METHOD_NAMES]
+    if unknown or not methods:
+        return _bad_input([f"--methods: unknown method {m!r} (use {', '.join(METHOD_NAMES)})" for m in unknown] or
+                          ["--methods: name at least one method"])
+    try:
+        comparisons = compare_show(show, methods)
+    except SolverError as exc:
+        print(f"SOLVER FAILED: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    rows = [r.as_dict() for c in comparisons for r in c.rows]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if rows:
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        write_atomic(out / "comparison.csv", buf.getvalue())
+    write_atomic(out / "comparison.json", json.dumps({"show": show.name, "rows": rows}, indent=2) + "\n")
+    if not args.no_figures:
+        from .report import transition_figures
+
+        for c in comparisons:
+            transition_figures(show, c, out)
+    lines = table(comparisons)
+    write_atomic(out / "comparison.txt", "\n".join(lines) + "\n")
+    print(f"{show.name}: {len(comparisons)} transitions x {len(methods)} methods")
+    print("\n".join(lines))
+    return EXIT_OK
 
 
 if __name__ == "__main__":

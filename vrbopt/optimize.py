@@ -266,11 +266,19 @@ class OptimizedTransition:
         """
         with_limits = bool(self.limits and request.vrb is not None and request.vehicle is not None)
         pairs = tuple(sorted(pairs))
+        t0 = time.perf_counter()
         nlp = _build_nlp(request.n_vehicles, pairs, n_samples, self.basis_degree, with_limits,
                          self.max_iterations, self.max_time_s)
+        build_s = time.perf_counter() - t0
         params, (lbg, ubg) = nlp.parameters(request, pairs)
+        t0 = time.perf_counter()
         sol = nlp.solver(x0=nlp.lift(x0, params), p=params, lbg=lbg, ubg=ubg)
-        stats = nlp.solver.stats()
+        stats = dict(nlp.solver.stats())
+        stats["solve_wall_s"] = time.perf_counter() - t0
+        stats["build_s"] = build_s
+        stats["function_wall_s"] = sum(v for k, v in stats.items() if k.startswith("t_wall_nlp"))
+        stats["n_variables"] = int(nlp.solver.size_in(0)[0])
+        stats["n_constraints"] = int(nlp.solver.size_out(1)[0]) if nlp.solver.n_out() > 1 else 0
         z = np.array(sol["x"]).ravel()
         return z[: nlp.n_coeff], stats, float(sol["f"])
 
@@ -289,7 +297,9 @@ class OptimizedTransition:
             x, stats, obj = self._solve_nlp(request, pairs, n_samples, x0)
             ret = stats.get("return_status", "unknown")
             history.append({"status": ret, "iterations": int(stats.get("iter_count", -1)),
-                            "pairs": len(pairs), "samples": n_samples, "objective": obj})
+                            "pairs": len(pairs), "samples": n_samples, "objective": obj,
+                            "variables": stats["n_variables"], "build_s": stats["build_s"],
+                            "solve_s": stats["solve_wall_s"], "function_s": stats["function_wall_s"]})
             if not stats.get("success", False) or not np.all(np.isfinite(x)):
                 status_text = ret
                 result = None

@@ -91,13 +91,18 @@ def solve_vrb(show: Show) -> VrbTrajectory:
     return VrbTrajectory(solution.trajectory, solution)
 
 
-def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
-    """Assign slots and plan every transition; returns the phases and the local plan r(t)."""
+def plan_phases(
+    show: Show, vrb: VrbTrajectory, methods: dict[str, str] | None = None
+) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
+    """Assign slots and plan every transition; returns the phases and the local plan r(t).
+
+    ``methods`` maps a phase index to a method name that overrides the spec's (for comparisons).
+    """
     first = show.formations[show.phases[0].formation]
     local_now = first[show.initial_slots]
     slots_now = show.initial_slots.copy()
     planned, pieces = [], []
-    for phase in show.phases:
+    for index, phase in enumerate(show.phases):
         formation = show.formations[phase.formation]
         if phase.kind == "hold":
             pieces.append(hold(local_now, phase.start_s, phase.end_s))
@@ -105,19 +110,28 @@ def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], Pie
             continue
         slots_next = assign_slots(local_now, formation)
         goal = formation[slots_next]
-        # Plan in a canonical vehicle order (by start slot), so that listing the vehicles in
-        # another order gives bit-for-bit the same flight.
-        order = np.lexsort(local_now.T[::-1])
-        names = tuple(show.vehicle_names[i] for i in order)
-        request = TransitionRequest(local_now[order], goal[order], phase.start_s, phase.end_s,
-                                    show.clearance_m[order], names, vrb, show.vehicle)
+        name = (methods or {}).get(index, phase.method)
         t0 = time.perf_counter()
-        plan: TransitionPlan = method(phase.method, show.method_options[phase.method]).plan(request)
-        inverse = np.argsort(order)
-        pieces.append(PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse]))
+        plan = plan_transition(show, vrb, local_now, goal, phase, name)
+        pieces.append(plan.local)
         planned.append(PlannedPhase(phase, local_now, goal, slots_next, plan.status, time.perf_counter() - t0))
         local_now, slots_now = goal, slots_next
     return planned, PiecewisePolynomial.concatenate(pieces)
+
+
+def plan_transition(show: Show, vrb: VrbTrajectory, start: np.ndarray, goal: np.ndarray, phase: Phase,
+                    method_name: str) -> TransitionPlan:
+    """Plan one transition with a named method, in a canonical vehicle order (by start slot) so
+    that listing the vehicles in another order gives bit-for-bit the same flight. The returned
+    plan's local positions are in the spec's vehicle order."""
+    order = np.lexsort(start.T[::-1])
+    names = tuple(show.vehicle_names[i] for i in order)
+    request = TransitionRequest(start[order], goal[order], phase.start_s, phase.end_s,
+                                show.clearance_m[order], names, vrb, show.vehicle)
+    plan: TransitionPlan = method(method_name, show.method_options[method_name]).plan(request)
+    inverse = np.argsort(order)
+    local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
+    return TransitionPlan(local, plan.method, plan.status, plan.solve_time_s, plan.info)
 
 
 def sample_times(start: float, end: float, rate_hz: float) -> np.ndarray:
