@@ -98,10 +98,14 @@ def bench_min_snap(repeat: int) -> dict:
         _structure.cache_clear()  # a problem shape never seen before: build the structure too
         run_banded()
 
-    t_banded = median_time(run_banded, repeat * 20)
-    t_banded_cold = median_time(run_banded_cold, repeat * 5)
-    t_clarabel = median_time(lambda: solve(problem, "clarabel"), repeat)
-    t_rotorpy = median_time(run_rotorpy, repeat)
+    # interleaved, so that a change of load on the shared machine hits every side alike
+    samples = {"banded": [], "new_shape": [], "clarabel": [], "rotorpy": []}
+    for _ in range(repeat):
+        samples["banded"].append(median_time(run_banded, 20))
+        samples["new_shape"].append(median_time(run_banded_cold, 3))
+        samples["clarabel"].append(median_time(lambda: solve(problem, "clarabel"), 1))
+        samples["rotorpy"].append(median_time(run_rotorpy, 1))
+    t_banded, t_banded_cold, t_clarabel, t_rotorpy = (statistics.median(samples[k]) for k in samples)
     return {
         "keyframes": 30, "axes": 4,
         "banded_s": t_banded, "banded_new_shape_s": t_banded_cold, "clarabel_s": t_clarabel, "rotorpy_s": t_rotorpy,

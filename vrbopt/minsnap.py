@@ -24,6 +24,7 @@ from math import comb, factorial
 
 import numpy as np
 from scipy.linalg.lapack import dgbsv as _gbsv
+from scipy.sparse import csr_matrix
 from scipy.linalg.lapack import dgbtrs as _gbtrs
 
 from .errors import SolverError
@@ -240,6 +241,9 @@ class _Structure:
     fixed_rows: np.ndarray  # rows of fixed derivatives
     fixed_knot: np.ndarray
     fixed_k: np.ndarray
+    fixed_factorial: np.ndarray
+    matrix: object  # scipy CSR of A with data in the order of the entries (see ``csr_order``)
+    csr_order: np.ndarray
     # banded KKT
     ki: np.ndarray
     kj: np.ndarray
@@ -309,9 +313,16 @@ def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, patter
     kj = np.concatenate([(var_off[:, None] + qj[None, :]).ravel(), var_pos, lam_pos])
     kl, ku = int(np.max(ki - kj)), int(np.max(kj - ki))
     q_vals = np.tile(qhat[qi, qj] / float(np.max(np.abs(qhat))), n_seg)
+    fixed_k = np.array(fixed_k, dtype=int)
+    # the constraint matrix as CSR, filled later with each problem's values in the stored order
+    order = np.lexsort((cols, rows))
+    matrix = csr_matrix((np.ones(rows.size), (rows[order], cols[order])), shape=(n_rows, n_seg * n))
+    if matrix.nnz != rows.size:
+        raise AssertionError("constraint entries must be unique")
     return _Structure(
         rows, cols, base.astype(float), power, knot.astype(int), segs.astype(int), row_start, start_rows, end_rows,
-        np.array(fixed_rows, dtype=int), np.array(fixed_knot, dtype=int), np.array(fixed_k, dtype=int),
+        np.array(fixed_rows, dtype=int), np.array(fixed_knot, dtype=int), fixed_k,
+        np.array([float(factorial(int(k))) for k in fixed_k]), matrix, order,
         ki, kj, q_vals.size, q_vals, lam_rows, seg_rows, n_rows + n_seg * n, kl, ku, (kl + ku + ki - kj, kj),
     )
 
@@ -337,7 +348,7 @@ def _values(st: _Structure, problem: MinSnapProblem, axes: np.ndarray) -> tuple[
     rhs[st.end_rows] = problem.values[1:][:, axes]
     if st.fixed_rows.size:
         h_fix = h[np.minimum(st.fixed_knot, h.size - 1)]
-        scale = h_fix**st.fixed_k / np.array([factorial(int(k)) for k in st.fixed_k])
+        scale = h_fix**st.fixed_k / st.fixed_factorial
         rhs[st.fixed_rows] = problem.fixed[st.fixed_knot, st.fixed_k - 1][:, axes] * scale[:, None]
     return vals, rhs
 
@@ -376,13 +387,19 @@ def _cost(problem: MinSnapProblem, x: np.ndarray) -> np.ndarray:
     return segment_weights(problem) @ per_segment
 
 
-def _residual(eq: EqualitySystem, x: np.ndarray) -> float:
-    """Largest violation of ``A x = b`` relative to the largest right-hand side; x (n_vars, G)."""
-    n_rows = eq.rhs.shape[0]
-    worst = 0.0
-    for g in range(eq.rhs.shape[1]):
-        ax = np.bincount(eq.rows, weights=eq.vals * x[eq.cols, g], minlength=n_rows)
-        worst = max(worst, float(np.max(np.abs(ax - eq.rhs[:, g]))))
+def _residual(eq: EqualitySystem, x: np.ndarray, st: "_Structure | None" = None) -> float:
+    """Largest violation of ``A x = b`` relative to the largest right-hand side; x (n_vars, G).
+
+    With the problem's structure the product runs through its cached CSR matrix."""
+    if st is not None:
+        st.matrix.data[:] = eq.vals[st.csr_order]  # the cached pattern, this problem's numbers
+        ax = st.matrix @ x
+    else:
+        n_rows, n_axes = eq.rhs.shape
+        rows = (eq.rows[None, :] + n_rows * np.arange(n_axes)[:, None]).ravel()
+        ax = np.bincount(rows, weights=(x[eq.cols].T * eq.vals[None, :]).ravel(),
+                         minlength=n_rows * n_axes).reshape(n_axes, n_rows).T
+    worst = float(np.max(np.abs(ax - eq.rhs)))
     return worst / (1.0 + float(np.max(np.abs(eq.rhs))))
 
 
@@ -411,27 +428,31 @@ def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
         # multipliers of knot j are measured in units of min(w_{j-1}, w_j) * max|Qhat|, so every
         # entry of the scaled matrix is at most 1 in magnitude whatever the segment lengths.
         kv = np.concatenate([st.q_vals, vals, vals * (w_knot[st.knot] / w[st.seg])])
-        ab = np.zeros((2 * st.kl + st.ku + 1, st.size))  # LAPACK storage, kl rows for fill-in
+        # LAPACK storage with kl extra rows for fill-in, in Fortran order so nothing is copied
+        ab = np.zeros((2 * st.kl + st.ku + 1, st.size), order="F")
         ab[st.ab_index] = kv
-        b = np.zeros((st.size, axes.size))
+        b = np.zeros((st.size, axes.size), order="F")
         b[st.lam_rows] = rhs
-        lub, piv, z, info = _gbsv(st.kl, st.ku, ab, b)
+        lub, piv, z, info = _gbsv(st.kl, st.ku, ab, b, overwrite_ab=True, overwrite_b=True)
         if info != 0:
             raise SolverError(
                 "min-snap: the keyframe conditions are inconsistent or too many for degree "
                 f"{problem.degree} (singular KKT system, LAPACK gbsv info={info})"
             )
         xg = z[st.seg_rows]
-        res = _residual(eq, xg)
+        res = _residual(eq, xg, st)
         # Iterative refinement when segment lengths differ by orders of magnitude and the scaled
         # system is still ill-conditioned (a no-op for ordinary problems).
-        for _ in range(REFINEMENT_STEPS):
+        for step in range(REFINEMENT_STEPS):
             if res <= 1e-12:
                 break
+            if step == 0:  # gbsv overwrote b with the solution: the right-hand side again
+                b = np.zeros((st.size, axes.size))
+                b[st.lam_rows] = rhs
             kz = np.stack([np.bincount(st.ki, weights=kv * z[st.kj, g], minlength=st.size) for g in range(z.shape[1])], axis=1)
             dz, info = _gbtrs(lub, st.kl, st.ku, b - kz, piv)
             z_new = z + dz
-            res_new = _residual(eq, z_new[st.seg_rows])
+            res_new = _residual(eq, z_new[st.seg_rows], st)
             if not res_new < res:
                 break
             z, res = z_new, res_new

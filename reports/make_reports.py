@@ -1,0 +1,52 @@
+"""Rebuild reports/ for the shipped problems (run from the repository root).
+
+    python reports/make_reports.py
+
+For every problem: ``vrbopt solve`` (its summary, plan.json and diagnostics.json are kept; the
+setpoint tables are not committed, they are rebuilt in a second); for the problems with
+transitions worth comparing: ``vrbopt compare`` (table and figures).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from vrbopt.cli import main  # noqa: E402
+
+SOLVE = ["paper_airshow", "fig8_transition", "two_vehicle", "grid_25", "grid_100"]
+COMPARE = ["paper_airshow", "fig8_transition", "two_vehicle"]
+
+
+def run(args: list[str]) -> tuple[int, str]:
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(args)
+    return code, buf.getvalue()
+
+
+def build() -> None:
+    for name in SOLVE:
+        out = ROOT / "reports" / name
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            code, text = run(["solve", str(ROOT / "problems" / f"{name}.yaml"), "--out", tmp])
+            for f in ("plan.json", "diagnostics.json"):
+                shutil.copy(Path(tmp) / f, out / f)
+        (out / "summary.txt").write_text(f"$ vrbopt solve problems/{name}.yaml --out DIR   (exit {code})\n{text}")
+        print(f"{name}: exit {code}")
+    for name in COMPARE:
+        out = ROOT / "reports" / name / "compare"
+        code, text = run(["compare", str(ROOT / "problems" / f"{name}.yaml"), "--out", str(out)])
+        print(f"{name} compare: exit {code}")
+
+
+if __name__ == "__main__":
+    build()
