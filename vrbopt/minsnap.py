@@ -25,7 +25,6 @@ from math import comb, factorial
 import numpy as np
 from scipy.linalg.lapack import dgbsv as _gbsv
 from scipy.sparse import csr_matrix
-from scipy.linalg.lapack import dgbtrs as _gbtrs
 
 from .errors import SolverError
 from .polynomial import PiecewisePolynomial
@@ -175,10 +174,6 @@ def make_problem(
 
 
 # ---------------------------------------------------------------------------------- structure
-#: Steps of iterative refinement of the banded solve at most.
-REFINEMENT_STEPS = 4
-
-
 @lru_cache(maxsize=64)
 def _binomials(degree: int) -> np.ndarray:
     """(degree+1, degree+1) table comb(i, k), read-only."""
@@ -433,7 +428,7 @@ def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
         ab[st.ab_index] = kv
         b = np.zeros((st.size, axes.size), order="F")
         b[st.lam_rows] = rhs
-        lub, piv, z, info = _gbsv(st.kl, st.ku, ab, b, overwrite_ab=True, overwrite_b=True)
+        _, _, z, info = _gbsv(st.kl, st.ku, ab, b, overwrite_ab=True, overwrite_b=True)
         if info != 0:
             raise SolverError(
                 "min-snap: the keyframe conditions are inconsistent or too many for degree "
@@ -441,22 +436,6 @@ def _solve_banded(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
             )
         xg = z[st.seg_rows]
         res = _residual(eq, xg, st)
-        # Iterative refinement when segment lengths differ by orders of magnitude and the scaled
-        # system is still ill-conditioned (a no-op for ordinary problems).
-        for step in range(REFINEMENT_STEPS):
-            if res <= 1e-12:
-                break
-            if step == 0:  # gbsv overwrote b with the solution: the right-hand side again
-                b = np.zeros((st.size, axes.size))
-                b[st.lam_rows] = rhs
-            kz = np.stack([np.bincount(st.ki, weights=kv * z[st.kj, g], minlength=st.size) for g in range(z.shape[1])], axis=1)
-            dz, info = _gbtrs(lub, st.kl, st.ku, b - kz, piv)
-            z_new = z + dz
-            res_new = _residual(eq, z_new[st.seg_rows], st)
-            if not res_new < res:
-                break
-            z, res = z_new, res_new
-            xg = z[st.seg_rows]
         x[:, axes] = xg
         residual = max(residual, res)
     return x, residual
