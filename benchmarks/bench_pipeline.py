@@ -140,14 +140,17 @@ def bench_sampling(repeat: int) -> dict:
 
 def bench_paper_show(repeat: int) -> dict:
     show = load_show(ROOT / "problems" / "paper_airshow.yaml")
-    solve_show(show)  # warm caches (imports, lazily built tables)
+    t0 = time.perf_counter()
+    solve_show(show)  # the first solve also imports casadi and builds the transitions' NLP
+    first = time.perf_counter() - t0
     stages = []
 
     def run():
         stages.append(solve_show(show).diagnostics.timings_s)
 
     total = median_time(run, repeat)
-    return {"solve_s": total, "stages_s": {k: statistics.median(s[k] for s in stages) for k in stages[0]}}
+    return {"solve_s": total, "first_solve_s": first,
+            "stages_s": {k: statistics.median(s[k] for s in stages) for k in stages[0]}}
 
 
 def main() -> int:
@@ -174,7 +177,8 @@ def main() -> int:
     print(f"  300 keyframes {s['banded_300_s'] * 1e3:8.3f} ms, 3000 keyframes {s['banded_3000_s'] * 1e3:8.3f} ms: ratio {s['ratio_3000_over_300']:.2f} (target <= 12)")
     print(f"sampling {sa['samples']} samples, derivatives 0..4")
     print(f"  vrbopt {sa['vrbopt_s'] * 1e3:8.3f} ms, rotorpy update loop {sa['rotorpy_s'] * 1e3:8.1f} ms: {sa['speedup']:.0f}x (target >= 500x)")
-    print(f"paper show end to end (spline, vehicles, flatness, checks): {p['solve_s']:.3f} s (target < 0.5 s)")
+    print(f"paper show end to end (spline, vehicles, flatness, checks): {p['solve_s']:.3f} s (target < 0.5 s); "
+          f"the first solve in a process {p['first_solve_s']:.3f} s (imports casadi, builds the NLP once)")
     for k, v in p["stages_s"].items():
         print(f"  {k:32s} {v * 1e3:8.2f} ms")
     return 0
