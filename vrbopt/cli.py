@@ -1,5 +1,5 @@
-"""Command line: ``vrbopt validate SPEC``, ``vrbopt solve SPEC --out DIR`` and
-``vrbopt compare SPEC --out DIR``.
+"""Command line: ``vrbopt validate SPEC``, ``vrbopt solve SPEC --out DIR``,
+``vrbopt compare SPEC --out DIR`` and ``vrbopt export SPEC --format F --out DIR``.
 
 Exit codes: 0 every check passed; 2 bad input (nothing written); 3 solved, but a check failed
 (outputs written, the first line says which); 1 a solver failed (nothing written).
@@ -11,6 +11,8 @@ import argparse
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from .errors import SolverError, SpecError
 
@@ -34,6 +36,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
+    e = sub.add_parser("export", help="export a solved show for real vehicles (Crazyflie or Skybrush)")
+    e.add_argument("spec", help="show spec (YAML); the show is solved first")
+    e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
+    e.add_argument("--out", required=True, help="output folder (created if missing)")
+    e.add_argument("--tolerance-m", type=float, default=0.01, help="Crazyflie: position fit tolerance (default 0.01 m)")
+    e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
+    e.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="Skybrush: sample rate (default 4 Hz)")
     return p
 
 
@@ -50,7 +59,7 @@ def _load(args) -> object:
     from .spec import load_show
 
     show = load_show(args.spec)
-    rate = getattr(args, "rate", None)
+    rate = getattr(args, "rate", None) if args.command == "solve" else None
     check_rate = getattr(args, "check_rate", None)
     problems = []
     for flag, value in (("--rate", rate), ("--check-rate", check_rate)):
@@ -119,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     if args.command == "compare":
         return _compare(args, show)
+    if args.command == "export":
+        return _export(args, show)
     from .export import write_outputs
     from .show import solve_show
 
@@ -129,6 +140,54 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_SOLVER
     write_outputs(result, Path(args.out), timings=not args.no_timings)
     print("\n".join(_summary(result, time.perf_counter() - t0)))
+    return EXIT_OK if result.diagnostics.passed else EXIT_CHECKS_FAILED
+
+
+def _export(args, show) -> int:
+    import json
+
+    from .export import write_atomic
+    from .show import solve_show
+
+    problems = []
+    for flag, value in (("--tolerance-m", args.tolerance_m), ("--yaw-tolerance-deg", args.yaw_tolerance_deg),
+                        ("--rate", args.rate)):
+        if not (0 < value < 1e6):
+            problems.append(f"{flag}: {value:g} must be positive")
+    if problems:
+        return _bad_input(problems)
+    try:
+        result = solve_show(show)
+    except SolverError as exc:
+        print(f"SOLVER FAILED: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    out = Path(args.out)
+    lines = []
+    if not result.diagnostics.passed:
+        lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
+    if args.format == "crazyflie":
+        from . import crazyflie
+
+        reports = crazyflie.export(result, out, args.tolerance_m, args.yaw_tolerance_deg)
+        write_atomic(out / "crazyflie_report.json", json.dumps(
+            {"show": show.name, "tolerance_m": args.tolerance_m, "yaw_tolerance_deg": args.yaw_tolerance_deg,
+             "memory_bytes": crazyflie.MEMORY_BYTES, "piece_bytes": crazyflie.PIECE_BYTES,
+             "vehicles": [r.as_dict() for r in reports]}, indent=2) + "\n")
+        lines.append(f"{'vehicle':12} {'pieces':>6} {'pos err mm':>10} {'yaw err deg':>11} {'bytes':>6}  memory")
+        for r in reports:
+            memory = "fits in 4096 bytes" if r.fits_memory else (
+                f"needs {r.bytes} bytes: {len(r.uploads)} uploads starting at "
+                + ", ".join(f"{u['start_s']:.2f} s" for u in r.uploads))
+            lines.append(f"{r.vehicle:12} {r.pieces:6d} {r.max_position_error_m * 1e3:10.3f} "
+                         f"{np.degrees(r.max_yaw_error_rad):11.4f} {r.bytes:6d}  {memory}")
+    else:
+        from . import skybrush
+
+        report = skybrush.export(result, out / "skybrush.zip", args.rate)
+        write_atomic(out / "skybrush_report.json", json.dumps({"show": show.name, **report}, indent=2) + "\n")
+        lines.append(f"skybrush.zip: {report['drones']} drones, {report['samples']} samples at {report['rate_hz']:g} Hz")
+        lines += ["warning: " + w for w in report["warnings"]]
+    print("\n".join(lines))
     return EXIT_OK if result.diagnostics.passed else EXIT_CHECKS_FAILED
 
 

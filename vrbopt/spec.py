@@ -52,6 +52,7 @@ class TeamMember(_Strict):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
     clearance_m: Positive
     slot: Annotated[int, Field(ge=0)]
+    color: Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)] | None = None
 
 
 class Derivative(_Strict):
@@ -169,6 +170,7 @@ class Show:
     check_rate_hz: float
     warnings: tuple[str, ...]
     method_options: dict  # transition method name -> options
+    colours: dict  # vehicle name -> (r, g, b) 0..255, for the vehicles that give one
 
     @property
     def n_vehicles(self) -> int:
@@ -344,6 +346,7 @@ def parse_show(data: dict) -> Show:
         rate_hz=spec.output.rate_hz,
         check_rate_hz=spec.output.check_rate_hz,
         warnings=tuple(warnings),
+        colours={m.name: tuple(m.color) for m in team if m.color is not None},
         method_options={
             "straight": {},
             "vector_field": spec.transitions.vector_field.model_dump(),

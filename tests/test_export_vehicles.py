@@ -1,0 +1,141 @@
+"""Crazyflie and Skybrush exports, read back by their own readers."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from vrbopt import crazyflie as cf
+from vrbopt import skybrush as sb
+from vrbopt.cli import main
+from vrbopt.show import flat_outputs
+
+from conftest import PROBLEMS
+
+
+@pytest.fixture(scope="module")
+def crazyflie_files(paper_result, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cf")
+    return out, cf.export(paper_result, out)
+
+
+def test_crazyflie_round_trip_within_tolerance(paper_result, crazyflie_files):
+    out, reports = crazyflie_files
+    t = np.linspace(paper_result.vrb.start, paper_result.vrb.end, 71001)  # 1 kHz
+    _, pos, yaw = flat_outputs(paper_result.vrb, paper_result.local, t)
+    bounds = [0.01, 0.05, 0.2, 1.0]  # m, m/s, m/s^2, m/s^3 for the default 1 cm tolerance
+    for n, name in enumerate(paper_result.show.vehicle_names):
+        f = cf.read_csv(out / f"{name}.csv")
+        assert f.breaks[-1] == pytest.approx(71.0, abs=1e-9)
+        err = np.linalg.norm(f.evaluate(t)[:, :3] - pos[0, :, n], axis=1).max()
+        assert err <= 0.01 + 1e-6
+        for k in range(1, 4):
+            assert np.abs(f.evaluate(t, k)[:, :3] - pos[k, :, n]).max() < bounds[k], (name, k)
+        assert np.degrees(np.abs(f.evaluate(t)[:, 3] - yaw[0, :, n]).max()) <= 1.0 + 1e-6
+        assert reports[n].max_position_error_m <= 0.01
+
+
+def test_crazyflie_continuity_through_jerk(crazyflie_files, paper_result):
+    out, _ = crazyflie_files
+    for name in paper_result.show.vehicle_names:
+        f = cf.read_csv(out / f"{name}.csv")
+        inner = f.breaks[1:-1]
+        for k in range(4):
+            left = np.array([f.evaluate(np.array([b - 1e-12]), k)[0, :3] for b in inner])
+            right = f.evaluate(inner, k)[:, :3]
+            assert np.abs(left - right).max() < 1e-6 * 10**k, k
+        # yaw through its acceleration
+        for k in range(3):
+            left = np.array([f.evaluate(np.array([b - 1e-12]), k)[0, 3] for b in inner])
+            assert np.abs(left - f.evaluate(inner, k)[:, 3]).max() < 1e-6 * 10**k
+
+
+def test_budget_report_when_it_fits(crazyflie_files):
+    _, reports = crazyflie_files
+    for r in reports:
+        assert r.bytes == r.pieces * 132 and r.fits_memory == (r.pieces <= 31) and r.fits_memory
+        assert r.uploads == []
+
+
+def test_budget_report_when_it_does_not_fit(paper_result, tmp_path):
+    reports = cf.export(paper_result, tmp_path, tol_m=5e-5)
+    r = reports[0]
+    assert r.pieces > 31 and not r.fits_memory and r.bytes == r.pieces * 132 > 4096
+    assert len(r.uploads) == -(-r.pieces // 31)
+    whole = cf.read_csv(tmp_path / f"{r.vehicle}.csv")
+    total = 0
+    for u in r.uploads:
+        part = cf.read_csv(tmp_path / u["file"])
+        assert part.durations.size == u["pieces"] <= 31
+        assert u["start_s"] == pytest.approx(whole.breaks[total], abs=1e-9)
+        # the part plays the same trajectory from its start time
+        s = np.linspace(0, part.breaks[-1], 50)
+        assert np.allclose(part.evaluate(s), whole.evaluate(s + u["start_s"]), atol=1e-9)
+        total += u["pieces"]
+    assert total == r.pieces
+
+
+def test_one_piece_file_loads(tmp_path):
+    traj = cf.CrazyflieTrajectory(np.array([2.0]), np.arange(32, dtype=float).reshape(1, 4, 8) * 0.01)
+    path = tmp_path / "one.csv"
+    path.write_text(cf.csv_text(traj))
+    f = cf.read_csv(path)
+    assert f.durations.tolist() == [2.0]
+    x = f.evaluate(np.array([1.5]))[0, 0]
+    assert x == pytest.approx(sum(0.01 * j * 1.5**j for j in range(8)))
+    assert path.read_text().splitlines()[0].split(",") == cf.HEADER and len(cf.HEADER) == 33
+
+
+def test_hermite_pieces_match_end_derivatives():
+    rng = np.random.default_rng(0)
+    d0, d1 = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
+    c = cf.hermite_coefficients(d0, d1, 1.7, 4)
+    P = np.polynomial.polynomial
+    for k in range(4):
+        ck = np.array([P.polyder(c[:, a], k) if k else c[:, a] for a in range(3)], dtype=object)
+        assert np.allclose([P.polyval(0.0, x) for x in ck], d0[k])
+        assert np.allclose([P.polyval(1.7, x) for x in ck], d1[k])
+
+
+def test_skybrush_zip_round_trip(paper_result, tmp_path):
+    report = sb.export(paper_result, tmp_path / "show.zip")
+    drones = sb.read_zip(tmp_path / "show.zip")
+    assert sorted(drones) == sorted(paper_result.show.vehicle_names)
+    with zipfile.ZipFile(tmp_path / "show.zip") as z:
+        first = z.read("uav1.csv").decode().splitlines()
+    assert first[0] == "Time [msec],x [m],y [m],z [m],Red,Green,Blue"
+    assert first[2].split(",")[0] == "250"  # 4 Hz, integer milliseconds
+    for n, name in enumerate(paper_result.show.vehicle_names):
+        d = drones[name]
+        t = paper_result.vrb.start + d.t_ms / 1000.0
+        _, pos, _ = flat_outputs(paper_result.vrb, paper_result.local, t)
+        assert np.abs(d.position_m - pos[0, :, n]).max() <= 0.0005 + 1e-12  # rounded to the millimetre
+        assert np.all(d.colour == 255)
+    assert report["samples"] == 285 and report["rate_hz"] == 4.0
+    assert any("distance 0.606 m" in w and "3 m" in w for w in report["warnings"])
+
+
+def test_skybrush_same_bytes_and_colours_from_spec(tmp_path):
+    import yaml
+
+    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
+    data["team"][0]["color"] = [255, 0, 0]
+    spec = tmp_path / "s.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "a")]) == 0
+    assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "b"), "--rate", "4"]) == 0
+    assert (tmp_path / "a" / "skybrush.zip").read_bytes() == (tmp_path / "b" / "skybrush.zip").read_bytes()
+    drones = sb.read_zip(tmp_path / "a" / "skybrush.zip")
+    assert drones["cf1"].colour[0].tolist() == [255, 0, 0] and drones["cf2"].colour[0].tolist() == [255, 255, 255]
+    rep = json.loads((tmp_path / "a" / "skybrush_report.json").read_text())
+    assert rep["drones"] == 2
+
+
+def test_export_cli_crazyflie(tmp_path, capsys):
+    assert main(["export", str(PROBLEMS / "two_vehicle.yaml"), "--format", "crazyflie", "--out", str(tmp_path)]) == 0
+    rep = json.loads((tmp_path / "crazyflie_report.json").read_text())
+    assert [v["vehicle"] for v in rep["vehicles"]] == ["cf1", "cf2"]
+    assert "fits in 4096 bytes" in capsys.readouterr().out
+    assert main(["export", str(PROBLEMS / "two_vehicle.yaml"), "--format", "crazyflie", "--out", str(tmp_path / "x"),
+                 "--tolerance-m", "0"]) == 2
