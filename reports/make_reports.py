@@ -3,8 +3,9 @@
     python reports/make_reports.py
 
 For every problem: ``vrbopt solve`` (its summary, plan.json and diagnostics.json are kept; the
-setpoint tables are not committed, they are rebuilt in a second); for the problems with
-transitions worth comparing: ``vrbopt compare`` (table and figures).
+setpoint tables are not committed, they are rebuilt in a second) and ``vrbopt export --format
+crazyflie`` (pieces and worst fit error per vehicle); for the problems with transitions worth
+comparing: ``vrbopt compare`` (table and figures).
 """
 
 from __future__ import annotations
@@ -42,6 +43,13 @@ def build() -> None:
                 shutil.copy(Path(tmp) / f, out / f)
         (out / "summary.txt").write_text(f"$ vrbopt solve problems/{name}.yaml --out DIR   (exit {code})\n{text}")
         print(f"{name}: exit {code}")
+    for name in SOLVE:
+        out = ROOT / "reports" / name
+        with tempfile.TemporaryDirectory() as tmp:
+            code, text = run(["export", str(ROOT / "problems" / f"{name}.yaml"), "--format", "crazyflie", "--out", tmp])
+            shutil.copy(Path(tmp) / "crazyflie_report.json", out / "crazyflie_report.json")
+        (out / "crazyflie.txt").write_text(f"$ vrbopt export problems/{name}.yaml --format crazyflie --out DIR   (exit {code})\n{text}")
+        print(f"{name} crazyflie export: exit {code}")
     for name in COMPARE:
         out = ROOT / "reports" / name / "compare"
         code, text = run(["compare", str(ROOT / "problems" / f"{name}.yaml"), "--out", str(out)])
