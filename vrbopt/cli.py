@@ -1,5 +1,6 @@
 """Command line: ``vrbopt validate SPEC``, ``vrbopt solve SPEC --out DIR``,
-``vrbopt compare SPEC --out DIR`` and ``vrbopt export SPEC --format F --out DIR``.
+``vrbopt compare SPEC --out DIR``, ``vrbopt export SPEC --format F --out DIR``,
+``vrbopt simulate SPEC --out DIR`` and ``vrbopt report SPEC --out DIR``.
 
 Exit codes: 0 every check passed; 2 bad input (nothing written); 3 solved, but a check failed
 (outputs written, the first line says which); 1 a solver failed (nothing written).
@@ -36,6 +37,14 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
+    m = sub.add_parser("simulate", help="fly the planned show in closed loop (SE(3) controller, disturbances)")
+    m.add_argument("spec", help="show spec (YAML)")
+    m.add_argument("--out", required=True, help="output folder (created if missing)")
+    _simulation_options(m)
+    r = sub.add_parser("report", help="figures and a summary page for a show (plan and closed-loop flight)")
+    r.add_argument("spec", help="show spec (YAML)")
+    r.add_argument("--out", required=True, help="output folder (created if missing)")
+    _simulation_options(r)
     e = sub.add_parser("export", help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
@@ -44,6 +53,103 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
     e.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="Skybrush: sample rate (default 4 Hz)")
     return p
+
+
+def _simulation_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--disturbances", choices=["none", "standard"], default="none",
+                   help="start from no disturbance or the documented standard set (2 m/s wind with gusts, "
+                        "10 %% mass and inertia error, 5 cm offsets, sensor noise)")
+    p.add_argument("--wind", type=str, default=None, metavar="X,Y,Z", help="constant wind (m/s)")
+    p.add_argument("--gust", type=float, default=None, metavar="STD", help="gust standard deviation (m/s)")
+    p.add_argument("--mass-error", type=float, default=None, help="true mass / model mass - 1")
+    p.add_argument("--inertia-error", type=float, default=None, help="true inertia / model inertia - 1")
+    p.add_argument("--offset", type=float, default=None, metavar="M", help="initial position offset (m)")
+    p.add_argument("--position-noise", type=float, default=None, metavar="M", help="position noise std (m)")
+    p.add_argument("--attitude-noise", type=float, default=None, metavar="DEG", help="attitude noise std (deg)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--no-feedforward", action="store_true", help="no feed-forward of body rates and torques")
+    p.add_argument("--control-rate", type=float, default=500.0, metavar="HZ")
+
+
+def _simulation_settings(args):
+    from dataclasses import replace
+
+    from .simulate import Disturbances, SimulationSettings
+
+    d = Disturbances.standard() if args.disturbances == "standard" else Disturbances()
+    problems = []
+    changes = {}
+    if args.wind is not None:
+        try:
+            wind = tuple(float(x) for x in args.wind.split(","))
+            assert len(wind) == 3 and all(np.isfinite(wind))
+            changes["wind_mps"] = wind
+            if d.drag_nspm == 0.0:
+                changes["drag_nspm"] = -1.0  # wind acts through the preset's drag
+        except (ValueError, AssertionError):
+            problems.append(f"--wind: {args.wind!r} is not three finite numbers X,Y,Z")
+    for flag, key, value, lo in (("--gust", "gust_std_mps", args.gust, 0.0), ("--mass-error", "mass_error", args.mass_error, -0.9),
+                                 ("--inertia-error", "inertia_error", args.inertia_error, -0.9),
+                                 ("--offset", "initial_offset_m", args.offset, 0.0),
+                                 ("--position-noise", "position_noise_m", args.position_noise, 0.0),
+                                 ("--attitude-noise", "attitude_noise_deg", args.attitude_noise, 0.0)):
+        if value is None:
+            continue
+        if not (np.isfinite(value) and value >= lo):
+            problems.append(f"{flag}: {value:g} must be a finite number >= {lo:g}")
+        changes[key] = value
+    if args.gust and d.drag_nspm == 0.0:
+        changes.setdefault("drag_nspm", -1.0)
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if not (10.0 <= args.control_rate <= 100000.0):
+        problems.append(f"--control-rate: {args.control_rate:g} Hz must be between 10 and 100000")
+    if problems:
+        raise SpecError(problems)
+    return SimulationSettings(control_rate_hz=args.control_rate, feedforward=not args.no_feedforward,
+                              disturbances=replace(d, **changes))
+
+
+def _simulate(args, show) -> int:
+    import json
+
+    from .export import write_atomic
+    from .show import solve_show
+    from .simulate import simulate, summary, tracking_csv
+
+    try:
+        settings = _simulation_settings(args)
+        result = solve_show(show)
+    except SpecError as exc:
+        return _bad_input(exc.problems)
+    except SolverError as exc:
+        print(f"SOLVER FAILED: {exc}", file=sys.stderr)
+        return EXIT_SOLVER
+    sim = simulate(result, settings)
+    report = summary(sim, show)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "tracking.csv", tracking_csv(sim, show, show.rate_hz))
+    write_atomic(out / "simulation.json", json.dumps(report, indent=2) + "\n")
+    if args.command == "report":
+        from .report import show_report
+
+        show_report(result, sim, report, out)
+    sep = report["closed_loop_min_separation"]
+    lines = [("OK" if report["clearance_held"] else "CLEARANCE BROKEN") + f": {show.name}: closed loop at "
+             f"{settings.control_rate_hz:g} Hz, feed-forward {'on' if settings.feedforward else 'off'}, "
+             f"simulated in {report['wall_time_s']:.2f} s"]
+    lines.append(f"closed-loop min separation {sep['distance_m']:.4f} m between {sep['pair'][0]} and {sep['pair'][1]} "
+                 f"at t = {sep['time_s']:.3f} s (limit {sep['limit_m']:.3f} m)")
+    for name, v in report["vehicles"].items():
+        lines.append(f"{name}: position error rms {v['rms_position_error_m'] * 1e3:.3f} mm, max "
+                     f"{v['max_position_error_m'] * 1e3:.3f} mm at {v['max_position_error_time_s']:.2f} s; "
+                     f"attitude error max {v['max_attitude_error_deg']:.3f} deg; saturated {v['saturated_s']:.3f} s")
+    for b in sep["breaches"]:
+        lines.append(f"breach: {b['pair'][0]}-{b['pair'][1]} came to {b['distance_m']:.4f} m at t = {b['time_s']:.3f} s "
+                     f"(limit {b['limit_m']:.3f} m)")
+    print("\n".join(lines))
+    return EXIT_OK if report["clearance_held"] else EXIT_CHECKS_FAILED
 
 
 def _bad_input(problems: list[str]) -> int:
@@ -130,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
         return _compare(args, show)
     if args.command == "export":
         return _export(args, show)
+    if args.command in ("simulate", "report"):
+        return _simulate(args, show)
     from .export import write_outputs
     from .show import solve_show
 

@@ -87,3 +87,145 @@ def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Pa
     paths.append(_save(fig, out_dir / f"transition_{comparison.index:02d}_distance.png"))
     plt.close(fig)
     return paths
+
+
+def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
+    """Figures of a solved and flown show, and ``report.md`` that links them."""
+    plt = _pyplot()
+    out_dir = Path(out_dir)
+    show = result.show
+    s = result.samples
+    names = list(show.vehicle_names)
+    n = show.n_vehicles
+    p = s.position[0]  # (T, N, 3)
+    paths = []
+
+    # 1. world paths with the formation drawn at a few instants (the paper's Fig. 6 and 9)
+    fig = plt.figure(figsize=(7.5, 6.5))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    for i in range(n):
+        ax.plot(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=COLOURS[i % len(COLOURS)], lw=0.9 if n < 10 else 0.4)
+    instants = [0.5 * (ph.phase.start_s + ph.phase.end_s) for ph in result.phases if ph.phase.kind == "hold"]
+    for t_i in instants:
+        k = int(np.argmin(np.abs(s.t - t_i)))
+        q = p[k]
+        if n <= 12:
+            loop = np.vstack([q, q[:1]])
+            ax.plot(loop[:, 0], loop[:, 1], loop[:, 2], color="m", lw=1.4)
+        ax.scatter(q[:, 0], q[:, 1], q[:, 2], color="m", s=10)
+    lo, hi = p.reshape(-1, 3).min(axis=0), p.reshape(-1, 3).max(axis=0)
+    c, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) + 0.1
+    ax.set_xlim(c[0] - half, c[0] + half), ax.set_ylim(c[1] - half, c[1] + half), ax.set_zlim(max(0.0, c[2] - half), c[2] + half)
+    ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
+    ax.set_title(f"{show.name}: planned paths, formations (magenta) at mid-hold", fontsize=10)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "paths.png"))
+    plt.close(fig)
+
+    # 2. closest pair over time, planned and flown, against the clearance
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    limit = float(np.max(show.clearance_m[:, None] + show.clearance_m[None, :])) if n > 1 else 0.0
+    if n > 1:
+        from scipy.spatial import cKDTree
+
+        def closest(pos, times):
+            return np.array([cKDTree(pos[k]).query(pos[k], k=2)[0][:, 1].min() for k in range(times.size)])
+
+        stride = max(1, int(round(sim.settings.control_rate_hz / show.rate_hz)))
+        ax.plot(s.t, closest(p, s.t), color=COLOURS[0], lw=1.4, label="planned")
+        ax.plot(sim.t[::stride], closest(sim.position[::stride], sim.t[::stride]), color=COLOURS[1], lw=1.0, ls="--",
+                label="closed loop")
+        ax.axhline(limit, color="k", ls=":", lw=1.0, label="clearance s_i + s_j")
+        for ph in result.phases:
+            if ph.phase.kind == "transition":
+                ax.axvspan(ph.phase.start_s, ph.phase.end_s, color="0.9", zorder=0)
+        ax.legend(fontsize=8)
+    ax.set_xlabel("t (s)"), ax.set_ylabel("closest pair (m)")
+    ax.set_title("minimum pairwise distance (transitions shaded)", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "separation.png"))
+    plt.close(fig)
+
+    # 3. actuators against their limits (planned feed-forward)
+    st, veh = s.state, show.vehicle
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    axes[0].fill_between(s.t, st.rotor_force_n.min(axis=(1, 2)), st.rotor_force_n.max(axis=(1, 2)), color=COLOURS[0], alpha=0.5,
+                         label="rotor forces, all vehicles")
+    axes[0].axhline(veh.rotor_force_max_n, color="r", ls="--", lw=1, label="limits")
+    axes[0].axhline(veh.rotor_force_min_n, color="r", ls="--", lw=1)
+    axes[0].set_ylabel("rotor force (N)")
+    axes[1].plot(s.t, np.degrees(st.tilt_rad.max(axis=1)), color=COLOURS[2])
+    axes[1].axhline(np.degrees(veh.max_tilt_rad), color="r", ls="--", lw=1)
+    axes[1].set_ylabel("max tilt (deg)")
+    axes[2].plot(s.t, np.degrees(np.linalg.norm(st.body_rate_radps, axis=-1).max(axis=1)), color=COLOURS[3])
+    axes[2].axhline(np.degrees(veh.max_body_rate_radps), color="r", ls="--", lw=1)
+    axes[2].set_ylabel("max body rate (deg/s)")
+    axes[2].set_xlabel("t (s)")
+    axes[0].legend(fontsize=8, loc="upper right")
+    for a in axes:
+        a.grid(alpha=0.3)
+    axes[0].set_title("feed-forward against the vehicle's limits (dashed)", fontsize=10)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "actuators.png"))
+    plt.close(fig)
+
+    # 4. closed-loop tracking
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    err = sim.position_error_m
+    for i in range(min(n, 8)):
+        axes[0].plot(sim.t, err[:, i] * 1e3, color=COLOURS[i % len(COLOURS)], lw=0.8, label=names[i])
+        axes[1].plot(sim.t, np.degrees(sim.attitude_error_rad[:, i]), color=COLOURS[i % len(COLOURS)], lw=0.8)
+    if n > 8:
+        axes[0].plot(sim.t, err.max(axis=1) * 1e3, color="k", lw=1.0, label="worst vehicle")
+    axes[0].set_ylabel("position error (mm)")
+    axes[1].set_ylabel("attitude error (deg)")
+    axes[1].set_xlabel("t (s)")
+    axes[0].legend(fontsize=7, ncol=4)
+    d = sim.settings.disturbances
+    axes[0].set_title(f"closed loop at {sim.settings.control_rate_hz:g} Hz, feed-forward "
+                      f"{'on' if sim.settings.feedforward else 'off'}; wind {d.wind_mps} m/s, gusts {d.gust_std_mps} m/s, "
+                      f"mass error {d.mass_error:+.0%}, offsets {d.initial_offset_m} m", fontsize=9)
+    for a in axes:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    paths.append(_save(fig, out_dir / "tracking.png"))
+    plt.close(fig)
+
+    # 5. the page
+    diag = result.diagnostics
+    c = diag.clearance
+    sep = sim_summary["closed_loop_min_separation"]
+    worst_err = max(v["max_position_error_m"] for v in sim_summary["vehicles"].values())
+    lines = [
+        f"# {show.name}",
+        "",
+        f"{n} vehicles ({veh.name}), {result.vrb.end - result.vrb.start:g} s, {len(result.phases)} phases. "
+        f"Plan: {'every check passed' if diag.passed else 'CHECKS FAILED'}; certified minimum separation "
+        f"{c.certified_m:.4f} m ({c.pair[0]}-{c.pair[1]} at {c.time_s:.2f} s, limit {c.limit_m:.3f} m).",
+        "",
+        f"Closed loop: minimum separation {sep['distance_m']:.4f} m ({sep['pair'][0]}-{sep['pair'][1]} at "
+        f"{sep['time_s']:.2f} s), clearance {'held' if sim_summary['clearance_held'] else 'BROKEN'}; worst position "
+        f"error {worst_err * 1e3:.2f} mm.",
+        "",
+        "| figure | shows |",
+        "| --- | --- |",
+        "| [paths.png](paths.png) | planned world paths with the formation drawn at mid-hold |",
+        "| [separation.png](separation.png) | closest pair over time, planned and flown, against the clearance |",
+        "| [actuators.png](actuators.png) | rotor forces, tilt and body rate of the feed-forward against the limits |",
+        "| [tracking.png](tracking.png) | closed-loop position and attitude errors |",
+        "",
+        "![paths](paths.png)",
+        "",
+        "![separation](separation.png)",
+        "",
+        "![actuators](actuators.png)",
+        "",
+        "![tracking](tracking.png)",
+        "",
+    ]
+    page = out_dir / "report.md"
+    tmp = page.with_name(".report.md.tmp")
+    tmp.write_text("\n".join(lines), encoding="utf-8")
+    tmp.replace(page)
+    return paths + [page]
