@@ -5,7 +5,8 @@
 For every problem: ``vrbopt solve`` (its summary, plan.json and diagnostics.json are kept; the
 setpoint tables are not committed, they are rebuilt in a second) and ``vrbopt export --format
 crazyflie`` (pieces and worst fit error per vehicle); for the problems with transitions worth
-comparing: ``vrbopt compare`` (table and figures).
+comparing: ``vrbopt compare`` (table and figures); and ``vrbopt report --disturbances standard``
+(closed-loop figures and page) for the smaller problems.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from vrbopt.cli import main  # noqa: E402
 
 SOLVE = ["paper_airshow", "fig8_transition", "two_vehicle", "grid_25", "grid_100"]
 COMPARE = ["paper_airshow", "fig8_transition", "two_vehicle"]
+REPORT = ["paper_airshow", "fig8_transition", "two_vehicle", "grid_25"]
 
 
 def run(args: list[str]) -> tuple[int, str]:
@@ -56,5 +58,21 @@ def build() -> None:
         print(f"{name} compare: exit {code}")
 
 
+def build_reports() -> None:
+    for name in REPORT:
+        out = ROOT / "reports" / name / "report"
+        with tempfile.TemporaryDirectory() as tmp:
+            code, text = run(["report", str(ROOT / "problems" / f"{name}.yaml"), "--out", tmp,
+                              "--disturbances", "standard"])
+            out.mkdir(parents=True, exist_ok=True)
+            for f in Path(tmp).iterdir():
+                if f.name != "tracking.csv":  # the flown table is rebuilt on demand, not committed
+                    shutil.copy(f, out / f.name)
+        (out / "summary.txt").write_text(
+            f"$ vrbopt report problems/{name}.yaml --out DIR --disturbances standard   (exit {code})\n{text}")
+        print(f"{name} report: exit {code}")
+
+
 if __name__ == "__main__":
     build()
+    build_reports()

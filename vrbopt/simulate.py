@@ -114,14 +114,17 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+# [w]x as a scatter of w's components (signs folded in) into the 9 entries of a 3x3 matrix
+_HAT_INDEX = np.array([5, 7, 6, 2, 1, 3])  # (1,2)=-wx, (2,1)=wx, (2,0)=-wy, (0,2)=wy, (0,1)=-wz, (1,0)=wz
+_HAT_SOURCE = np.array([0, 0, 1, 1, 2, 2])
+_HAT_SIGN = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
+
+
 def _times_hat(r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """R [w]x for R (N, 3, 3) and w (N, 3): column j of R[w]x is R (e_j x ... ) written out."""
-    out = np.empty_like(r)
-    wx, wy, wz = w[:, None, 0], w[:, None, 1], w[:, None, 2]
-    out[:, :, 0] = r[:, :, 1] * wz - r[:, :, 2] * wy
-    out[:, :, 1] = r[:, :, 2] * wx - r[:, :, 0] * wz
-    out[:, :, 2] = r[:, :, 0] * wy - r[:, :, 1] * wx
-    return out
+    """R [w]x for R (N, 3, 3) and w (N, 3)."""
+    hat = np.zeros((w.shape[0], 9))
+    hat[:, _HAT_INDEX] = w[:, _HAT_SOURCE] * _HAT_SIGN
+    return r @ hat.reshape(-1, 3, 3)
 
 
 def _project_so3(r: np.ndarray) -> np.ndarray:
