@@ -27,7 +27,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from timing import median_time  # noqa: E402
 from vrbopt.checks import certify_clearance  # noqa: E402
 from vrbopt.formation import assign_slots  # noqa: E402
 from vrbopt.optimize import OptimizedTransition, _build_nlp  # noqa: E402
@@ -64,15 +66,6 @@ def fig8() -> TransitionRequest:
     tri = np.array([[0.0, 0.404145, 0.0], [-0.35, -0.202073, 0.0], [0.35, -0.202073, 0.0]])
     return TransitionRequest(line, tri[assign_slots(line, tri)], 8.0, 11.0, np.full(3, 0.3), ("a", "b", "c"),
                              HOVER, preset("hummingbird"))
-
-
-def median_time(fn, repeat):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> int:

@@ -498,22 +498,14 @@ def solve(problem: MinSnapProblem, backend: str = "auto") -> MinSnapSolution:
 
 
 def min_snap(
-    breaks: np.ndarray,
-    values: np.ndarray,
-    derivatives: np.ndarray | None = None,
-    *,
-    cost_order: int = 4,
-    rest_order: int | None = None,
-    degree: int | None = None,
-    continuity: int | None = None,
-    lower: np.ndarray | None = None,
-    upper: np.ndarray | None = None,
-    backend: str = "auto",
+    breaks: np.ndarray, values: np.ndarray, derivatives: np.ndarray | None = None, *,
+    backend: str = "auto", **options,
 ) -> PiecewisePolynomial:
     """Minimum-snap piecewise polynomial through keyframes at fixed times.
 
-    See :func:`make_problem` for the parameters. Returns a :class:`PiecewisePolynomial` with
-    breaks at the keyframe times and value shape ``(D,)``.
+    ``options`` are those of :func:`make_problem` (cost_order, rest_order, degree, continuity,
+    lower, upper); ``backend`` those of :func:`solve`. Returns a :class:`PiecewisePolynomial`
+    with breaks at the keyframe times and value shape ``(D,)``.
 
     Example
     -------
@@ -521,8 +513,4 @@ def min_snap(
     >>> float(pp(1.0)[0])
     1.0
     """
-    problem = make_problem(
-        breaks, values, derivatives, cost_order=cost_order, rest_order=rest_order,
-        degree=degree, continuity=continuity, lower=lower, upper=upper,
-    )
-    return solve(problem, backend).trajectory
+    return solve(make_problem(breaks, values, derivatives, **options), backend).trajectory
