@@ -52,6 +52,8 @@ BAD = {
     "bad method": (lambda d: d["sequence"][1].update(method="teleport"), "sequence[1].method"),
     "unknown coordinate": (lambda d: d["keyframes"][1].update(velocity={"w": 1.0}), "keyframes[1].velocity.w: unknown key"),
     "wrong format": (lambda d: d.update(format="vrbopt-show/9"), "format"),
+    "inertia shape": (lambda d: d["vehicle"].update(inertia_kgm2=[1e-5, 2e-5]), "vehicle.inertia_kgm2: give [Ixx, Iyy, Izz]"),
+    "vehicle limits": (lambda d: d["vehicle"].update(rotor_force_max_n=0.01, rotor_force_min_n=0.02), "vehicle.rotor_force_max_n"),
 }
 
 

@@ -37,7 +37,7 @@ class _Strict(BaseModel):
 class VehicleSpec(_Strict):
     preset: Literal["crazyflie", "hummingbird"] | None = None
     mass_kg: Positive | None = None
-    inertia_kgm2: Annotated[list[Finite], Field(min_length=3, max_length=3)] | Annotated[list[Vec3], Field(min_length=3, max_length=3)] | None = None
+    inertia_kgm2: list[Finite] | list[list[Finite]] | None = None  # shape checked with the vehicle
     arm_length_m: Positive | None = None
     layout: Literal["x", "plus"] | None = None
     spins: Annotated[list[Literal[1, -1]], Field(min_length=4, max_length=4)] | None = None
@@ -372,7 +372,13 @@ def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | Non
             f"vehicle.rotor_force_max_n: {params['rotor_force_max_n']:g} N is not above "
             f"rotor_force_min_n = {params['rotor_force_min_n']:g} N"
         )
-    inertia = np.asarray(params["inertia_kgm2"], dtype=float)
+    try:
+        inertia = np.asarray(params["inertia_kgm2"], dtype=float)
+    except ValueError:
+        inertia = np.zeros(0)
+    if inertia.shape not in ((3,), (3, 3)):
+        problems.append("vehicle.inertia_kgm2: give [Ixx, Iyy, Izz] or a 3x3 matrix (kg m^2)")
+        return None
     inertia = np.diag(inertia) if inertia.shape == (3,) else inertia
     if not np.allclose(inertia, inertia.T) or np.min(np.linalg.eigvalsh(0.5 * (inertia + inertia.T))) <= 0:
         problems.append("vehicle.inertia_kgm2: must be symmetric positive definite")
