@@ -120,11 +120,11 @@ _HAT_SOURCE = np.array([0, 0, 1, 1, 2, 2])
 _HAT_SIGN = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0])
 
 
-def _times_hat(r: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """R [w]x for R (N, 3, 3) and w (N, 3)."""
+def _hat(w: np.ndarray) -> np.ndarray:
+    """[w]x (N, 3, 3) for w (N, 3)."""
     hat = np.zeros((w.shape[0], 9))
     hat[:, _HAT_INDEX] = w[:, _HAT_SOURCE] * _HAT_SIGN
-    return r @ hat.reshape(-1, 3, 3)
+    return hat.reshape(-1, 3, 3)
 
 
 def _project_so3(r: np.ndarray) -> np.ndarray:
@@ -148,7 +148,12 @@ class Plant:
     rotor_lag_s: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "inertia_inv", np.linalg.inv(self.inertia_kgm2))
+        j = self.inertia_kgm2
+        diagonal = np.allclose(j, np.diag(np.diag(j)), rtol=0.0, atol=0.0)
+        # a diagonal inertia (every preset) turns the matrix products into elementwise ones
+        object.__setattr__(self, "inertia_diag", np.diag(j).copy() if diagonal else None)
+        object.__setattr__(self, "inertia_inv", np.linalg.inv(j))
+        object.__setattr__(self, "torque_map", self.mixer[1:].T.copy())
 
     def derivative(self, y: np.ndarray, u_cmd: np.ndarray, wind: np.ndarray) -> np.ndarray:
         n = y.shape[0]
@@ -156,12 +161,19 @@ class Plant:
         v, u = y[:, 3:6], y[:, 18:22]
         r = y[:, 6:15].reshape(n, 3, 3)
         w = y[:, 15:18]
-        j = self.inertia_kgm2
+        hat = _hat(w)  # [w]x, used twice: R' = R [w]x and the gyroscopic w x (J w)
         dy[:, 0:3] = v
-        dy[:, 3:6] = (r[:, :, 2] * (u.sum(axis=1) / self.mass_kg)[:, None] - _GRAVITY
-                      + (self.drag_nspm / self.mass_kg) * (wind - v))
-        dy[:, 6:15] = _times_hat(r, w).reshape(n, 9)
-        dy[:, 15:18] = (u @ self.mixer[1:].T - _cross(w, w @ j.T)) @ self.inertia_inv.T
+        acc = r[:, :, 2] * (u.sum(axis=1) / self.mass_kg)[:, None] - _GRAVITY
+        if self.drag_nspm:
+            acc += (self.drag_nspm / self.mass_kg) * (wind - v)
+        dy[:, 3:6] = acc
+        dy[:, 6:15] = (r @ hat).reshape(n, 9)
+        jd = self.inertia_diag
+        if jd is not None:
+            dy[:, 15:18] = (u @ self.torque_map - (hat @ (w * jd)[:, :, None])[:, :, 0]) / jd
+        else:
+            jw = w @ self.inertia_kgm2.T
+            dy[:, 15:18] = (u @ self.torque_map - (hat @ jw[:, :, None])[:, :, 0]) @ self.inertia_inv.T
         dy[:, 18:22] = (u_cmd - u) / self.rotor_lag_s if self.rotor_lag_s > 0 else 0.0
         return dy
 
@@ -229,7 +241,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     wind0 = np.asarray(dist.wind_mps, dtype=float)
 
     out_p = np.empty((k_steps, n, 3))
-    out_att = np.empty((k_steps, n))
+    out_r = np.empty((k_steps, n, 3, 3))
     out_u = np.empty((k_steps, n, 4))
     out_sat = np.zeros((k_steps, n), dtype=bool)
 
@@ -239,8 +251,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
         p, v, w, u = y[:, 0:3], y[:, 3:6], y[:, 15:18], y[:, 18:22]
         r = y[:, 6:15].reshape(n, 3, 3)
         out_p[k] = p
-        cos_err = (np.einsum("nij,nij->n", plan.rotation[k], r) - 1.0) / 2.0
-        out_att[k] = np.arccos(np.clip(cos_err, -1.0, 1.0))
+        out_r[k] = r
         out_u[k] = u
         if k == k_steps - 1:
             break
@@ -248,7 +259,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
         p_m = p + dist.position_noise_m * rng.normal(size=p.shape) if dist.position_noise_m else p
         v_m = v + dist.velocity_noise_mps * rng.normal(size=v.shape) if dist.velocity_noise_mps else v
         # a small rotation error, to first order: R (I + [phi]x)
-        r_m = r + _times_hat(r, np.deg2rad(dist.attitude_noise_deg) * rng.normal(size=(n, 3))) if dist.attitude_noise_deg else r
+        r_m = r + r @ _hat(np.deg2rad(dist.attitude_noise_deg) * rng.normal(size=(n, 3))) if dist.attitude_noise_deg else r
         # position loop -> desired force, thrust and attitude
         force = -kp * (p_m - p_d[k]) - kv * (v_m - v_d[k]) + m * (a_d[k] + gravity)
         b3 = force / np.sqrt((force * force).sum(axis=1))[:, None]
@@ -261,8 +272,9 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
         rt_rd = np.swapaxes(r_m, 1, 2) @ rd
         e_r = 0.5 * _vee(np.swapaxes(rd, 1, 2) @ r_m - rt_rd)
         w_ref = (rt_rd @ w_ff[k][:, :, None])[:, :, 0]
-        tau = (-(e_r @ k_r.T) - ((w - w_ref) @ k_w.T) + _cross(w, w @ j_model.T)
-               - (_cross(w, w_ref) - (rt_rd @ wdot_ff[k][:, :, None])[:, :, 0]) @ j_model.T)
+        hat_w = _hat(w)
+        tau = (-(e_r @ k_r.T) - ((w - w_ref) @ k_w.T) + (hat_w @ (w @ j_model.T)[:, :, None])[:, :, 0]
+               - ((hat_w @ w_ref[:, :, None])[:, :, 0] - (rt_rd @ wdot_ff[k][:, :, None])[:, :, 0]) @ j_model.T)
         u_cmd = f[:, None] * mix_inv[:, 0] + tau @ mix_inv[:, 1:].T + lead[k]
         clipped = np.clip(u_cmd, veh.rotor_force_min_n, veh.rotor_force_max_n)
         out_sat[k] = np.any(clipped != u_cmd, axis=1)
@@ -272,6 +284,9 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
         gust = gust_decay * gust + gust_drive * rng.normal(size=3) if dist.gust_std_mps else gust
         wind = wind0 + gust
         y = plant.step(y, u_cmd, wind, dt)
+    # attitude error: the angle of R_plan^T R
+    cos_err = (np.einsum("knij,knij->kn", plan.rotation, out_r) - 1.0) / 2.0
+    out_att = np.arccos(np.clip(cos_err, -1.0, 1.0))
     return SimulationResult(t, p_d, out_p, out_att, out_u, out_sat, settings, time.perf_counter() - wall)
 
 
