@@ -120,3 +120,9 @@ def test_vector_field_speed_and_progress():
     # everyone ends where it should and the paths stay near the straight ones (repulsion is local)
     dev = np.linalg.norm(r - StraightTransition().plan(FIG8).local(t), axis=-1)
     assert dev.max() < 0.5
+
+
+def test_clearance_pad_buys_margin():
+    plan = OptimizedTransition(clearance_pad=0.05).plan(FIG8)
+    rep = certify_clearance(plan.local, FIG8.clearance_m, ["v0", "v1", "v2"])
+    assert plan.status.startswith("optimal") and rep.certified_m >= 0.6 * 1.05 - 1e-3

@@ -7,7 +7,7 @@ construction, so the NLP has no equality constraints. Variables: the coefficient
 
 - Objective: the integrated squared snap of r_i in the VRB frame, summed over vehicles,
   normalised by the straight-line value (1.0 = straight lines).
-- Clearance: ``|r_i - r_j|^2 >= ((s_i + s_j)(1 + pad))^2`` at ``samples`` interior times, only for
+- Clearance: ``|r_i - r_j|^2 >= ((s_i + s_j)(1 + clearance_pad))^2`` at ``samples`` interior times, only for
   pairs that come within reach (pruned on the seed and the straight paths). The result is
   certified between samples with Bernstein bounds; a pair or an inter-sample dip the samples
   missed adds that pair or doubles the samples, and the NLP is solved again (warm-started).
@@ -37,8 +37,6 @@ from .transition import PROGRESS, TransitionPlan, TransitionRequest, VectorField
 
 P = np.polynomial.polynomial
 
-#: Relative padding of the clearance constraint at the sample times.
-CLEARANCE_PAD = 0.01
 #: Pairs whose seed or straight path comes within this factor of (s_i + s_j) get constraints.
 PAIR_REACH = 1.5
 #: Rounds of "solve, certify, add what was missed".
@@ -78,13 +76,14 @@ class _Nlp:
     n_samples: int
     with_limits: bool
 
-    def parameters(self, request: TransitionRequest, pairs: tuple):
-        """The parameter vector and the constraint bounds (lbg, ubg) for a request."""
+    def parameters(self, request: TransitionRequest, pairs: tuple, pad: float):
+        """The parameter vector and the constraint bounds (lbg, ubg) for a request; the clearance
+        constraint is ``|r_i - r_j| >= (1 + pad)(s_i + s_j)`` at the samples."""
         n = request.n_vehicles
         tau = np.arange(1, self.n_samples) / self.n_samples
         k = tau.size
         limits = request.pair_limits()
-        pair_lim = np.array([(limits[i, j] * (1.0 + CLEARANCE_PAD)) ** 2 for i, j in pairs])
+        pair_lim = np.array([(limits[i, j] * (1.0 + pad)) ** 2 for i, j in pairs])
         parts = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
         n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)
         lbg = [np.zeros(n_eq), np.repeat(pair_lim, k)]
@@ -206,6 +205,7 @@ class OptimizedTransition:
     max_iterations: int = 300
     max_time_s: float = 60.0
     limits: bool = True
+    clearance_pad: float = 0.01  # relative margin on s_i + s_j at the samples (room for tracking errors)
     seed: dict = field(default_factory=dict)  # options of the vector-field seed
     name: str = "optimized"
 
@@ -270,7 +270,7 @@ class OptimizedTransition:
         nlp = _build_nlp(request.n_vehicles, pairs, n_samples, self.basis_degree, with_limits,
                          self.max_iterations, self.max_time_s)
         build_s = time.perf_counter() - t0
-        params, (lbg, ubg) = nlp.parameters(request, pairs)
+        params, (lbg, ubg) = nlp.parameters(request, pairs, self.clearance_pad)
         t0 = time.perf_counter()
         sol = nlp.solver(x0=nlp.lift(x0, params), p=params, lbg=lbg, ubg=ubg)
         stats = dict(nlp.solver.stats())

@@ -102,6 +102,7 @@ class OptimizedSpec(_Strict):
     max_iterations: Annotated[int, Field(ge=1, le=100000)] = 300
     max_time_s: Positive = 60.0
     limits: bool = True
+    clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
 
 
 class TransitionsSpec(_Strict):
