@@ -21,6 +21,8 @@ from .vehicle import PRESETS, VehicleModel, build_vehicle
 FORMAT = "vrbopt-show/1"
 COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
 DERIVATIVE_NAMES = ("velocity", "acceleration", "jerk", "snap")
+#: Vehicle and formation names: letters, digits, '_', '.', '-' (safe as file names and CSV cells).
+NAME_PATTERN = r"^[A-Za-z0-9_.-]+$"
 #: Keyframe pitch within this of +-90 degrees draws a warning (Euler angles are singular there).
 PITCH_WARNING_DEG = 80.0
 
@@ -49,7 +51,7 @@ class VehicleSpec(_Strict):
 
 
 class TeamMember(_Strict):
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_.-]+$", max_length=64)]
+    name: Annotated[str, Field(pattern=NAME_PATTERN, max_length=64)]
     clearance_m: Positive
     slot: Annotated[int, Field(ge=0)]
     color: Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)] | None = None
@@ -129,7 +131,8 @@ class ShowSpec(_Strict):
     description: str | None = None
     vehicle: VehicleSpec
     team: Annotated[list[TeamMember], Field(min_length=1)]
-    formations: Annotated[dict[str, Annotated[list[Vec3], Field(min_length=1)]], Field(min_length=1)]
+    formations: Annotated[dict[Annotated[str, Field(pattern=NAME_PATTERN)], Annotated[list[Vec3], Field(min_length=1)]],
+                          Field(min_length=1)]
     keyframes: Annotated[list[Keyframe], Field(min_length=2)]
     sequence: Annotated[list[Step], Field(min_length=1)]
     spline: SplineSpec = SplineSpec()
@@ -198,14 +201,18 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
+def _is_branch_tag(part) -> bool:
+    """Pydantic puts union-branch and validator tags (``list[float]``, ``function-after[...]``)
+    into error locations; they are not places in the spec (names cannot contain brackets)."""
+    return isinstance(part, str) and ("[" in part or part.startswith(("function-", "nullable")))
+
+
 def _place(loc: tuple) -> str:
     out = ""
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in ("function-after", "list[float]", "list[list[float]]") or "[" in str(part):
-            continue
-        else:
+        elif not _is_branch_tag(part):
             out += ("." if out else "") + str(part)
     return out or "(top level)"
 
@@ -213,15 +220,14 @@ def _place(loc: tuple) -> str:
 def _pydantic_problems(exc: ValidationError) -> list[str]:
     lines, seen = [], set()
     for err in exc.errors():
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p.startswith("function-") or p.startswith("list[") or p.startswith("nullable"))))
-        place = _place(loc)
+        place = _place(err["loc"])
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         elif err["type"] == "missing":
             msg = "missing"
         else:
             msg = err["msg"]
-            if "input" in err and err["type"] not in ("value_error",) and not isinstance(err["input"], (dict, list)):
+            if "input" in err and err["type"] != "value_error" and not isinstance(err["input"], (dict, list)):
                 msg += f" (got {err['input']!r})"
         line = f"{place}: {msg}"
         if line not in seen:  # unions report each branch; one line per place and message
