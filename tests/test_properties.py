@@ -1,0 +1,60 @@
+"""Property tests over random problems (hypothesis), kept small enough for CI."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vrbopt import make_problem, solve
+from vrbopt.checks import certify_clearance
+from vrbopt.transition import StraightTransition, TransitionRequest, VectorFieldTransition
+
+durations = st.lists(st.floats(0.1, 10.0), min_size=1, max_size=10)
+seeds = st.integers(0, 2**31 - 1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(durations, seeds, st.sampled_from([3, 4]))
+def test_min_snap_meets_its_conditions(h, seed, cost_order):
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([[0.0], np.cumsum(h)])
+    v = rng.normal(size=(t.size, 2)) * rng.uniform(0.1, 10.0)
+    sol = solve(make_problem(t, v, cost_order=cost_order))
+    pp = sol.trajectory
+    scale = 1.0 + np.max(np.abs(v))
+    assert np.max(np.abs(pp(t) - v)) <= 1e-8 * scale
+    for k in range(1, cost_order + 1):
+        assert np.max(np.abs(pp(t[[0, -1]], k, side="left"))) <= 1e-6 * scale * max(1.0, 1.0 / min(h)) ** k
+        if t.size > 2:
+            left, right = pp(t[1:-1], k, side="left"), pp(t[1:-1], k)
+            assert np.max(np.abs(left - right)) <= 1e-6 * (1 + np.max(np.abs(right)))
+    assert np.allclose(sol.cost, pp.cost(cost_order), rtol=1e-8, atol=1e-12)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 7), seeds)
+def test_certificate_never_overstates_clearance(n, seed):
+    rng = np.random.default_rng(seed)
+    start, goal = rng.uniform(-1, 1, size=(2, n, 3))
+    radii = np.full(n, 0.05)
+    req = TransitionRequest(start, goal, 0.0, 2.0, radii)
+    for method in (StraightTransition(), VectorFieldTransition()):
+        local = method.plan(req).local
+        rep = certify_clearance(local, radii, [str(i) for i in range(n)])
+        t = np.linspace(0.0, 2.0, 2001)
+        p = local(t)
+        d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1) + np.eye(n) * 1e9
+        assert rep.certified_m <= d.min() + 1e-12
+        assert rep.achieved_m >= rep.certified_m - 1e-12
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(2, 6), seeds)
+def test_vector_field_arrives_exactly_and_rests(n, seed):
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-1, 1, size=(n, 3))
+    goal = rng.uniform(-1, 1, size=(n, 3))
+    req = TransitionRequest(start, goal, 1.0, 4.0, np.full(n, 0.1))
+    local = VectorFieldTransition().plan(req).local
+    assert np.max(np.abs(local(4.0, side="left") - goal)) < 1e-9
+    for k in range(1, 5):
+        assert np.max(np.abs(local(1.0, k))) < 1e-6 and np.max(np.abs(local(4.0, k, side="left"))) < 1e-6
