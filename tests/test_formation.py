@@ -47,15 +47,14 @@ def test_vehicle_derivatives_against_finite_differences(paper_result):
 
 
 def test_c4_through_every_switch(paper_result):
-    # exact in exact arithmetic; what is left is round-off of degree-16 monomials at tau = 1
-    assert paper_result.diagnostics.switch_jump < 1e-7
+    assert paper_result.diagnostics.switch_jump < 1e-10
     # and the local plan's derivatives 1..4 vanish at both ends of each transition
     for ph in paper_result.phases:
         if ph.phase.kind == "transition":
             for t in (ph.phase.start_s, ph.phase.end_s):
                 for k in range(1, 5):
                     for side in ("left", "right"):
-                        assert np.max(np.abs(paper_result.local(t, k, side=side))) < 1e-6
+                        assert np.max(np.abs(paper_result.local(t, k, side=side))) < 1e-9
 
 
 def test_assignment_ignores_listing_order():

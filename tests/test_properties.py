@@ -12,7 +12,7 @@ durations = st.lists(st.floats(0.1, 10.0), min_size=1, max_size=10)
 seeds = st.integers(0, 2**31 - 1)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(durations, seeds, st.sampled_from([3, 4]))
 def test_min_snap_meets_its_conditions(h, seed, cost_order):
     rng = np.random.default_rng(seed)
@@ -30,7 +30,7 @@ def test_min_snap_meets_its_conditions(h, seed, cost_order):
     assert np.allclose(sol.cost, pp.cost(cost_order), rtol=1e-8, atol=1e-12)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.integers(2, 7), seeds)
 def test_certificate_never_overstates_clearance(n, seed):
     rng = np.random.default_rng(seed)
@@ -47,7 +47,7 @@ def test_certificate_never_overstates_clearance(n, seed):
         assert rep.achieved_m >= rep.certified_m - 1e-12
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=20, deadline=None, derandomize=True)
 @given(st.integers(2, 6), seeds)
 def test_vector_field_arrives_exactly_and_rests(n, seed):
     rng = np.random.default_rng(seed)

@@ -79,8 +79,12 @@ def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray
     value is refined on a fine grid around the best node, so it approaches the true minimum.
     """
     m = q.shape[1] - 1
-    b = np.einsum("qij,pj->pqi", subdivided_bernstein(m, n_sub), q)  # (P, n_sub, m+1)
-    lower = b.min(axis=(1, 2))
+    basis = subdivided_bernstein(m, n_sub)
+    b = np.einsum("qij,pj->pqi", basis, q)  # (P, n_sub, m+1)
+    # the change of basis rounds: widen the bound by the standard forward-error bound of the
+    # product, (m + 1) eps |B| |q| (coefficient by coefficient)
+    rounding = (m + 1) * np.finfo(float).eps * np.einsum("qij,pj->pqi", np.abs(basis), np.abs(q))
+    lower = (b - rounding).min(axis=(1, 2))
     ends = np.concatenate([b[:, :, 0], b[:, -1:, -1]], axis=1)  # values at the n_sub+1 nodes
     k = np.argmin(ends, axis=1)
     lo = np.maximum(k - 1, 0) / n_sub

@@ -80,14 +80,15 @@ class MinSnapSolution:
     max_constraint_residual: float
 
 
-def auto_degree(n_segments: int, cost_order: int, rest_order: int) -> int:
-    """Smallest odd degree >= 2r-1 whose coefficient count can meet the conditions.
+def auto_degree(n_segments: int, cost_order: int, n_conditions: int) -> int:
+    """Smallest odd degree >= 2r-1 with at least as many coefficients as conditions.
 
-    A single segment with rest to order ``q`` at both ends needs ``2(q+1)`` coefficients.
+    ``n_conditions`` counts every equality: values at both ends of every segment, continuity rows
+    and fixed derivatives (rest conditions included).
     """
     degree = 2 * cost_order - 1
-    if n_segments == 1:
-        degree = max(degree, 2 * rest_order + 1)
+    while n_segments * (degree + 1) < n_conditions:
+        degree += 2
     return degree
 
 
@@ -114,7 +115,8 @@ def make_problem(
     cost_order : r, the derivative whose square is integrated (4 = snap).
     rest_order : derivatives 1..rest_order are zero at the first and last keyframe unless
         ``derivatives`` gives them; default ``cost_order``; 0 leaves the ends free.
-    degree : polynomial degree; default :func:`auto_degree`.
+    degree : polynomial degree; default :func:`auto_degree` (7 for minimum snap, 9 for a single
+        segment with rest to snap at both ends).
     continuity : derivatives 1..continuity continuous at interior keyframes; default ``cost_order``.
     lower, upper : (D,) bounds over the whole trajectory (NaN = none); need the clarabel back-end.
     """
@@ -135,10 +137,6 @@ def make_problem(
     if continuity < cost_order - 1:
         raise ValueError("continuity must be at least cost_order - 1 for a unique optimum")
     n_seg, n_axes = breaks.size - 1, values.shape[1]
-    degree = auto_degree(n_seg, cost_order, rest_order) if degree is None else int(degree)
-    if degree < cost_order or degree < continuity:
-        raise ValueError(f"degree {degree} is too low for cost order {cost_order} and continuity {continuity}")
-
     k_max = max(rest_order, 0 if derivatives is None else np.asarray(derivatives).shape[1])
     fixed = np.full((breaks.size, k_max, n_axes), np.nan)
     if derivatives is not None:
@@ -152,6 +150,12 @@ def make_problem(
         rest = fixed[j, :rest_order]
         rest[np.isnan(rest)] = 0.0
     given = ~np.isnan(fixed)
+    if degree is None:
+        fixed_rows = int(given.sum(axis=(0, 1)).max())  # the axis with the most fixed derivatives
+        degree = auto_degree(n_seg, cost_order, 2 * n_seg + continuity * (n_seg - 1) + fixed_rows)
+    degree = int(degree)
+    if degree < cost_order or degree < continuity:
+        raise ValueError(f"degree {degree} is too low for cost order {cost_order} and continuity {continuity}")
     if np.any(given[:, degree:]):
         raise ValueError(f"a fixed derivative is of order above the degree {degree}")
     if breaks.size > 2 and np.any(given[1:-1, continuity:]):

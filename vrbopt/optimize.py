@@ -39,18 +39,35 @@ P = np.polynomial.polynomial
 
 #: Pairs whose seed or straight path comes within this factor of (s_i + s_j) get constraints.
 PAIR_REACH = 1.5
+#: Pieces the optimised paths are stored in (one polynomial of degree 16 over the window, split).
+PIECES = 8
 #: Rounds of "solve, certify, add what was missed".
 MAX_ROUNDS = 4
 
 
-def _basis_polys(p: int) -> np.ndarray:
-    """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p."""
-    phi = P.polymul(P.polypow([0.0, 1.0], 5), P.polypow([1.0, -1.0], 5))
+def _basis_polys(p: int, lo: float = 0.0, width: float = 1.0) -> np.ndarray:
+    """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p, in the local
+    variable u of ``tau = lo + width u``.
+
+    Built from the factors tau^(5+m) (1 - tau)^(5+p-m), each expanded in u, so that the
+    coefficients on a short sub-interval are small and exact to rounding (expanding the degree-16
+    product on [0, 1] first and re-expressing it would cancel huge terms).
+    """
+    tau = np.array([lo, width])
+    rest = np.array([1.0 - lo, -width])
     out = np.zeros((p + 1, p + 11))
     for m in range(p + 1):
-        beta = comb(p, m) * P.polymul(P.polypow([0.0, 1.0], m), P.polypow([1.0, -1.0], p - m))
-        c = P.polymul(phi, beta)
+        c = comb(p, m) * P.polymul(P.polypow(tau, 5 + m), P.polypow(rest, 5 + p - m))
         out[m, : c.size] = c
+    return out
+
+
+def _progress_on(lo: float, width: float) -> np.ndarray:
+    """(10,) ascending coefficients in u of the progress s(lo + width u)."""
+    out = np.zeros(PROGRESS.size)
+    for j, c in enumerate(PROGRESS):
+        term = c * P.polypow(np.array([lo, width]), j)
+        out[: term.size] += term
     return out
 
 
@@ -211,14 +228,18 @@ class OptimizedTransition:
 
     # ------------------------------------------------------------------ pieces
     def _local(self, request: TransitionRequest, coeffs: np.ndarray) -> PiecewisePolynomial:
-        """One polynomial piece over the window from the coefficients C (N, 3, p+1)."""
-        basis = _basis_polys(self.basis_degree)  # (p+1, deg+1)
-        deg = basis.shape[1] - 1
+        """The paths from the coefficients C (N, 3, p+1), as ``PIECES`` polynomial pieces over
+        the window (well-conditioned coefficients for evaluation and the certificate)."""
         a, b = request.start, request.goal
-        poly = np.einsum("nam,mj->jna", coeffs, basis)  # (deg+1, N, 3)
-        poly[: PROGRESS.size] += PROGRESS[:, None, None] * (b - a)[None]
-        poly[0] += a
-        return PiecewisePolynomial(np.array([request.t0, request.t1]), poly[None, : deg + 1])
+        pieces = []
+        for k in range(PIECES):
+            lo, width = k / PIECES, 1.0 / PIECES
+            poly = np.einsum("nam,mj->jna", coeffs, _basis_polys(self.basis_degree, lo, width))
+            poly[: PROGRESS.size] += _progress_on(lo, width)[:, None, None] * (b - a)[None]
+            poly[0] += a
+            pieces.append(poly)
+        breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
+        return PiecewisePolynomial(breaks, np.array(pieces))
 
     def _seed_coeffs(self, request: TransitionRequest, seed: PiecewisePolynomial) -> np.ndarray:
         """Least-squares fit of the seed's deviation from the straight path in the basis."""
