@@ -45,6 +45,7 @@ PIECES = 8
 MAX_ROUNDS = 4
 
 
+@lru_cache(maxsize=256)
 def _basis_polys(p: int, lo: float = 0.0, width: float = 1.0) -> np.ndarray:
     """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p, in the local
     variable u of ``tau = lo + width u``.
@@ -59,15 +60,18 @@ def _basis_polys(p: int, lo: float = 0.0, width: float = 1.0) -> np.ndarray:
     for m in range(p + 1):
         c = comb(p, m) * P.polymul(P.polypow(tau, 5 + m), P.polypow(rest, 5 + p - m))
         out[m, : c.size] = c
+    out.setflags(write=False)
     return out
 
 
+@lru_cache(maxsize=256)
 def _progress_on(lo: float, width: float) -> np.ndarray:
     """(10,) ascending coefficients in u of the progress s(lo + width u)."""
     out = np.zeros(PROGRESS.size)
     for j, c in enumerate(PROGRESS):
         term = c * P.polypow(np.array([lo, width]), j)
         out[: term.size] += term
+    out.setflags(write=False)
     return out
 
 
@@ -252,11 +256,12 @@ class OptimizedTransition:
         sol, *_ = np.linalg.lstsq(phi_b, dev.reshape(tau.size, -1), rcond=None)
         return sol.reshape(p + 1, request.n_vehicles, 3).transpose(1, 2, 0)
 
-    def check(self, request: TransitionRequest, local: PiecewisePolynomial) -> list[str]:
+    def check(self, request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
         """Independent re-check of a transition: certified clearance and, when the request has a
         VRB and a vehicle, every actuator limit on a 500 Hz grid over the window."""
         names = list(request.names) or [str(i) for i in range(request.n_vehicles)]
-        problems = [v.message() for v in certify_clearance(local, request.clearance_m, names).violations]
+        clearance = clearance or certify_clearance(local, request.clearance_m, names)  # reuse one made already
+        problems = [v.message() for v in clearance.violations]
         if request.vrb is not None and request.vehicle is not None:
             n_t = max(int(np.ceil(request.duration_s * 500.0)), 8) + 1
             t = np.linspace(request.t0, request.t1, n_t)
@@ -339,7 +344,7 @@ class OptimizedTransition:
         info = {"rounds": history, "seed_status": seed_plan.status, "pairs": len(pairs)}
         elapsed = time.perf_counter() - t_start
         if result is not None:
-            problems = self.check(request, result)
+            problems = self.check(request, result, report)
             if not problems:
                 it = history[-1]["iterations"]
                 return TransitionPlan(result, self.name, f"optimal (IPOPT {status_text}, {it} iterations)", elapsed, info)
