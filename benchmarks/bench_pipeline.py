@@ -108,12 +108,17 @@ def bench_min_snap(repeat: int) -> dict:
 
 
 def bench_scaling(repeat: int) -> dict:
-    out = {}
+    problems = {}
     for n in (300, 3000):
         pts = waypoints(n, seed=1)
         t = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-        out[n] = median_time(lambda: solve(make_problem(t, pts), "banded"), repeat)
-    return {"banded_300_s": out[300], "banded_3000_s": out[3000], "ratio_3000_over_300": out[3000] / out[300]}
+        problems[n] = (t, pts)
+    samples = {300: [], 3000: []}
+    for _ in range(repeat):  # interleaved, so a change of load hits both sizes alike
+        for n, (t, pts) in problems.items():
+            samples[n].append(median_time(lambda: solve(make_problem(t, pts), "banded"), 3))
+    small, large = statistics.median(samples[300]), statistics.median(samples[3000])
+    return {"banded_300_s": small, "banded_3000_s": large, "ratio_3000_over_300": large / small}
 
 
 def bench_sampling(repeat: int) -> dict:
