@@ -201,6 +201,10 @@ def _summary(result, elapsed_s: float) -> list[str]:
             f"min separation {c.certified_m:.4f} m (certified) between {c.pair[0]} and {c.pair[1]} "
             f"at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
         )
+    transitions = [st for key, st in d.solver_statuses.items() if key.startswith("phase")]
+    if transitions:
+        kinds = sorted({st.split(" (")[0] for st in transitions})
+        lines.append(f"{len(transitions)} transitions: {'; '.join(kinds)}")
     worst = {}
     for qs in d.margins.values():
         for q, m in qs.items():
