@@ -197,21 +197,6 @@ class PiecewisePolynomial:
         coefficients = np.concatenate([p.with_degree(degree).coefficients for p in parts])
         return PiecewisePolynomial(breaks, coefficients)
 
-    def on_interval(self, s: int, lo: float, hi: float) -> np.ndarray:
-        """Coefficients of piece ``s`` re-expressed on the sub-interval ``tau in [lo, hi]``.
-
-        Returns ``(degree+1, *value_shape)`` coefficients in powers of ``u`` with
-        ``tau = lo + (hi - lo) u``, u in [0, 1].
-        """
-        deg = self.degree
-        width = hi - lo
-        # tau^j = sum_i comb(j, i) lo^(j-i) width^i u^i
-        basis = np.zeros((deg + 1, deg + 1))
-        for j in range(deg + 1):
-            for i in range(j + 1):
-                basis[i, j] = comb(j, i) * lo ** (j - i) * width**i
-        return np.tensordot(basis, self.coefficients[s], axes=(1, 0))
-
 
 @lru_cache(maxsize=64)
 def monomial_to_bernstein(degree: int) -> np.ndarray:

@@ -27,7 +27,7 @@ measured position, velocity and attitude.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -288,11 +288,6 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     cos_err = (np.einsum("knij,knij->kn", plan.rotation, out_r) - 1.0) / 2.0
     out_att = np.arccos(np.clip(cos_err, -1.0, 1.0))
     return SimulationResult(t, p_d, out_p, out_att, out_u, out_sat, settings, time.perf_counter() - wall)
-
-
-def perfect(settings: SimulationSettings = SimulationSettings()) -> SimulationSettings:
-    """The same settings without any disturbance (the model is the truth)."""
-    return replace(settings, disturbances=Disturbances())
 
 
 @dataclass(frozen=True)
