@@ -3,7 +3,7 @@ import pytest
 from scipy.optimize import minimize_scalar
 
 from vrbopt.checks import certify_clearance
-from vrbopt.polynomial import PiecewisePolynomial, smoothstep_coefficients
+from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transition import StraightTransition, TransitionRequest
 
 

@@ -3,7 +3,7 @@ from scipy.spatial.transform import Rotation
 
 from vrbopt import jet
 from vrbopt.polynomial import PiecewisePolynomial
-from vrbopt.vrb import VrbTrajectory, euler_zyx_jet
+from vrbopt.vrb import VrbTrajectory
 
 
 def random_vrb(seed=0):

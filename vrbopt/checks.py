@@ -170,23 +170,24 @@ def certify_clearance(
     if n_veh < 2:
         return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
     i, j = best[2]
-    violations = _merge_piece_violations(violations)
+    violations = merge_episodes(violations)  # a pair's violations on consecutive pieces
     return ClearanceReport(best[0], best[1], (names[i], names[j]), best[3],
                            float(radii_m[i] + radii_m[j]), violations)
 
 
-def _merge_piece_violations(violations: list[Violation]) -> list[Violation]:
-    """Join a pair's violations on consecutive pieces into one episode with its worst point."""
+def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Violation]:
+    """Join episodes of one vehicle (or pair) and quantity that touch (start within ``gap_s`` of
+    the previous end) into one, keeping the point furthest beyond its limit."""
     merged: list[Violation] = []
-    for v in sorted(violations, key=lambda v: (v.vehicle, v.start_s)):
+    for v in sorted(violations, key=lambda v: (v.vehicle, v.quantity, v.start_s)):
         last = merged[-1] if merged else None
-        if last and last.vehicle == v.vehicle and abs(last.end_s - v.start_s) < 1e-9:
-            worst = v if v.value < last.value else last
+        if last and (last.vehicle, last.quantity) == (v.vehicle, v.quantity) and v.start_s - last.end_s <= gap_s + 1e-9:
+            worst = v if abs(v.value - v.limit) > abs(last.value - last.limit) else last
             merged[-1] = Violation(v.vehicle, v.quantity, worst.time_s, worst.value, worst.limit,
                                    last.start_s, v.end_s, v.indices)
         else:
             merged.append(v)
-    return sorted(merged, key=lambda v: (v.time_s, v.vehicle))
+    return sorted(merged, key=lambda v: (v.time_s, v.vehicle, v.quantity))
 
 
 # ------------------------------------------------------------------------------------- actuators
@@ -208,8 +209,8 @@ def _episodes(bad: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """Per quantity: (value, margin, limit) arrays of shape (T, N) and whether high is bad.
+def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per quantity: (value, margin, limit) arrays of shape (T, N).
 
     The margin is how far the value is inside its limit; the rotor entry is the worst rotor.
     """

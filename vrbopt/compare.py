@@ -14,8 +14,8 @@ import numpy as np
 
 from .checks import certify_clearance
 from .flatness import flat_to_state
-from .formation import assign_slots, vehicle_positions
-from .show import plan_transition, sample_times, solve_vrb
+from .formation import assign_slots
+from .show import flat_outputs, plan_transition, sample_times, solve_vrb
 from .spec import Show
 from .transition import TransitionPlan
 
@@ -75,9 +75,7 @@ def _measure(show: Show, vrb, index: int, phase, plan: TransitionPlan, from_name
     names = list(show.vehicle_names)
     rep = certify_clearance(plan.local, show.clearance_m, names)
     t = sample_times(phase.start_s, phase.end_s, show.check_rate_hz)
-    state = vrb.state(t)
-    pos = vehicle_positions(state, plan.local)
-    yaw = np.repeat(state.angles[:3, :, 2][:, :, None], show.n_vehicles, axis=2)
+    _, pos, yaw = flat_outputs(vrb, plan.local, t)
     st = flat_to_state(pos, yaw, show.vehicle)
     v = show.vehicle
     rate = np.linalg.norm(st.body_rate_radps, axis=-1)

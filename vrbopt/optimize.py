@@ -31,7 +31,6 @@ import numpy as np
 
 from .checks import certify_clearance, check_actuators
 from .flatness import GRAVITY_MPS2, flat_to_state
-from .formation import vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .transition import PROGRESS, TransitionPlan, TransitionRequest, VectorFieldTransition, straight_plan
 
@@ -263,11 +262,11 @@ class OptimizedTransition:
         clearance = clearance or certify_clearance(local, request.clearance_m, names)  # reuse one made already
         problems = [v.message() for v in clearance.violations]
         if request.vrb is not None and request.vehicle is not None:
+            from .show import flat_outputs
+
             n_t = max(int(np.ceil(request.duration_s * 500.0)), 8) + 1
             t = np.linspace(request.t0, request.t1, n_t)
-            state = request.vrb.state(t)
-            pos = vehicle_positions(state, local)
-            yaw = np.repeat(state.angles[:3, :, 2][:, :, None], request.n_vehicles, axis=2)
+            _, pos, yaw = flat_outputs(request.vrb, local, t)
             _, violations = check_actuators(t, flat_to_state(pos, yaw, request.vehicle), request.vehicle, names)
             problems += [v.message() for v in violations]
         return problems

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import ClearanceReport, Margin, Violation, certify_clearance, check_actuators, merge_margins
+from .checks import ClearanceReport, Margin, Violation, certify_clearance, check_actuators, merge_episodes, merge_margins
 from .flatness import FlatState, flat_to_state, quaternions
 from .formation import assign_slots, hold, vehicle_positions
 from .minsnap import make_problem, solve
@@ -164,19 +164,6 @@ def _switch_jump(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: list[Pl
     )
 
 
-def _merge_episodes(violations: list[Violation], dt: float) -> list[Violation]:
-    """Join episodes of one vehicle and quantity split across check chunks."""
-    out: list[Violation] = []
-    for v in sorted(violations, key=lambda v: (v.vehicle, v.quantity, v.start_s)):
-        last = out[-1] if out else None
-        if last and (last.vehicle, last.quantity) == (v.vehicle, v.quantity) and v.start_s - last.end_s <= 1.5 * dt:
-            worse = v if abs(v.value - v.limit) > abs(last.value - last.limit) else last
-            out[-1] = Violation(v.vehicle, v.quantity, worse.time_s, worse.value, worse.limit, last.start_s, v.end_s)
-        else:
-            out.append(v)
-    return sorted(out, key=lambda v: (v.time_s, v.vehicle, v.quantity))
-
-
 def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial):
     """Evaluate the plan on the check grid in chunks (bounded memory), check every sample, and
     keep the output-grid samples. When the check rate is a whole multiple of the output rate the
@@ -200,7 +187,7 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
             sl = slice(0, None, stride)
             kept.append((tc[sl], vrb_c.position[:, sl], vrb_c.angles[:, sl], vrb_c.rotation[:, sl],
                          pos_c[:, sl], yaw_c[:, sl], st.take(sl)))
-    violations = _merge_episodes(violations, 1.0 / show.check_rate_hz)
+    violations = merge_episodes(violations, 1.5 / show.check_rate_hz)  # split by the chunks
     if shared:
         t = np.concatenate([k[0] for k in kept])
         vrb_state = VrbState(t, *(np.concatenate([k[i] for k in kept], axis=1) for i in (1, 2, 3)))
