@@ -4,7 +4,7 @@ from scipy.optimize import minimize_scalar
 
 from vrbopt.checks import certify_clearance
 from vrbopt.polynomial import PiecewisePolynomial
-from vrbopt.transition import StraightTransition, TransitionRequest
+from vrbopt.transitions import StraightTransition, TransitionRequest
 
 
 def crossing(offset_z=0.05, t0=0.0, t1=2.0):

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from vrbopt.cli import main
-from vrbopt.export import SETPOINT_COLUMNS, vrb_columns
+from vrbopt.outputs import SETPOINT_COLUMNS, vrb_columns
 
 from conftest import PROBLEMS
 
@@ -187,7 +187,7 @@ def test_compare_on_the_fig8_problem(tmp_path, capsys):
     assert rows["straight"]["min_separation_m"] < 0.6 <= rows["vector_field"]["min_separation_m"]
     assert rows["optimized"]["min_separation_m"] >= 0.6
     assert rows["optimized"]["snap_integral_m2ps7"] < rows["vector_field"]["snap_integral_m2ps7"]
-    assert rows["optimized"]["status"].startswith("optimal") and rows["optimized"]["feasible"]
+    assert rows["optimized"]["outcome"] == "ok" and rows["optimized"]["feasible"]
     assert not rows["straight"]["feasible"]
     for name in ("comparison.csv", "comparison.txt", "transition_01_paths.png", "transition_01_distance.png"):
         assert (out / name).stat().st_size > 0

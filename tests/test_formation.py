@@ -17,7 +17,7 @@ def test_rigid_during_holds(paper_result):
         inside = (t >= ph.phase.start_s) & (t <= ph.phase.end_s)
         d = np.linalg.norm(p[inside][:, :, None] - p[inside][:, None, :], axis=-1)
         assert np.max(np.abs(d - d[0])) < 1e-9
-        slots = ph.start_local
+        slots = ph.step.start_local
         assert np.allclose(d[0], np.linalg.norm(slots[:, None] - slots[None], axis=-1), atol=1e-9)
 
 
@@ -31,16 +31,16 @@ def test_world_position_is_vrb_plus_rotated_slot(paper_result):
 
 def test_vehicle_derivatives_against_finite_differences(paper_result):
     """Theorem 2 through a transition (r moving) and a hold, every order to snap."""
-    from vrbopt.show import flat_outputs
+    from vrbopt.sampling import evaluate
 
     r = paper_result
     tr = next(p for p in r.phases if p.phase.kind == "transition")
     t = np.linspace(tr.phase.start_s + 0.1, tr.phase.end_s - 0.1, 9)
     t = np.concatenate([t, [3.3, 5.7]])
     h = 1e-4
-    _, pc, _ = flat_outputs(r.vrb, r.local, t)
-    _, pp, _ = flat_outputs(r.vrb, r.local, t + h)
-    _, pm, _ = flat_outputs(r.vrb, r.local, t - h)
+    pc = evaluate(r.vrb, r.local, t).position
+    pp = evaluate(r.vrb, r.local, t + h).position
+    pm = evaluate(r.vrb, r.local, t - h).position
     for k in range(1, 5):
         fd = (pp[k - 1] - pm[k - 1]) / (2 * h)
         assert np.max(np.abs(fd - pc[k])) < 1e-5 * (1 + np.max(np.abs(pc[k]))), k

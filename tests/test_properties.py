@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 
 from vrbopt import make_problem, solve
 from vrbopt.checks import certify_clearance
-from vrbopt.transition import StraightTransition, TransitionRequest, VectorFieldTransition
+from vrbopt.transitions import StraightTransition, TransitionRequest, VectorFieldTransition
 
 durations = st.lists(st.floats(0.1, 10.0), min_size=1, max_size=10)
 seeds = st.integers(0, 2**31 - 1)

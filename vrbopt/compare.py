@@ -13,13 +13,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .checks import certify_clearance
-from .flatness import flat_to_state
-from .formation import assign_slots
-from .show import flat_outputs, plan_transition, sample_times, solve_vrb
+from .pipeline import PhaseStep, phase_walk, plan_transition, solve_vrb
+from .sampling import evaluate, sample_times
 from .spec import Show
-from .transition import TransitionPlan
-
-METHOD_NAMES = ("straight", "vector_field", "optimized")
+from .transitions import METHOD_NAMES, TransitionPlan
 
 
 @dataclass(frozen=True)
@@ -32,7 +29,8 @@ class ComparisonRow:
     formation_from: str
     formation_to: str
     method: str
-    status: str
+    outcome: str  # ok, fallback, stalled or failed
+    status: str  # the outcome in words, with the solver's status
     solve_time_s: float
     min_separation_m: float  # certified lower bound at every time
     min_separation_time_s: float
@@ -71,16 +69,17 @@ class TransitionComparison:
     rows: list[ComparisonRow]
 
 
-def _measure(show: Show, vrb, index: int, phase, plan: TransitionPlan, from_name: str) -> ComparisonRow:
+def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> ComparisonRow:
     names = list(show.vehicle_names)
+    phase = step.phase
     rep = certify_clearance(plan.local, show.clearance_m, names)
     t = sample_times(phase.start_s, phase.end_s, show.check_rate_hz)
-    _, pos, yaw = flat_outputs(vrb, plan.local, t)
-    st = flat_to_state(pos, yaw, show.vehicle)
+    st = evaluate(vrb, plan.local, t, show.vehicle).state
     v = show.vehicle
     rate = np.linalg.norm(st.body_rate_radps, axis=-1)
     return ComparisonRow(
-        index, phase.start_s, phase.end_s, from_name, phase.formation, plan.method, plan.status,
+        step.index, phase.start_s, phase.end_s, step.from_formation, phase.formation, plan.method,
+        plan.outcome.kind.value, str(plan.outcome),
         plan.solve_time_s, rep.certified_m, rep.time_s, rep.limit_m, not rep.violations,
         float(plan.local.cost(4).sum()),
         float(st.thrust_n.max()), v.thrust_max_n, float(st.thrust_n.min()), v.thrust_min_n,
@@ -90,24 +89,16 @@ def _measure(show: Show, vrb, index: int, phase, plan: TransitionPlan, from_name
 
 
 def compare_show(show: Show, methods: tuple[str, ...] = METHOD_NAMES) -> list[TransitionComparison]:
-    """Plan every transition of the show with every method and measure each."""
+    """Plan every transition of the show with every method (the pipeline's own phase walk, so
+    every method starts from the slots the show flies) and measure each."""
     vrb = solve_vrb(show)
-    local_now = show.formations[show.phases[0].formation][show.initial_slots]
-    current = show.phases[0].formation
     out = []
-    for index, phase in enumerate(show.phases):
-        if phase.kind == "hold":
-            current = phase.formation
+    for step in phase_walk(show):
+        if step.phase.kind == "hold":
             continue
-        formation = show.formations[phase.formation]
-        goal = formation[assign_slots(local_now, formation)]
-        plans, rows = {}, []
-        for name in methods:
-            plan = plan_transition(show, vrb, local_now, goal, phase, name)
-            plans[name] = plan
-            rows.append(_measure(show, vrb, index, phase, plan, current))
-        out.append(TransitionComparison(index, local_now, goal, plans, rows))
-        local_now, current = goal, phase.formation
+        plans = {name: plan_transition(show, vrb, step, name) for name in methods}
+        rows = [_measure(show, vrb, step, plan) for plan in plans.values()]
+        out.append(TransitionComparison(step.index, step.start_local, step.end_local, plans, rows))
     return out
 
 

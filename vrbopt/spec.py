@@ -1,13 +1,15 @@
 """Show specs: YAML -> a validated, frozen :class:`Show` (the only module that imports pydantic).
 
 Every problem is reported, one line each, with its place in the spec (``keyframes[3].t_s: ...``).
-Degrees are converted to radians here; everything downstream is SI.
+Every unit conversion happens here (degrees to radians, inertia vectors to matrices); everything
+downstream is SI. The VRB's min-snap problem is built here too, so anything the solver would
+reject as bad data is reported by ``vrbopt validate`` with its place.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -16,7 +18,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import SpecError
-from .vehicle import PRESETS, VehicleModel, build_vehicle
+from .spline import MinSnapProblem, make_problem
+from .vehicle import PRESETS, ControllerGains, VehicleModel
 
 FORMAT = "vrbopt-show/1"
 COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -36,6 +39,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
+class GainsSpec(_Strict):
+    position_rad_s: Positive | None = None
+    attitude_rad_s: Positive | None = None
+    damping: Positive | None = None
+
+
 class VehicleSpec(_Strict):
     preset: Literal["crazyflie", "hummingbird"] | None = None
     mass_kg: Positive | None = None
@@ -48,6 +57,9 @@ class VehicleSpec(_Strict):
     rotor_force_max_n: Positive | None = None
     max_body_rate_dps: Positive | None = None
     max_tilt_deg: Annotated[float, Field(gt=0, le=180, allow_inf_nan=False)] | None = None
+    rotor_lag_s: NonNegative | None = None
+    drag_nspm: NonNegative | None = None
+    gains: GainsSpec | None = None
 
 
 class TeamMember(_Strict):
@@ -163,12 +175,8 @@ class Show:
     initial_slots: np.ndarray  # (N,) slot of each vehicle in the first formation
     formations: dict[str, np.ndarray]  # name -> (N, 3) m
     keyframe_times_s: np.ndarray  # (M,)
-    keyframe_values: np.ndarray  # (M, 6) x, y, z (m), roll, pitch, yaw (rad)
-    keyframe_derivatives: np.ndarray  # (M, 4, 6), NaN = free; SI (m/s^k, rad/s^k)
+    vrb_problem: MinSnapProblem  # the six coordinates x, y, z (m), roll, pitch, yaw (rad) through the keyframes
     phases: tuple[Phase, ...]
-    spline_degree: int | None
-    cost_order: int
-    rest_at_ends: bool
     floor_z_m: float | None
     rate_hz: float
     check_rate_hz: float
@@ -263,14 +271,49 @@ def load_show(path: str | Path) -> Show:
 
 
 def parse_show(data: dict) -> Show:
-    """Validate plain spec data into a :class:`Show`."""
+    """Validate plain spec data into a :class:`Show`. Raises :class:`SpecError` listing every problem."""
     try:
         spec = ShowSpec.model_validate(data)
     except ValidationError as exc:
         raise SpecError(_pydantic_problems(exc)) from None
     problems: list[str] = []
     vehicle = _resolve_vehicle(spec.vehicle, problems)
-    team = spec.team
+    names, radii, slots = _resolve_team(spec.team, problems)
+    formations = _resolve_formations(spec.formations, radii, problems)
+    times = np.array([k.t_s for k in spec.keyframes])
+    problem = _vrb_problem(spec, times, problems)
+    phases = _resolve_sequence(spec, times, formations, problems)
+    if spec.output.check_rate_hz < spec.output.rate_hz:
+        problems.append(
+            f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz is below output.rate_hz = {spec.output.rate_hz:g} Hz"
+        )
+    if problems:
+        raise SpecError(problems)
+    return Show(
+        name=spec.name,
+        vehicle=vehicle,
+        vehicle_names=tuple(names),
+        clearance_m=radii,
+        initial_slots=np.array(slots),
+        formations=formations,
+        keyframe_times_s=times,
+        vrb_problem=problem,
+        phases=tuple(phases),
+        floor_z_m=spec.spline.floor_z_m,
+        rate_hz=spec.output.rate_hz,
+        check_rate_hz=spec.output.check_rate_hz,
+        warnings=tuple(_keyframe_warnings(spec.keyframes)),
+        colours={m.name: tuple(m.color) for m in spec.team if m.color is not None},
+        method_options={
+            "straight": {},
+            "vector_field": spec.transitions.vector_field.model_dump(),
+            "optimized": {**spec.transitions.optimized.model_dump(), "seed": spec.transitions.vector_field.model_dump()},
+        },
+    )
+
+
+def _resolve_team(team: list[TeamMember], problems: list[str]) -> tuple[list[str], np.ndarray, list[int]]:
+    """Names, clearance radii (N,) m and initial slots; unique names and slots in range."""
     n = len(team)
     names = [m.name for m in team]
     for i, m in enumerate(team):
@@ -282,26 +325,33 @@ def parse_show(data: dict) -> Show:
             problems.append(f"team[{i}].slot: {m.slot} is out of range (the team has {n} vehicles: 0..{n - 1})")
         elif slots.index(m.slot) != i:
             problems.append(f"team[{i}].slot: {m.slot} is already taken by team[{slots.index(m.slot)}]")
-    radii = np.array([m.clearance_m for m in team])
+    return names, np.array([m.clearance_m for m in team]), slots
+
+
+def _resolve_formations(spec_formations: dict, radii: np.ndarray, problems: list[str]) -> dict[str, np.ndarray]:
+    """Formation name -> (N, 3) slots, m; one slot per vehicle, every pair far enough apart."""
+    n = radii.size
     # any vehicle may end up in any slot: the two largest radii bound every pair
     worst_pair = float(np.sum(np.sort(radii)[-2:])) if n > 1 else 0.0
     formations = {}
-    for fname, fslots in spec.formations.items():
+    for fname, fslots in spec_formations.items():
         arr = np.array(fslots, dtype=float)
         formations[fname] = arr
         if len(fslots) != n:
             problems.append(f"formations.{fname}: has {len(fslots)} slots, the team has {n} vehicles")
             continue
         d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1)
-        for i in range(n):
-            for j in range(i + 1, n):
-                if d[i, j] < worst_pair - 1e-12:
-                    problems.append(
-                        f"formations.{fname}: slots {i} and {j} are {d[i, j]:.4g} m apart, "
-                        f"clearance needs {worst_pair:.4g} m"
-                    )
+        for i, j in zip(*np.nonzero(np.triu(d < worst_pair - 1e-12, 1))):
+            problems.append(
+                f"formations.{fname}: slots {i} and {j} are {d[i, j]:.4g} m apart, "
+                f"clearance needs {worst_pair:.4g} m"
+            )
+    return formations
+
+
+def _keyframe_arrays(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Keyframe values (M, 6) and derivatives (M, 4, 6) in SI (NaN = free)."""
     kf = spec.keyframes
-    times = np.array([k.t_s for k in kf])
     for j in range(1, len(kf)):
         if not times[j] > times[j - 1]:
             problems.append(f"keyframes[{j}].t_s: {times[j]:g} s is not after keyframes[{j - 1}].t_s = {times[j - 1]:g} s")
@@ -321,66 +371,89 @@ def parse_show(data: dict) -> Show:
                     f"keyframes[{j}].{dname}: interior keyframes may fix derivatives up to order "
                     f"{spec.spline.cost_order} (spline.cost_order)"
                 )
+    return values, derivs
+
+
+def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinSnapProblem | None:
+    """The VRB's min-snap problem (six coordinates), or None with its problems reported."""
+    n_before = len(problems)
+    values, derivs = _keyframe_arrays(spec, times, problems)
+    if len(problems) > n_before:
+        return None
+    sp = spec.spline
+    lower = None
+    if sp.floor_z_m is not None:
+        lower = np.array([np.nan, np.nan, sp.floor_z_m, np.nan, np.nan, np.nan])
+    try:
+        return make_problem(times, values, derivs, cost_order=sp.cost_order,
+                            rest_order=sp.cost_order if sp.rest_at_ends else 0, degree=sp.degree, lower=lower)
+    except SpecError as exc:
+        problems.extend(f"spline: {p}" for p in exc.problems)
+        return None
+
+
+def _keyframe_warnings(keyframes: list[Keyframe]) -> list[str]:
     warnings = []
-    for j, k in enumerate(kf):
+    for j, k in enumerate(keyframes):
         if abs(abs(k.euler_deg[1]) % 180.0 - 90.0) < 90.0 - PITCH_WARNING_DEG:
             warnings.append(
                 f"keyframes[{j}].euler_deg: pitch {k.euler_deg[1]:g} deg is near +-90 deg, where Euler "
                 "angles need large rates for small rotations"
             )
-    phases = _resolve_sequence(spec, times, formations, problems)
-    if spec.output.check_rate_hz < spec.output.rate_hz:
-        problems.append(
-            f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz is below output.rate_hz = {spec.output.rate_hz:g} Hz"
-        )
-    if problems:
-        raise SpecError(problems)
-    return Show(
-        name=spec.name,
-        vehicle=vehicle,
-        vehicle_names=tuple(names),
-        clearance_m=radii,
-        initial_slots=np.array(slots),
-        formations=formations,
-        keyframe_times_s=times,
-        keyframe_values=values,
-        keyframe_derivatives=derivs,
-        phases=tuple(phases),
-        spline_degree=spec.spline.degree,
-        cost_order=spec.spline.cost_order,
-        rest_at_ends=spec.spline.rest_at_ends,
-        floor_z_m=spec.spline.floor_z_m,
-        rate_hz=spec.output.rate_hz,
-        check_rate_hz=spec.output.check_rate_hz,
-        warnings=tuple(warnings),
-        colours={m.name: tuple(m.color) for m in team if m.color is not None},
-        method_options={
-            "straight": {},
-            "vector_field": spec.transitions.vector_field.model_dump(),
-            "optimized": {**spec.transitions.optimized.model_dump(), "seed": spec.transitions.vector_field.model_dump()},
-        },
-    )
+    return warnings
+
+
+#: Spec keys of a vehicle that the model stores under another name or unit: key -> (field, conversion).
+_VEHICLE_KEYS = {
+    "spins": ("rotor_spins", lambda v: np.asarray(v, dtype=float)),
+    "max_body_rate_dps": ("max_body_rate_radps", math.radians),
+    "max_tilt_deg": ("max_tilt_rad", math.radians),
+}
+#: Scalar keys stored as floats as they are (their unit is SI already).
+_SI_SUFFIXES = ("_kg", "_m", "_n", "_s", "_nspm")
+#: Keys a vehicle without a preset must give.
+_VEHICLE_REQUIRED = ["mass_kg", "inertia_kgm2", "arm_length_m", "layout", "spins", "torque_to_thrust_m",
+                     "rotor_force_min_n", "rotor_force_max_n", "max_body_rate_dps", "max_tilt_deg"]
 
 
 def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | None:
-    params = dict(PRESETS[vs.preset]) if vs.preset else {}
-    for key, value in vs.model_dump(exclude_none=True).items():
-        if key != "preset":
-            params[key] = value
-    required = ["mass_kg", "inertia_kgm2", "arm_length_m", "layout", "spins", "torque_to_thrust_m",
-                "rotor_force_min_n", "rotor_force_max_n", "max_body_rate_dps", "max_tilt_deg"]
-    missing = [k for k in required if k not in params]
-    for k in missing:
-        problems.append(f"vehicle.{k}: missing (give it or name a preset)")
-    if missing:
+    """The vehicle model: a preset with the spec's keys over it, or every key given (SI from here)."""
+    given = vs.model_dump(exclude_none=True, exclude={"preset", "gains"})
+    base = PRESETS[vs.preset] if vs.preset else None
+    if base is None:
+        missing = [k for k in _VEHICLE_REQUIRED if k not in given]
+        for k in missing:
+            problems.append(f"vehicle.{k}: missing (give it or name a preset)")
+        if missing:
+            return None
+    f_min = given.get("rotor_force_min_n", base.rotor_force_min_n if base else None)
+    f_max = given.get("rotor_force_max_n", base.rotor_force_max_n if base else None)
+    if f_max <= f_min:
+        problems.append(f"vehicle.rotor_force_max_n: {f_max:g} N is not above rotor_force_min_n = {f_min:g} N")
+    fields: dict = {}
+    for key, value in given.items():
+        name, convert = _VEHICLE_KEYS.get(key, (key, float if key.endswith(_SI_SUFFIXES) else None))
+        fields[name] = convert(value) if convert else value
+    if "inertia_kgm2" in given:
+        inertia = _inertia(given["inertia_kgm2"], problems)
+        if inertia is None:
+            return None
+        fields["inertia_kgm2"] = inertia
+    if "spins" in given and sorted(given["spins"]) != [-1, -1, 1, 1]:
+        problems.append("vehicle.spins: needs two rotors of each spin direction")
         return None
-    if params["rotor_force_max_n"] <= params["rotor_force_min_n"]:
-        problems.append(
-            f"vehicle.rotor_force_max_n: {params['rotor_force_max_n']:g} N is not above "
-            f"rotor_force_min_n = {params['rotor_force_min_n']:g} N"
-        )
+    gains = base.gains if base else ControllerGains()
+    if vs.gains is not None:
+        fields["gains"] = replace(gains, **vs.gains.model_dump(exclude_none=True))
+    if base is not None:
+        return replace(base, **fields)
+    return VehicleModel(name="custom", **fields)
+
+
+def _inertia(value, problems: list[str]) -> np.ndarray | None:
+    """(3, 3) symmetric positive definite inertia from [Ixx, Iyy, Izz] or a 3x3 matrix, kg m^2."""
     try:
-        inertia = np.asarray(params["inertia_kgm2"], dtype=float)
+        inertia = np.asarray(value, dtype=float)
     except ValueError:
         inertia = np.zeros(0)
     if inertia.shape not in ((3,), (3, 3)):
@@ -390,10 +463,7 @@ def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | Non
     if not np.allclose(inertia, inertia.T) or np.min(np.linalg.eigvalsh(0.5 * (inertia + inertia.T))) <= 0:
         problems.append("vehicle.inertia_kgm2: must be symmetric positive definite")
         return None
-    if sorted(params["spins"]) != [-1, -1, 1, 1]:
-        problems.append("vehicle.spins: needs two rotors of each spin direction")
-        return None
-    return build_vehicle(vs.preset or "custom", params)
+    return inertia
 
 
 def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, problems: list[str]) -> list[Phase]:

@@ -1,48 +1,87 @@
-"""Quadrotor vehicle models: mass, inertia, rotor layout, mixer and limits.
+"""Quadrotor vehicle models: everything physical and control-related, in SI units.
 
 Body frame: x forward, y left, z up along the thrust. Rotor i sits at ``(x_i, y_i, 0)`` and pushes
 ``f_i >= 0`` along body z; its drag torque about body z is ``spin_i * kappa * f_i`` with
 ``kappa = k_m / k_f`` (m). The mixer maps rotor forces to collective thrust and body torques,
 ``[f, tau_x, tau_y, tau_z] = A u`` with columns ``(1, y_i, -x_i, spin_i kappa)``.
+
+A :class:`VehicleModel` is the one record of a vehicle: the planner (flatness, limits) and the
+closed loop (rotor lag, drag, controller gains) read the same fields, never the vehicle's name.
+Presets are stored in SI; the spec (:mod:`vrbopt.spec`) converts its degrees once, at its edge.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 
+@dataclass(frozen=True)
+class ControllerGains:
+    """Natural frequencies (rad/s) and damping ratio of the closed loop's position and attitude
+    loops: k_p = m w_p^2, k_v = 2 zeta m w_p, K_R = J w_R^2, K_w = 2 zeta J w_R."""
+
+    position_rad_s: float = 3.0
+    attitude_rad_s: float = 25.0
+    damping: float = 0.9
+
+
+def rotor_positions(layout: str, arm_length_m: float) -> np.ndarray:
+    """(4, 2) rotor positions (m) for an 'x' or 'plus' layout, clockwise from front(-left) seen
+    from above."""
+    if layout == "x":
+        angles = np.deg2rad([45.0, -45.0, -135.0, 135.0])
+    elif layout == "plus":
+        angles = np.deg2rad([0.0, -90.0, 180.0, 90.0])
+    else:
+        raise ValueError(f"unknown rotor layout {layout!r} (use 'x' or 'plus')")
+    pos = arm_length_m * np.column_stack([np.cos(angles), np.sin(angles)])
+    return np.where(np.abs(pos) < 1e-15, 0.0, pos)
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleModel:
-    """A quadrotor model with its actuator limits (SI units).
+    """A quadrotor model with its actuator limits and closed-loop parameters (SI units).
 
-    rotor_positions_m : (4, 2) rotor centres (x, y) in the body frame, in the order f1..f4.
-    rotor_spins : (4,) +1 or -1, sign of each rotor's drag torque about body z.
+    inertia_kgm2 : (3, 3) body-frame inertia.
+    rotor_spins : (4,) +1 or -1, sign of each rotor's drag torque about body z (f1..f4).
+    rotor_lag_s : first-order time constant of the rotor forces (closed loop only).
+    drag_nspm : linear drag, N per m/s of air speed (closed loop, wind model).
+    gains : the closed loop's controller gains.
+    rotor_positions_m : (4, 2) rotor centres (x, y), derived from ``layout`` and the arm length.
     """
 
     name: str
     mass_kg: float
-    inertia_kgm2: np.ndarray  # (3, 3)
+    inertia_kgm2: np.ndarray
     arm_length_m: float
     layout: str
-    rotor_positions_m: np.ndarray
     rotor_spins: np.ndarray
     torque_to_thrust_m: float
     rotor_force_min_n: float
     rotor_force_max_n: float
     max_body_rate_radps: float
     max_tilt_rad: float
+    rotor_lag_s: float = 0.005
+    drag_nspm: float = 0.1
+    gains: ControllerGains = ControllerGains()
+    rotor_positions_m: np.ndarray = field(init=False, repr=False)
     mixer: np.ndarray = field(init=False, repr=False)
     mixer_inverse: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        positions = rotor_positions(self.layout, self.arm_length_m)
         a = np.vstack([
             np.ones(4),
-            self.rotor_positions_m[:, 1],
-            -self.rotor_positions_m[:, 0],
-            self.rotor_spins * self.torque_to_thrust_m,
+            positions[:, 1],
+            -positions[:, 0],
+            np.asarray(self.rotor_spins, dtype=float) * self.torque_to_thrust_m,
         ])
+        object.__setattr__(self, "inertia_kgm2", np.asarray(self.inertia_kgm2, dtype=float))
+        object.__setattr__(self, "rotor_spins", np.asarray(self.rotor_spins, dtype=float))
+        object.__setattr__(self, "rotor_positions_m", positions)
         object.__setattr__(self, "mixer", a)
         object.__setattr__(self, "mixer_inverse", np.linalg.inv(a))
 
@@ -78,75 +117,52 @@ class VehicleModel:
         }
 
 
-def rotor_positions(layout: str, arm_length_m: float) -> np.ndarray:
-    """(4, 2) rotor positions for an 'x' or 'plus' layout, clockwise from front(-left) seen from above."""
-    if layout == "x":
-        angles = np.deg2rad([45.0, -45.0, -135.0, 135.0])
-    elif layout == "plus":
-        angles = np.deg2rad([0.0, -90.0, 180.0, 90.0])
-    else:
-        raise ValueError(f"unknown rotor layout {layout!r} (use 'x' or 'plus')")
-    pos = arm_length_m * np.column_stack([np.cos(angles), np.sin(angles)])
-    return np.where(np.abs(pos) < 1e-15, 0.0, pos)
-
-
-#: Named presets. Sources and assumptions are in the README ("Vehicle presets").
-PRESETS: dict[str, dict] = {
+#: Named presets, in SI. Sources and assumptions are in the README ("Vehicle presets").
+PRESETS: dict[str, VehicleModel] = {
     # Crazyflie 2.x: mass, inertia and arm from Förster (ETH 2015) and the rotorpy parameter
     # file; per-rotor maximum thrust 0.144 N (rotorpy: k_eta 2.3e-8 N/(rad/s)^2 at 2500 rad/s);
-    # kappa = k_m / k_f = 0.005964 m (Förster).
-    "crazyflie": dict(
+    # kappa = k_m / k_f = 0.005964 m (Förster). Rotor lag 15 ms, drag 0.01 N s/m (assumed).
+    "crazyflie": VehicleModel(
+        name="crazyflie",
         mass_kg=0.027,
-        inertia_kgm2=[1.395e-5, 1.436e-5, 2.173e-5],
+        inertia_kgm2=np.diag([1.395e-5, 1.436e-5, 2.173e-5]),
         arm_length_m=0.046,
         layout="x",
-        spins=[1, -1, 1, -1],
+        rotor_spins=np.array([1.0, -1.0, 1.0, -1.0]),
         torque_to_thrust_m=0.005964,
         rotor_force_min_n=0.0,
         rotor_force_max_n=0.144,
-        max_body_rate_dps=1000.0,
-        max_tilt_deg=60.0,
+        max_body_rate_radps=math.radians(1000.0),  # 1000 deg/s
+        max_tilt_rad=math.radians(60.0),
+        rotor_lag_s=0.015,
+        drag_nspm=0.01,
+        gains=ControllerGains(5.0, 30.0, 0.9),
     ),
     # 0.5 kg Hummingbird class (the paper's KMel K500 is of this size; its parameters are not
     # published): mass, inertia, arm and kappa = k_m / k_eta from rotorpy's AscTec Hummingbird
-    # file; rotor force limits assumed 0.05..5 N (thrust-to-weight 4).
-    "hummingbird": dict(
+    # file; rotor force limits assumed 0.05..5 N (thrust-to-weight 4). Rotor lag 5 ms, drag
+    # 0.15 N s/m (assumed).
+    "hummingbird": VehicleModel(
+        name="hummingbird",
         mass_kg=0.5,
-        inertia_kgm2=[3.65e-3, 3.68e-3, 7.03e-3],
+        inertia_kgm2=np.diag([3.65e-3, 3.68e-3, 7.03e-3]),
         arm_length_m=0.17,
         layout="x",
-        spins=[1, -1, 1, -1],
+        rotor_spins=np.array([1.0, -1.0, 1.0, -1.0]),
         torque_to_thrust_m=0.0244,
         rotor_force_min_n=0.05,
         rotor_force_max_n=5.0,
-        max_body_rate_dps=720.0,
-        max_tilt_deg=60.0,
+        max_body_rate_radps=math.radians(720.0),  # 720 deg/s
+        max_tilt_rad=math.radians(60.0),
+        rotor_lag_s=0.005,
+        drag_nspm=0.15,
+        gains=ControllerGains(5.0, 25.0, 0.9),
     ),
 }
 
 
-def build_vehicle(name: str, params: dict) -> VehicleModel:
-    """A :class:`VehicleModel` from spec-level parameters (degrees for the limits)."""
-    inertia = np.asarray(params["inertia_kgm2"], dtype=float)
-    if inertia.shape == (3,):
-        inertia = np.diag(inertia)
-    layout = params["layout"]
-    return VehicleModel(
-        name=name,
-        mass_kg=float(params["mass_kg"]),
-        inertia_kgm2=inertia,
-        arm_length_m=float(params["arm_length_m"]),
-        layout=layout,
-        rotor_positions_m=rotor_positions(layout, float(params["arm_length_m"])),
-        rotor_spins=np.asarray(params["spins"], dtype=float),
-        torque_to_thrust_m=float(params["torque_to_thrust_m"]),
-        rotor_force_min_n=float(params["rotor_force_min_n"]),
-        rotor_force_max_n=float(params["rotor_force_max_n"]),
-        max_body_rate_radps=float(np.deg2rad(params["max_body_rate_dps"])),
-        max_tilt_rad=float(np.deg2rad(params["max_tilt_deg"])),
-    )
-
-
 def preset(name: str) -> VehicleModel:
-    """A preset vehicle by name ('crazyflie' or 'hummingbird')."""
-    return build_vehicle(name, PRESETS[name])
+    """A preset vehicle by name (one of :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown vehicle preset {name!r} (choose from {', '.join(PRESETS)})")
+    return PRESETS[name]

@@ -8,12 +8,12 @@ full turn), and ``R_v = Rz(yaw) Ry(pitch) Rx(roll)`` is evaluated on jets, which
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from . import jet
-from .minsnap import MinSnapSolution
+from .spline import MinSnapSolution
 from .polynomial import PiecewisePolynomial
 
 #: Derivative orders carried for every flat output (0..4: position to snap).
@@ -56,6 +56,16 @@ class VrbState:
     position: np.ndarray
     angles: np.ndarray
     rotation: np.ndarray
+
+    def take(self, index) -> "VrbState":
+        """The state at some of the samples: ``index`` selects along the time axis."""
+        return VrbState(self.t[index], self.position[:, index], self.angles[:, index], self.rotation[:, index])
+
+    @staticmethod
+    def concatenate(parts: list["VrbState"]) -> "VrbState":
+        """Join states along the time axis."""
+        return VrbState(np.concatenate([p.t for p in parts]),
+                        *(np.concatenate([getattr(p, f.name) for p in parts], axis=1) for f in fields(VrbState)[1:]))
 
     def rotation_jet(self) -> np.ndarray:
         return jet.from_derivatives(self.rotation)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from vrbopt import SolverError, make_problem, min_snap, solve
-from vrbopt.minsnap import constraint_residual
+from vrbopt.spline.constraints import constraint_residual
 
 
 def random_keyframes(m=12, d=3, seed=0, lo=0.5, hi=3.0):
@@ -67,7 +67,8 @@ def test_backends_agree_on_equality_problems():
 
 def test_optimality_against_feasible_perturbations():
     """Independent of any solver: moving along the constraints' null space raises the cost."""
-    from vrbopt.minsnap import _cost, equality_system
+    from vrbopt.spline.constraints import equality_system
+    from vrbopt.spline.problem import cost as _cost
     import scipy.linalg
     import scipy.sparse as sp
 
@@ -186,7 +187,7 @@ def test_bad_problems_raise():
 
 def test_linear_banded_structure():
     """The KKT half-bandwidth does not grow with the number of segments."""
-    from vrbopt.minsnap import equality_system
+    from vrbopt.spline.constraints import equality_system
 
     widths = []
     for m in (10, 100):

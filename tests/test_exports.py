@@ -6,10 +6,10 @@ import zipfile
 import numpy as np
 import pytest
 
-from vrbopt import crazyflie as cf
-from vrbopt import skybrush as sb
+from vrbopt.outputs import crazyflie as cf
+from vrbopt.outputs import skybrush as sb
 from vrbopt.cli import main
-from vrbopt.show import flat_outputs
+from vrbopt.sampling import evaluate
 
 from conftest import PROBLEMS
 
@@ -23,7 +23,8 @@ def crazyflie_files(paper_result, tmp_path_factory):
 def test_crazyflie_round_trip_within_tolerance(paper_result, crazyflie_files):
     out, reports = crazyflie_files
     t = np.linspace(paper_result.vrb.start, paper_result.vrb.end, 71001)  # 1 kHz
-    _, pos, yaw = flat_outputs(paper_result.vrb, paper_result.local, t)
+    s = evaluate(paper_result.vrb, paper_result.local, t)
+    pos, yaw = s.position, s.yaw
     bounds = [0.01, 0.05, 0.2, 1.0]  # m, m/s, m/s^2, m/s^3 for the default 1 cm tolerance
     for n, name in enumerate(paper_result.show.vehicle_names):
         f = cf.read_csv(out / f"{name}.csv")
@@ -109,7 +110,7 @@ def test_skybrush_zip_round_trip(paper_result, tmp_path):
     for n, name in enumerate(paper_result.show.vehicle_names):
         d = drones[name]
         t = paper_result.vrb.start + d.t_ms / 1000.0
-        _, pos, _ = flat_outputs(paper_result.vrb, paper_result.local, t)
+        pos = evaluate(paper_result.vrb, paper_result.local, t).position
         assert np.abs(d.position_m - pos[0, :, n]).max() <= 0.0005 + 1e-12  # rounded to the millimetre
         assert np.all(d.colour == 255)
     assert report["samples"] == 285 and report["rate_hz"] == 4.0

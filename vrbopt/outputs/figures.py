@@ -1,13 +1,20 @@
-"""Figures (the only matplotlib importer). PNG files, rendered off-screen (Agg)."""
+"""Figures and the report page (the only matplotlib importer, lazily). PNG files, rendered
+off-screen (Agg), written through :func:`~vrbopt.outputs.files.write_atomic`."""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from .compare import TransitionComparison
-from .spec import Show
+from .files import write_atomic
+
+if TYPE_CHECKING:
+    from ..compare import TransitionComparison
+    from ..spec import Show
 
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
@@ -22,13 +29,12 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
-    tmp.replace(path)
-    return path
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, metadata={"Software": None})
+    return write_atomic(path, buf.getvalue())
 
 
-def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Path) -> list[Path]:
+def transition_figures(show: "Show", comparison: "TransitionComparison", out_dir: Path) -> list[Path]:
     """Two figures for one transition: the paths in the VRB frame for each method, and the
     pairwise distances over time against the clearance."""
     plt = _pyplot()
@@ -93,14 +99,16 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
     """Figures of a solved and flown show, and ``report.md`` that links them."""
     plt = _pyplot()
     out_dir = Path(out_dir)
-    show = result.show
-    s = result.samples
-    names = list(show.vehicle_names)
+    return [_paths_figure(plt, result, out_dir), _separation_figure(plt, result, sim, out_dir),
+            _actuators_figure(plt, result, out_dir), _tracking_figure(plt, result, sim, out_dir),
+            _report_page(result, sim_summary, out_dir)]
+
+
+def _paths_figure(plt, result, out_dir: Path) -> Path:
+    """World paths with the formation drawn at mid-hold (the paper's Fig. 6 and 9)."""
+    show, s = result.show, result.samples
     n = show.n_vehicles
     p = s.position[0]  # (T, N, 3)
-    paths = []
-
-    # 1. world paths with the formation drawn at a few instants (the paper's Fig. 6 and 9)
     fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     for i in range(n):
@@ -119,15 +127,19 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
     ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
     ax.set_title(f"{show.name}: planned paths, formations (magenta) at mid-hold", fontsize=10)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "paths.png"))
+    path = _save(fig, out_dir / "paths.png")
     plt.close(fig)
+    return path
 
-    # 2. closest pair over time, planned and flown, against the clearance
+
+def _separation_figure(plt, result, sim, out_dir: Path) -> Path:
+    """Closest pair over time, planned and flown, against the clearance."""
+    show, s = result.show, result.samples
+    n = show.n_vehicles
+    p = s.position[0]
     fig, ax = plt.subplots(figsize=(9, 3.4))
     limit = float(np.max(show.clearance_m[:, None] + show.clearance_m[None, :])) if n > 1 else 0.0
     if n > 1:
-        from scipy.spatial import cKDTree
-
         def closest(pos, times):
             return np.array([cKDTree(pos[k]).query(pos[k], k=2)[0][:, 1].min() for k in range(times.size)])
 
@@ -144,10 +156,14 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
     ax.set_title("minimum pairwise distance (transitions shaded)", fontsize=10)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "separation.png"))
+    path = _save(fig, out_dir / "separation.png")
     plt.close(fig)
+    return path
 
-    # 3. actuators against their limits (planned feed-forward)
+
+def _actuators_figure(plt, result, out_dir: Path) -> Path:
+    """Rotor forces, tilt and body rate of the feed-forward against the vehicle's limits."""
+    show, s = result.show, result.samples
     st, veh = s.state, show.vehicle
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
     axes[0].fill_between(s.t, st.rotor_force_n.min(axis=(1, 2)), st.rotor_force_n.max(axis=(1, 2)), color=COLOURS[0], alpha=0.5,
@@ -167,10 +183,15 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
         a.grid(alpha=0.3)
     axes[0].set_title("feed-forward against the vehicle's limits (dashed)", fontsize=10)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "actuators.png"))
+    path = _save(fig, out_dir / "actuators.png")
     plt.close(fig)
+    return path
 
-    # 4. closed-loop tracking
+
+def _tracking_figure(plt, result, sim, out_dir: Path) -> Path:
+    """Closed-loop position and attitude errors."""
+    names = list(result.show.vehicle_names)
+    n = len(names)
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
     err = sim.position_error_m
     for i in range(min(n, 8)):
@@ -189,10 +210,15 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
     for a in axes:
         a.grid(alpha=0.3)
     fig.tight_layout()
-    paths.append(_save(fig, out_dir / "tracking.png"))
+    path = _save(fig, out_dir / "tracking.png")
     plt.close(fig)
+    return path
 
-    # 5. the page
+
+def _report_page(result, sim_summary: dict, out_dir: Path) -> Path:
+    """``report.md``: the verdicts in two sentences and the figures."""
+    show = result.show
+    n, veh = show.n_vehicles, show.vehicle
     diag = result.diagnostics
     c = diag.clearance
     sep = sim_summary["closed_loop_min_separation"]
@@ -224,8 +250,4 @@ def show_report(result, sim, sim_summary: dict, out_dir: Path) -> list[Path]:
         "![tracking](tracking.png)",
         "",
     ]
-    page = out_dir / "report.md"
-    tmp = page.with_name(".report.md.tmp")
-    tmp.write_text("\n".join(lines), encoding="utf-8")
-    tmp.replace(page)
-    return paths + [page]
+    return write_atomic(out_dir / "report.md", "\n".join(lines))

@@ -5,9 +5,10 @@ import pytest
 
 from vrbopt.checks import certify_clearance
 from vrbopt.formation import assign_slots
-from vrbopt.optimize import OptimizedTransition
 from vrbopt.polynomial import PiecewisePolynomial
-from vrbopt.transition import StraightTransition, TransitionRequest, VectorFieldTransition
+from vrbopt.transitions import (
+    OptimizedTransition, OutcomeKind, StraightTransition, TransitionRequest, VectorFieldTransition,
+)
 from vrbopt.vehicle import preset
 from vrbopt.vrb import VrbTrajectory
 
@@ -47,7 +48,7 @@ def test_fig8_straight_breaks_clearance_the_others_keep_it():
     for m in [StraightTransition(), VectorFieldTransition(influence_m=0.7), OptimizedTransition()]:
         plan = m.plan(FIG8)
         d[m.name] = certify_clearance(plan.local, FIG8.clearance_m, names).certified_m
-        assert not plan.status.startswith(("failed", "stalled")), plan.status
+        assert plan.outcome.ok, plan.outcome
     assert d["straight"] < 0.6 <= d["vector_field"] and 0.6 <= d["optimized"]
     snap = {m.name: float(m.plan(FIG8).local.cost(4).sum()) for m in [VectorFieldTransition(influence_m=0.7), OptimizedTransition()]}
     assert snap["optimized"] < snap["vector_field"]
@@ -75,7 +76,7 @@ def test_optimised_solution_satisfies_its_constraints_on_a_dense_grid():
 
     req = SWAP
     plan = OptimizedTransition().plan(req)
-    assert plan.status.startswith("optimal"), plan.status
+    assert plan.outcome.ok and plan.outcome.label == "optimal", plan.outcome
     t = np.linspace(req.t0, req.t1, 20001)
     r = plan.local(t)
     d = np.linalg.norm(r[:, :, None] - r[:, None, :], axis=-1) + np.eye(3) * 1e9
@@ -93,11 +94,12 @@ def test_head_on_swap_is_reported_not_frozen():
     req = TransitionRequest(req.start, req.start[::-1].copy(), req.t0, req.t1, req.clearance_m, req.names)
     plan = VectorFieldTransition().plan(req)
     rep = certify_clearance(plan.local, req.clearance_m, list(req.names))
-    assert plan.status.startswith("stalled") and "held back" in plan.status
+    assert plan.outcome.kind is OutcomeKind.STALLED, plan.outcome
+    assert plan.outcome.reason.split(" held back by ")[0] in req.names
     assert rep.violations  # and the collision it leads to is named by the certificate
     # the swirl breaks the symmetry
     swirl = VectorFieldTransition(swirl=0.5, repulsion_gain_mps=3.0).plan(req)
-    assert swirl.status == "solved"
+    assert swirl.outcome.ok, swirl.outcome
     assert certify_clearance(swirl.local, req.clearance_m, list(req.names)).certified_m >= 0.6
 
 
@@ -107,8 +109,8 @@ def test_infeasible_transition_is_a_named_failure():
     a = np.array([[-0.35, 0, 0], [0.35, 0, 0]])
     req = TransitionRequest(a, a[::-1].copy(), 1.0, 1.4, np.full(2, 0.3), ("v0", "v1"), HOVER, preset("hummingbird"))
     plan = OptimizedTransition(max_iterations=200).plan(req)
-    assert plan.status.startswith("failed"), plan.status
-    assert "vector field fails too" in plan.status
+    assert plan.outcome.kind is OutcomeKind.FAILED, plan.outcome
+    assert plan.outcome.solver_status.startswith("IPOPT ") and "vector field fails too" in plan.outcome.reason
 
 
 def test_vector_field_speed_and_progress():
@@ -125,4 +127,4 @@ def test_vector_field_speed_and_progress():
 def test_clearance_pad_buys_margin():
     plan = OptimizedTransition(clearance_pad=0.05).plan(FIG8)
     rep = certify_clearance(plan.local, FIG8.clearance_m, ["v0", "v1", "v2"])
-    assert plan.status.startswith("optimal") and rep.certified_m >= 0.6 * 1.05 - 1e-3
+    assert plan.outcome.ok and rep.certified_m >= 0.6 * 1.05 - 1e-3

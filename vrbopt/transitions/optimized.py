@@ -17,7 +17,8 @@ construction, so the NLP has no equality constraints. Variables: the coefficient
   (Rotor forces and body rates are checked afterwards by the flatness map, not constrained.)
 
 IPOPT's status is read every time. When it fails, the vector-field seed is used if it passes the
-transition's checks (status ``fallback``); otherwise the failure is reported (status ``failed``).
+transition's checks (outcome ``fallback``); otherwise the failure is reported (outcome ``failed``).
+This is the only module that imports CasADi (lazily, when an NLP is first built).
 """
 
 from __future__ import annotations
@@ -29,10 +30,12 @@ from math import comb
 
 import numpy as np
 
-from .checks import certify_clearance, check_actuators
-from .flatness import GRAVITY_MPS2, flat_to_state
-from .polynomial import PiecewisePolynomial
-from .transition import PROGRESS, TransitionPlan, TransitionRequest, VectorFieldTransition, straight_plan
+from ..checks import certify_clearance, check_actuators
+from ..flatness import GRAVITY_MPS2
+from ..polynomial import PiecewisePolynomial
+from ..sampling import evaluate
+from .base import PROGRESS, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, straight_plan
+from .vector_field import VectorFieldTransition
 
 P = np.polynomial.polynomial
 
@@ -257,17 +260,15 @@ class OptimizedTransition:
 
     def check(self, request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
         """Independent re-check of a transition: certified clearance and, when the request has a
-        VRB and a vehicle, every actuator limit on a 500 Hz grid over the window."""
-        names = list(request.names) or [str(i) for i in range(request.n_vehicles)]
+        VRB and a vehicle, every actuator limit on the show's check grid over the window."""
+        names = request.vehicle_names()
         clearance = clearance or certify_clearance(local, request.clearance_m, names)  # reuse one made already
         problems = [v.message() for v in clearance.violations]
         if request.vrb is not None and request.vehicle is not None:
-            from .show import flat_outputs
-
-            n_t = max(int(np.ceil(request.duration_s * 500.0)), 8) + 1
+            n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
             t = np.linspace(request.t0, request.t1, n_t)
-            _, pos, yaw = flat_outputs(request.vrb, local, t)
-            _, violations = check_actuators(t, flat_to_state(pos, yaw, request.vehicle), request.vehicle, names)
+            samples = evaluate(request.vrb, local, t, request.vehicle)
+            _, violations = check_actuators(t, samples.state, request.vehicle, names)
             problems += [v.message() for v in violations]
         return problems
 
@@ -317,7 +318,7 @@ class OptimizedTransition:
         n_samples = self.samples
         history = []
         status_text, result, problems = "", None, []
-        names = list(request.names) or [str(i) for i in range(request.n_vehicles)]
+        names = request.vehicle_names()
         for _ in range(MAX_ROUNDS):
             x, stats, obj = self._solve_nlp(request, pairs, n_samples, x0)
             ret = stats.get("return_status", "unknown")
@@ -340,17 +341,20 @@ class OptimizedTransition:
             pairs |= missed
             x0 = x
             status_text = ret
-        info = {"rounds": history, "seed_status": seed_plan.status, "pairs": len(pairs)}
+        info = {"rounds": history, "seed_outcome": str(seed_plan.outcome), "pairs": len(pairs)}
         elapsed = time.perf_counter() - t_start
         if result is not None:
             problems = self.check(request, result, report)
             if not problems:
                 it = history[-1]["iterations"]
-                return TransitionPlan(result, self.name, f"optimal (IPOPT {status_text}, {it} iterations)", elapsed, info)
+                return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "optimal", solver_status=f"IPOPT {status_text}",
+                                                                 iterations=it), elapsed, info)
         seed_problems = self.check(request, seed)
         why = f"IPOPT {status_text}" if result is None else f"its result fails a check: {problems[0]}"
-        if not seed_problems and not seed_plan.status.startswith(("failed", "stalled")):
-            return TransitionPlan(seed, self.name, f"fallback to vector_field ({why})", elapsed, info)
+        if not seed_problems and seed_plan.outcome.ok:
+            return TransitionPlan(seed, self.name, Outcome(OutcomeKind.FALLBACK, reason=f"to vector_field ({why})",
+                                                           solver_status=f"IPOPT {status_text}"), elapsed, info)
+        seed_why = seed_problems[0] if seed_problems else str(seed_plan.outcome)
         return TransitionPlan(result if result is not None else seed, self.name,
-                              f"failed ({why}; the vector field fails too: {(seed_problems or [seed_plan.status])[0]})",
-                              elapsed, info)
+                              Outcome(OutcomeKind.FAILED, reason=f"{why}; the vector field fails too: {seed_why}",
+                                      solver_status=f"IPOPT {status_text}"), elapsed, info)

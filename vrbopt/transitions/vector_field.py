@@ -1,110 +1,23 @@
-"""Transitions between formations: the seam every transition method plugs into.
-
-A method takes a :class:`TransitionRequest` (start and goal local positions, the time window, the
-clearance radii, the VRB and the vehicle model) and returns a :class:`TransitionPlan`: the local
-positions ``r_i(t)`` as a piecewise polynomial with value shape (N, 3) that starts and ends exactly
-at the slots with derivatives 1..4 zero at both ends (vrb-math.md eq. 4-6), so the vehicles'
-trajectories stay C^4 through both switches.
-
-Methods: ``straight`` (straight lines) and ``vector_field`` (the paper's joint vector field) here;
-``optimized`` (a CasADi NLP seeded by the vector field) in :mod:`vrbopt.optimize`.
-"""
+"""The paper's joint vector field (eq. 7-9) as a transition method."""
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .minsnap import make_problem, solve
-from .polynomial import PiecewisePolynomial, smoothstep_coefficients
-
-if TYPE_CHECKING:
-    from .vehicle import VehicleModel
-    from .vrb import VrbTrajectory
-
-#: Tolerances of the vector-field integration (the flown curve is the spline through its samples,
-#: and the clearance certificate checks that curve, not the integration).
-ODE_RTOL, ODE_ATOL = 1e-4, 1e-6
+from ..polynomial import PiecewisePolynomial
+from ..spline import make_problem, solve
+from .base import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, progress, straight_plan, PROGRESS
+from .ode import integrate_to_knots
 
 #: A vehicle whose progress along its way falls behind s(tau) by more than this is stalled.
 STALL_LAG = 0.45
 
-#: Ascending coefficients of the rest-to-rest progress s(tau): derivatives 1..4 vanish at 0 and 1.
-PROGRESS = smoothstep_coefficients(4)
-
-
-def progress(tau: np.ndarray, k: int = 0) -> np.ndarray:
-    """k-th derivative (in tau) of the progress polynomial s at tau in [0, 1]."""
-    c = np.polynomial.polynomial.polyder(PROGRESS, k) if k else PROGRESS
-    return np.polynomial.polynomial.polyval(tau, c)
-
-
-@dataclass(frozen=True, eq=False)
-class TransitionRequest:
-    """Move N vehicles from ``start`` to ``goal`` ((N, 3) each, VRB frame, m) over [t0, t1] s."""
-
-    start: np.ndarray
-    goal: np.ndarray
-    t0: float
-    t1: float
-    clearance_m: np.ndarray  # (N,) radii s_i
-    names: tuple[str, ...] = ()
-    vrb: "VrbTrajectory | None" = None
-    vehicle: "VehicleModel | None" = None
-
-    @property
-    def duration_s(self) -> float:
-        return self.t1 - self.t0
-
-    @property
-    def n_vehicles(self) -> int:
-        return self.start.shape[0]
-
-    def pair_limits(self) -> np.ndarray:
-        """(N, N) s_i + s_j."""
-        return self.clearance_m[:, None] + self.clearance_m[None, :]
-
-
-@dataclass(frozen=True, eq=False)
-class TransitionPlan:
-    """Local positions over a transition and how they were found."""
-
-    local: PiecewisePolynomial  # value shape (N, 3), m, over [t0, t1]
-    method: str
-    status: str
-    solve_time_s: float = 0.0
-    info: dict = field(default_factory=dict)
-
-
-class TransitionMethod(Protocol):
-    name: str
-
-    def plan(self, request: TransitionRequest) -> TransitionPlan: ...
-
-
-def straight_plan(request: TransitionRequest) -> PiecewisePolynomial:
-    """``r_i(t) = a_i + s(tau) (b_i - a_i)``: one degree-9 piece, rest to snap at both ends."""
-    a, b = request.start, request.goal
-    coeffs = PROGRESS[:, None, None] * (b - a)[None, :, :]
-    coeffs[0] += a
-    return PiecewisePolynomial(np.array([request.t0, request.t1]), coeffs[None])
-
-
-class StraightTransition:
-    """Straight lines in the VRB frame, all vehicles on one rest-to-rest profile. No clearance is
-    enforced: the certificate in :mod:`vrbopt.checks` reports what it achieves."""
-
-    name = "straight"
-
-    def plan(self, request: TransitionRequest) -> TransitionPlan:
-        t0 = time.perf_counter()
-        local = straight_plan(request)
-        return TransitionPlan(local, self.name, "solved", time.perf_counter() - t0)
+#: Teams up to this size use dense pair matrices for the field; larger ones a k-d tree.
+DENSE_TEAM = 48
 
 
 @dataclass(frozen=True)
@@ -127,7 +40,7 @@ class VectorFieldTransition:
     method (rtol 1e-4), and the flown curve is the C^4 min-snap spline through ``knots`` samples
     of it, with rest to snap at both ends.
 
-    Neighbours come from a k-d tree once the team is larger than 48 vehicles. A vehicle held back
+    Neighbours come from a k-d tree once the team is larger than ``DENSE_TEAM`` (48) vehicles. A vehicle held back
     by more than 45 % of its way (progress behind s(tau) by ``STALL_LAG``) is reported as a
     stall: the symmetric head-on swap, where the push is along the way, is the typical case.
     """
@@ -155,7 +68,7 @@ class VectorFieldTransition:
         inv_band = 1.0 / np.maximum(d_inf - limits, 1e-9)  # 1 / (D - s_i - s_j)
         swirl = self.swirl
 
-        if n <= 48:  # dense pair matrices are cheapest for small teams
+        if n <= DENSE_TEAM:  # dense pair matrices are cheapest for small teams
             self_pairs = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
 
             def field(r):
@@ -219,66 +132,18 @@ class VectorFieldTransition:
         t_start = time.perf_counter()
         tau, r, sol = self.field_samples(request)
         if r is None:
-            return TransitionPlan(straight_plan(request), self.name, f"failed: ODE solver: {sol.message}",
+            return TransitionPlan(straight_plan(request), self.name,
+                                  Outcome(OutcomeKind.FAILED, reason=f"ODE solver: {sol.message}", solver_status=sol.message),
                                   time.perf_counter() - t_start)
         n = request.n_vehicles
         times = request.t0 + tau * request.duration_s
         spline = solve(make_problem(times, r.reshape(tau.size, n * 3), rest_order=4))
         coeffs = spline.trajectory.coefficients.reshape(tau.size - 1, -1, n, 3)
         local = PiecewisePolynomial(times, coeffs)
-        status, info = "solved", {"ode_evaluations": int(sol.nfev)}
+        info = {"ode_evaluations": int(sol.nfev)}
         stall = _stall(request, tau, r)
-        if stall:
-            status = "stalled: " + stall
-        return TransitionPlan(local, self.name, status, time.perf_counter() - t_start, info)
-
-
-@dataclass(frozen=True)
-class OdeResult:
-    y: np.ndarray  # (K, n) states at the knots
-    nfev: int
-    success: bool
-    message: str
-
-
-def integrate_to_knots(rhs, y0: np.ndarray, knots: np.ndarray, rtol: float = ODE_RTOL,
-                       atol: float = ODE_ATOL, max_steps: int = 100_000) -> OdeResult:
-    """Adaptive Bogacki-Shampine 3(2) integration of y' = rhs(t, y), landing on every knot.
-
-    A small explicit pair with first-same-as-last: three field evaluations per step and no
-    interpolation, so the samples at the knots are integration points (scipy's solve_ivp costs
-    more in overhead than the field itself for a handful of vehicles).
-    """
-    y = np.array(y0, dtype=float)
-    out = np.empty((knots.size, y.size))
-    out[0] = y
-    t, k = float(knots[0]), 1
-    f1 = rhs(t, y)
-    nfev = 1
-    h = float(knots[1] - knots[0])
-    for _ in range(max_steps):
-        if k == knots.size:
-            return OdeResult(out, nfev, True, "ok")
-        h = min(h, float(knots[k]) - t)
-        f2 = rhs(t + 0.5 * h, y + 0.5 * h * f1)
-        f3 = rhs(t + 0.75 * h, y + 0.75 * h * f2)
-        y_new = y + h * (2.0 * f1 + 3.0 * f2 + 4.0 * f3) / 9.0
-        f4 = rhs(t + h, y_new)
-        nfev += 3
-        err_vec = (h * (-5.0 / 72.0 * f1 + f2 / 12.0 + f3 / 9.0 - 0.125 * f4)) / (atol + rtol * np.abs(y_new))
-        err = math.sqrt(float(err_vec @ err_vec) / err_vec.size)
-        if err <= 1.0:
-            t, y, f1 = t + h, y_new, f4
-            if abs(t - knots[k]) <= 1e-12:
-                t = float(knots[k])
-                out[k] = y
-                k += 1
-        if not np.isfinite(err):
-            return OdeResult(out, nfev, False, "the field is not finite")
-        h *= min(5.0, max(0.2, 0.9 * (err if err > 0 else 1e-10) ** (-1.0 / 3.0)))
-        if h < 1e-12:
-            return OdeResult(out, nfev, False, "step size underflow")
-    return OdeResult(out, nfev, False, "too many steps")
+        outcome = Outcome(OutcomeKind.STALLED, reason=stall) if stall else Outcome(OutcomeKind.OK)
+        return TransitionPlan(local, self.name, outcome, time.perf_counter() - t_start, info)
 
 
 def _side(e: np.ndarray) -> np.ndarray:
@@ -310,17 +175,3 @@ def _stall(request: TransitionRequest, tau: np.ndarray, r: np.ndarray) -> str:
     name = request.names[i] if request.names else f"vehicle {i}"
     t = request.t0 + tau[k] * request.duration_s
     return f"{name} held back by {lag[k, i]:.2f} of its way at t = {t:.3f} s"
-
-
-def method(name: str, options: dict | None = None) -> TransitionMethod:
-    """A transition method by the name a spec uses, with its options."""
-    options = options or {}
-    if name == "straight":
-        return StraightTransition()
-    if name == "vector_field":
-        return VectorFieldTransition(**options)
-    if name == "optimized":
-        from .optimize import OptimizedTransition
-
-        return OptimizedTransition(**options)
-    raise ValueError(f"unknown transition method {name!r}")

@@ -1,4 +1,4 @@
-"""The cvxpy + Clarabel back-end of the min-snap QP (the only module that imports cvxpy).
+"""The cvxpy + Clarabel back-end of the min-snap QP (the only module that imports cvxpy, lazily).
 
 It solves the same problem as the banded back-end (same variables, cost and equality rows) and
 also takes bounds ``lower <= c(t) <= upper`` on an axis over the whole trajectory. A bound is
@@ -12,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import SolverError
-from .minsnap import MinSnapProblem, equality_system, segment_cost_matrix, segment_weights
-from .polynomial import subdivided_bernstein
+from ..errors import SolverError
+from ..polynomial import subdivided_bernstein
+from .constraints import equality_system
+from .problem import MinSnapProblem, segment_cost_matrix, segment_weights
 
 #: Sub-intervals per segment on which bounds are imposed through Bernstein coefficients.
 BOUND_SUBDIVISIONS = 4
@@ -31,7 +32,7 @@ def _cost_factor(problem: MinSnapProblem) -> sp.csr_matrix:
     return sp.block_diag(blocks, format="csr")
 
 
-def solve_min_snap_qp(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
+def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
     """Solve every axis with cvxpy + Clarabel; returns x ``(S*(d+1), D)`` and the status."""
     import cvxpy as cp
 

@@ -21,6 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sampling import evaluate, sample_times
+from .files import write_atomic
+
 HEADER = ["Time [msec]", "x [m]", "y [m]", "z [m]", "Red", "Green", "Blue"]
 DEFAULT_RATE_HZ = 4.0
 DEFAULT_COLOUR = (255, 255, 255)
@@ -45,11 +48,9 @@ def drone_csv(t_ms: np.ndarray, pos: np.ndarray, colour: tuple[int, int, int]) -
 
 def show_limits(result, check_rate_hz: float | None = None) -> list[str]:
     """Warnings for every Skybrush default check the show breaks (on the exact trajectory)."""
-    from .show import flat_outputs, sample_times
-
     show = result.show
     t = sample_times(result.vrb.start, result.vrb.end, check_rate_hz or show.check_rate_hz)
-    _, pos, _ = flat_outputs(result.vrb, result.local, t)
+    pos = evaluate(result.vrb, result.local, t).position
     p, v, a = pos[0], pos[1], pos[2]
     names = show.vehicle_names
     warnings = []
@@ -78,11 +79,9 @@ def show_limits(result, check_rate_hz: float | None = None) -> list[str]:
 
 def export(result, path: str | Path, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
     """Write the Skybrush zip (colours from the spec's ``team[i].color``); returns a report."""
-    from .show import flat_outputs, sample_times
-
     show = result.show
     t = sample_times(result.vrb.start, result.vrb.end, rate_hz)
-    _, pos, _ = flat_outputs(result.vrb, result.local, t)
+    pos = evaluate(result.vrb, result.local, t).position
     t_ms = np.round((t - t[0]) * 1000.0).astype(np.int64)
     colours = result.show.colours
     buf = io.BytesIO()
@@ -94,9 +93,7 @@ def export(result, path: str | Path, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
             z.writestr(info, drone_csv(t_ms, pos[0, :, n], tuple(colours.get(name, DEFAULT_COLOUR))))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(path)
+    write_atomic(path, buf.getvalue())
     return {"file": path.name, "drones": len(show.vehicle_names), "rate_hz": rate_hz, "samples": int(t.size),
             "warnings": show_limits(result)}
 

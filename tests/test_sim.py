@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vrbopt.cli import main
-from vrbopt.simulate import Disturbances, Plant, SimulationSettings, closed_loop_separation, simulate, summary
+from vrbopt.sim import Disturbances, Plant, SimulationSettings, closed_loop_separation, simulate, summary
 from vrbopt.vehicle import preset
 
 from conftest import PROBLEMS

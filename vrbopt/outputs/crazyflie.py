@@ -25,6 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sampling import evaluate, sample_times
+from .files import write_atomic
+
 #: The verification grid is this many times finer than the fitting grid.
 VERIFY_FACTOR = 3
 PIECE_BYTES = 132
@@ -218,9 +221,6 @@ def export(result, out_dir: str | Path, tol_m: float = 0.01, tol_yaw_deg: float 
            fit_rate_hz: float = 200.0) -> list[FitReport]:
     """Fit and write one Crazyflie CSV per vehicle (and per-upload parts when the memory is too
     small); returns the fit reports. Time 0 of every file is the start of the show."""
-    from .export import write_atomic
-    from .show import flat_outputs, sample_times
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     start, end = result.vrb.start, result.vrb.end
@@ -228,8 +228,8 @@ def export(result, out_dir: str | Path, tol_m: float = 0.01, tol_yaw_deg: float 
     if t[-1] < end - 1e-9:
         t = np.append(t, end)
     t_fine = np.unique(np.concatenate([sample_times(start, end, VERIFY_FACTOR * fit_rate_hz), t]))
-    _, pos, yaw = flat_outputs(result.vrb, result.local, t)
-    _, pos_f, yaw_f = flat_outputs(result.vrb, result.local, t_fine)
+    fit, fine = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, t_fine)
+    pos, yaw, pos_f, yaw_f = fit.position, fit.yaw, fine.position, fine.yaw
     tol_yaw = math.radians(tol_yaw_deg)
     reports = []
     for n, name in enumerate(result.show.vehicle_names):

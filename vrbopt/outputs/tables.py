@@ -1,20 +1,23 @@
-"""Output tables and reports of a solved show, written atomically and reproducibly.
+"""The tables and JSON files of a solved show: ``setpoints.csv``, ``vrb.csv``, ``plan.json``,
+``diagnostics.json`` (and the closed loop's ``tracking.csv``), rendered reproducibly.
 
-Every file is first written to a temporary file in the output folder and then renamed into place,
-so a reader never sees half a file. Numbers are printed with ``%.10g`` after mapping -0.0 to 0.0,
-so the same spec gives the same bytes.
+Numbers are printed with ``%.10g`` after mapping -0.0 to 0.0, so the same spec gives the same
+bytes. Files are written through :func:`vrbopt.outputs.files.write_atomic`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .show import ShowResult
+from .files import write_atomic
+
+if TYPE_CHECKING:
+    from ..pipeline import ShowResult
+    from ..sim.closed_loop import SimulationResult
 
 SETPOINT_COLUMNS = (
     "t_s,vehicle,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,ax_mps2,ay_mps2,az_mps2,jx_mps3,jy_mps3,jz_mps3,"
@@ -41,7 +44,7 @@ def _fmt(values: np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=float) + 0.0  # -0.0 -> 0.0
 
 
-def _rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> str:
+def rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> str:
     """CSV text from column arrays of equal length (strings or floats)."""
     n = len(columns[0])
     fmt_parts, data = [], []
@@ -54,11 +57,12 @@ def _rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> s
             data.append(list(col))
     line = ",".join(fmt_parts)
     rows = [line % row for row in zip(*data)]
-    assert len(rows) == n
+    if len(rows) != n:
+        raise ValueError("columns of unequal length")
     return ",".join(header) + "\n" + "\n".join(rows) + "\n"
 
 
-def setpoints_csv(result: ShowResult) -> str:
+def setpoints_csv(result: "ShowResult") -> str:
     """Long-format setpoint table: one row per sample time and vehicle, time then vehicle order."""
     s = result.samples
     n_t, n_v = s.t.size, len(result.show.vehicle_names)
@@ -71,8 +75,9 @@ def setpoints_csv(result: ShowResult) -> str:
             cols.append(flat(p[k])[:, a])
     for k in range(3):
         cols.append(flat(s.yaw[k]))
+    quaternion = s.quaternions()
     for a in range(4):
-        cols.append(flat(s.quaternion)[:, a])
+        cols.append(flat(quaternion)[:, a])
     for a in range(3):
         cols.append(flat(st.body_rate_radps)[:, a])
     cols.append(flat(st.thrust_n))
@@ -80,24 +85,24 @@ def setpoints_csv(result: ShowResult) -> str:
         cols.append(flat(st.torque_nm)[:, a])
     for a in range(4):
         cols.append(flat(st.rotor_force_n)[:, a])
-    return _rows_to_text(SETPOINT_COLUMNS, cols)
+    return rows_to_text(SETPOINT_COLUMNS, cols)
 
 
-def vrb_csv(result: ShowResult) -> str:
+def vrb_csv(result: "ShowResult") -> str:
     s = result.samples
     cols = [s.t]
     coords = np.concatenate([s.vrb.position, s.vrb.angles], axis=-1)  # (5, T, 6)
     for k in range(5):
         for c in range(6):
             cols.append(coords[k, :, c])
-    return _rows_to_text(vrb_columns(), cols)
+    return rows_to_text(vrb_columns(), cols)
 
 
 def _vec(a: np.ndarray) -> list[float]:
     return [float(x) + 0.0 for x in a]
 
 
-def plan_dict(result: ShowResult) -> dict:
+def plan_dict(result: "ShowResult") -> dict:
     show = result.show
     return {
         "show": show.name,
@@ -107,7 +112,7 @@ def plan_dict(result: ShowResult) -> dict:
         ],
         "vrb_spline": {
             "degree": result.vrb.coordinates.degree,
-            "cost_order": show.cost_order,
+            "cost_order": show.vrb_problem.cost_order,
             "segments": result.vrb.coordinates.n_pieces,
             "cost_per_coordinate": _vec(result.vrb.solution.cost),
         },
@@ -120,8 +125,8 @@ def plan_dict(result: ShowResult) -> dict:
                 "formation": p.phase.formation,
                 "method": p.phase.method,
                 "slots": {
-                    name: {"start_m": _vec(p.start_local[v]), "end_m": _vec(p.end_local[v]),
-                           "slot": int(p.end_slots[v])}
+                    name: {"start_m": _vec(p.step.start_local[v]), "end_m": _vec(p.step.end_local[v]),
+                           "slot": int(p.step.end_slots[v])}
                     for v, name in enumerate(show.vehicle_names)
                 },
             }
@@ -136,7 +141,16 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None  # a lone vehicle has no pair
 
 
-def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
+def solver_statuses(result: "ShowResult") -> dict[str, str]:
+    """The spline's and every transition's outcome, as the text diagnostics.json records."""
+    statuses = {"vrb_spline": result.diagnostics.spline_status}
+    for i, p in enumerate(result.phases):
+        if p.outcome is not None:
+            statuses[f"phase[{i}]"] = f"{p.method}: {p.outcome}"
+    return statuses
+
+
+def diagnostics_dict(result: "ShowResult", timings: bool = True) -> dict:
     d = result.diagnostics
     c = d.clearance
     out = {
@@ -160,7 +174,7 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
             for v in c.violations + d.violations
         ],
         "switch_continuity_max_relative_jump": d.switch_jump,
-        "solver_statuses": d.solver_statuses,
+        "solver_statuses": solver_statuses(result),
         "warnings": d.warnings,
     }
     if timings:
@@ -168,35 +182,18 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
     return out
 
 
-def _json(obj: dict) -> str:
+def json_text(obj: dict) -> str:
+    """Indented JSON with a final newline; NaN and infinities are refused (not valid JSON)."""
     return json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write text to ``path`` through a temporary file in the same folder and a rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True) -> list[Path]:
+def write_outputs(result: "ShowResult", out_dir: str | Path, timings: bool = True) -> list[Path]:
     """Render every output first, then write them all; returns the paths written."""
     texts = {
         "setpoints.csv": setpoints_csv(result),
         "vrb.csv": vrb_csv(result),
-        "plan.json": _json(plan_dict(result)),
-        "diagnostics.json": _json(diagnostics_dict(result, timings)),
+        "plan.json": json_text(plan_dict(result)),
+        "diagnostics.json": json_text(diagnostics_dict(result, timings)),
     }
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -205,3 +202,24 @@ def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True)
         write_atomic(out / name, text)
         paths.append(out / name)
     return paths
+
+
+TRACKING_COLUMNS = ["t_s", "vehicle", "x_plan_m", "y_plan_m", "z_plan_m", "x_m", "y_m", "z_m", "position_error_m",
+                    "attitude_error_deg", "f1_n", "f2_n", "f3_n", "f4_n"]
+
+
+def tracking_csv(sim: "SimulationResult", names: tuple[str, ...], rate_hz: float) -> str:
+    """The closed loop's long-format table at ``rate_hz`` (a whole divisor of the control rate is
+    exact): planned and flown positions, errors and actual rotor forces."""
+    stride = max(1, int(round(sim.settings.control_rate_hz / rate_hz)))
+    sel = np.arange(0, sim.t.size, stride)
+    n_t, n_v = sel.size, len(names)
+    cols = [np.repeat(sim.t[sel], n_v), list(names) * n_t]
+    for src in (sim.planned, sim.position):
+        for a in range(3):
+            cols.append(src[sel, :, a].ravel())
+    cols.append(sim.position_error_m[sel].ravel())
+    cols.append(np.degrees(sim.attitude_error_rad[sel]).ravel())
+    for a in range(4):
+        cols.append(sim.rotor_force_n[sel, :, a].ravel())
+    return rows_to_text(TRACKING_COLUMNS, cols)

@@ -1,0 +1,88 @@
+"""The human-readable summaries the command line prints (first line: the verdict)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ..pipeline import ShowResult
+    from ..sim.closed_loop import SimulationSettings
+    from .crazyflie import FitReport
+
+#: Violations listed in a summary; diagnostics.json lists them all.
+LISTED_VIOLATIONS = 20
+
+
+def solve_summary(result: "ShowResult", elapsed_s: float) -> list[str]:
+    """The summary of ``vrbopt solve``: verdict, size, separation, transitions, worst margins."""
+    d = result.diagnostics
+    c = d.clearance
+    show = result.show
+    violations = c.violations + d.violations
+    lines = []
+    if d.passed:
+        lines.append(f"OK: {show.name}: every check passed")
+    else:
+        kinds = sorted({v.quantity for v in violations})
+        lines.append(f"CHECKS FAILED: {show.name}: {len(violations)} violation(s) of {', '.join(kinds)}")
+    lines.append(
+        f"{show.n_vehicles} vehicles, {len(result.phases)} phases, {result.vrb.end - result.vrb.start:g} s, "
+        f"{result.samples.t.size} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
+    )
+    if show.n_vehicles > 1:
+        lines.append(
+            f"min separation {c.certified_m:.4f} m (certified) between {c.pair[0]} and {c.pair[1]} "
+            f"at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
+        )
+    transitions = [p for p in result.phases if p.outcome is not None]
+    if transitions:
+        kinds = sorted({f"{p.method}: {p.outcome.name}" for p in transitions})
+        lines.append(f"{len(transitions)} transitions: {'; '.join(kinds)}")
+    worst = {}
+    for qs in d.margins.values():
+        for q, m in qs.items():
+            if q not in worst or m.margin < worst[q].margin:
+                worst[q] = m
+    for q, m in worst.items():
+        lines.append(f"worst {q}: {m.value:.4g} at t = {m.time_s:.3f} s (limit {m.limit:.4g}, margin {m.margin:.4g})")
+    for v in violations[:LISTED_VIOLATIONS]:
+        lines.append("violation: " + v.message())
+    extra = len(violations) - LISTED_VIOLATIONS
+    if extra > 0:
+        lines.append(f"... and {extra} more violations (diagnostics.json lists them all)")
+    for w in d.warnings:
+        lines.append("warning: " + w)
+    lines.append(f"solved in {sum(d.timings_s.values()):.3f} s ({elapsed_s:.3f} s with loading and writing)")
+    return lines
+
+
+def simulation_summary(name: str, settings: "SimulationSettings", report: dict) -> list[str]:
+    """The summary of ``vrbopt simulate``: verdict, flown separation, per-vehicle tracking."""
+    sep = report["closed_loop_min_separation"]
+    lines = [("OK" if report["clearance_held"] else "CLEARANCE BROKEN") + f": {name}: closed loop at "
+             f"{settings.control_rate_hz:g} Hz, feed-forward {'on' if settings.feedforward else 'off'}, "
+             f"simulated in {report['wall_time_s']:.2f} s"]
+    lines.append(f"closed-loop min separation {sep['distance_m']:.4f} m between {sep['pair'][0]} and {sep['pair'][1]} "
+                 f"at t = {sep['time_s']:.3f} s (limit {sep['limit_m']:.3f} m)")
+    for vname, v in report["vehicles"].items():
+        lines.append(f"{vname}: position error rms {v['rms_position_error_m'] * 1e3:.3f} mm, max "
+                     f"{v['max_position_error_m'] * 1e3:.3f} mm at {v['max_position_error_time_s']:.2f} s; "
+                     f"attitude error max {v['max_attitude_error_deg']:.3f} deg; saturated {v['saturated_s']:.3f} s")
+    for b in sep["breaches"]:
+        lines.append(f"breach: {b['pair'][0]}-{b['pair'][1]} came to {b['distance_m']:.4f} m at t = {b['time_s']:.3f} s "
+                     f"(limit {b['limit_m']:.3f} m)")
+    return lines
+
+
+def crazyflie_table(reports: list["FitReport"], memory_bytes: int) -> list[str]:
+    """One line per vehicle: pieces, worst fit errors, bytes and how it is uploaded."""
+    lines = [f"{'vehicle':12} {'pieces':>6} {'pos err mm':>10} {'yaw err deg':>11} {'bytes':>6}  memory"]
+    for r in reports:
+        memory = f"fits in {memory_bytes} bytes" if r.fits_memory else (
+            f"needs {r.bytes} bytes: {len(r.uploads)} uploads starting at "
+            + ", ".join(f"{u['start_s']:.2f} s" for u in r.uploads))
+        lines.append(f"{r.vehicle:12} {r.pieces:6d} {r.max_position_error_m * 1e3:10.3f} "
+                     f"{np.degrees(r.max_yaw_error_rad):11.4f} {r.bytes:6d}  {memory}")
+    return lines

@@ -1,0 +1,219 @@
+"""The pipeline: a validated :class:`~vrbopt.spec.Show` -> a solved :class:`ShowResult`.
+
+Data flows one way: keyframes -> VRB trajectory (min-snap) -> the phase walk (slot assignment at
+every transition) -> local plan r(t) (holds and transition methods) -> samples of every vehicle's
+flat outputs and feed-forward (:mod:`vrbopt.sampling`) -> checks.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import numpy as np
+
+from .checks import ClearanceReport, Margin, Violation, certify_clearance, check_actuators, merge_episodes, merge_margins
+from .formation import assign_slots, hold, vehicle_positions
+from .polynomial import PiecewisePolynomial
+from .sampling import Samples, evaluate_chunks, sample_times
+from .spec import Phase, Show
+from .spline import solve
+from .transitions import Outcome, TransitionPlan, TransitionRequest, method
+from .vrb import VrbTrajectory
+
+#: Check-grid samples x vehicles evaluated at once (bounds memory for large teams).
+CHECK_CHUNK_SAMPLES = 8_000
+
+
+@dataclass(frozen=True, eq=False)
+class PhaseStep:
+    """One step of the phase walk: a phase with each vehicle's local slot at its start and end
+    (VRB frame, m) and the slot index each vehicle ends in. The walk depends on the formations
+    and the assignment only, never on how a transition is flown."""
+
+    index: int
+    phase: Phase
+    start_local: np.ndarray  # (N, 3)
+    end_local: np.ndarray  # (N, 3)
+    end_slots: np.ndarray  # (N,) slot index in the phase's formation
+    from_formation: str
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedPhase:
+    """A step of the phase walk with its plan: the method used and its outcome (None for holds)."""
+
+    step: PhaseStep
+    method: str | None
+    outcome: Outcome | None
+    solve_time_s: float
+
+    @property
+    def phase(self) -> Phase:
+        return self.step.phase
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnostics:
+    """What the checks found: clearance certificate, worst margins, violations, switch continuity."""
+
+    clearance: ClearanceReport
+    margins: dict[str, dict[str, Margin]]
+    violations: list[Violation]
+    switch_jump: float  # largest jump of p_i^(k), k = 0..4, at any switch (relative)
+    spline_status: str
+    timings_s: dict[str, float]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.violations and not self.clearance.violations
+
+
+@dataclass(frozen=True, eq=False)
+class ShowResult:
+    """A solved show. ``samples`` is the output grid (``show.rate_hz``); ``check_samples`` the
+    check grid, kept only when asked for (the closed loop reuses it at the check rate)."""
+
+    show: Show
+    vrb: VrbTrajectory
+    phases: list[PlannedPhase]
+    local: PiecewisePolynomial  # value shape (N, 3) over the whole show
+    samples: Samples
+    diagnostics: Diagnostics
+    check_samples: Samples | None = None
+
+
+def solve_vrb(show: Show) -> VrbTrajectory:
+    """The VRB trajectory through the show's keyframes (banded back-end; Clarabel with a floor)."""
+    solution = solve(show.vrb_problem)
+    return VrbTrajectory(solution.trajectory, solution)
+
+
+def phase_walk(show: Show) -> Iterator[PhaseStep]:
+    """Every phase in order with its start and end slots (Hungarian assignment at transitions)."""
+    local_now = show.formations[show.phases[0].formation][show.initial_slots]
+    slots_now = show.initial_slots.copy()
+    current = show.phases[0].formation
+    for index, phase in enumerate(show.phases):
+        if phase.kind == "hold":
+            yield PhaseStep(index, phase, local_now, local_now, slots_now, current)
+        else:
+            formation = show.formations[phase.formation]
+            slots_next = assign_slots(local_now, formation)
+            goal = formation[slots_next]
+            yield PhaseStep(index, phase, local_now, goal, slots_next, current)
+            local_now, slots_now = goal, slots_next
+        current = phase.formation
+
+
+def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
+    """Plan every phase with the spec's methods; returns the phases and the local plan r(t)."""
+    planned, pieces = [], []
+    for step in phase_walk(show):
+        if step.phase.kind == "hold":
+            pieces.append(hold(step.start_local, step.phase.start_s, step.phase.end_s))
+            planned.append(PlannedPhase(step, None, None, 0.0))
+            continue
+        t0 = time.perf_counter()
+        plan = plan_transition(show, vrb, step, step.phase.method)
+        pieces.append(plan.local)
+        planned.append(PlannedPhase(step, plan.method, plan.outcome, time.perf_counter() - t0))
+    return planned, PiecewisePolynomial.concatenate(pieces)
+
+
+def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name: str) -> TransitionPlan:
+    """Plan one transition with a named method, in a canonical vehicle order (by start slot) so
+    that listing the vehicles in another order gives bit-for-bit the same flight. The returned
+    plan's local positions are in the spec's vehicle order."""
+    start, goal, phase = step.start_local, step.end_local, step.phase
+    order = np.lexsort(start.T[::-1])
+    names = tuple(show.vehicle_names[i] for i in order)
+    request = TransitionRequest(start[order], goal[order], phase.start_s, phase.end_s,
+                                show.clearance_m[order], names, vrb, show.vehicle, show.check_rate_hz)
+    plan = method(method_name, show.method_options[method_name]).plan(request)
+    inverse = np.argsort(order)
+    local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
+    return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, plan.info)
+
+
+def _switch_jump(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: list[PlannedPhase]) -> float:
+    """Largest jump of any vehicle's p^(k), k = 0..4, across the switches, from the exact
+    one-sided limits of the local plan (relative to 1 + |p^(k)|)."""
+    switches = np.array([p.phase.start_s for p in phases[1:]])
+    if switches.size == 0:
+        return 0.0
+    state = vrb.state(switches)
+    left = vehicle_positions(state, local, side="left")
+    right = vehicle_positions(state, local, side="right")
+    return max(
+        float(np.max(np.abs(right[k] - left[k]))) / (1.0 + float(np.max(np.abs(right[k]))))
+        for k in range(5)
+    )
+
+
+def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool):
+    """Evaluate the plan on the check grid in chunks (bounded memory), check every sample, and
+    keep the output-grid samples. When the check rate is a whole multiple of the output rate the
+    output grid is a subset of the check grid and is not evaluated twice.
+
+    Returns the output samples, the check samples (or None), the margins and the violations.
+    """
+    names = list(show.vehicle_names)
+    t_out = sample_times(vrb.start, vrb.end, show.rate_hz)
+    t_check = sample_times(vrb.start, vrb.end, show.check_rate_hz)
+    stride = int(round(show.check_rate_hz / show.rate_hz))
+    shared = abs(stride * show.rate_hz - show.check_rate_hz) <= 1e-9 * show.check_rate_hz and (
+        t_check[::stride].size == t_out.size)
+    chunk = max(1, CHECK_CHUNK_SAMPLES // (show.n_vehicles * stride)) * stride
+    margins, violations, kept, kept_check = None, [], [], []
+    for samples in evaluate_chunks(vrb, local, t_check, show.vehicle, chunk):
+        m, v = check_actuators(samples.t, samples.state, show.vehicle, names)
+        margins = m if margins is None else merge_margins(margins, m)
+        violations += v
+        if shared:  # an index array copies: the chunk itself is not kept alive
+            kept.append(samples.take(np.arange(0, samples.t.size, stride)))
+        if keep_check_samples:
+            kept_check.append(samples)
+    violations = merge_episodes(violations, 1.5 / show.check_rate_hz)  # split by the chunks
+    if shared:
+        out = Samples.concatenate(kept)
+    else:
+        out = Samples.concatenate(list(evaluate_chunks(vrb, local, t_out, show.vehicle, chunk)))
+    check = Samples.concatenate(kept_check) if keep_check_samples else None
+    return out, check, margins, violations
+
+
+def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
+    """Solve a show: VRB spline, transitions, vehicle trajectories, flatness, checks.
+
+    ``keep_check_samples`` keeps the check grid's samples in the result (memory grows with the
+    show's length; the closed loop asks for it when it flies at the check rate).
+    """
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    vrb = solve_vrb(show)
+    timings["vrb_spline"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    phases, local = plan_phases(show, vrb)
+    timings["transitions"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    samples, check_samples, margins, violations = _sample_and_check(show, vrb, local, keep_check_samples)
+    timings["sampling_flatness_and_checks"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    clearance = certify_clearance(local, show.clearance_m, list(show.vehicle_names))
+    timings["clearance_certificate"] = time.perf_counter() - t0
+
+    warnings = list(show.warnings)
+    if show.floor_z_m is not None:
+        z_min = float(np.min(samples.position[0, :, :, 2]))
+        if z_min < show.floor_z_m - 1e-6:
+            warnings.append(f"a vehicle goes below the VRB floor: z = {z_min:.4g} m < {show.floor_z_m:g} m")
+    spline_status = f"{vrb.solution.backend}: {vrb.solution.status}"
+    diagnostics = Diagnostics(clearance, margins, violations, _switch_jump(vrb, local, phases), spline_status,
+                              timings, warnings)
+    return ShowResult(show, vrb, phases, local, samples, diagnostics, check_samples)

@@ -1,0 +1,82 @@
+"""The one evaluation path: a plan (VRB trajectory + local plan) -> every vehicle's feed-forward.
+
+Every consumer of a plan (the checks, the tables, the optimiser's re-check, ``compare``, the
+closed loop, the Crazyflie and Skybrush exports) samples it here: VRB state, vehicle positions
+with derivatives to snap (Theorem 2 on jets), yaw with two derivatives, and, given a vehicle
+model, the flatness map (attitude, body rates and accelerations, thrust, torques, rotor forces).
+Index order is time, vehicle, axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from .flatness import FlatState, flat_to_state, quaternions
+from .formation import vehicle_positions
+from .polynomial import PiecewisePolynomial
+from .vehicle import VehicleModel
+from .vrb import VrbState, VrbTrajectory
+
+
+@dataclass(frozen=True, eq=False)
+class Samples:
+    """A plan sampled at times ``t`` (T,), s.
+
+    vrb : the VRB state (positions, angles, R_v, derivatives 0..4).
+    position : (5, T, N, 3) world positions and derivatives 1..4 (m, m/s, ..., m/s^4).
+    yaw : (3, T, N) yaw and its derivatives 1..2 (rad, rad/s, rad/s^2); inherited from the VRB.
+    state : the flatness map at every sample, leading shape (T, N); None when sampled without a
+        vehicle model (positions only).
+    """
+
+    t: np.ndarray
+    vrb: VrbState
+    position: np.ndarray
+    yaw: np.ndarray
+    state: FlatState | None
+
+    def take(self, index) -> "Samples":
+        """Some of the samples: ``index`` selects along the time axis."""
+        return Samples(self.t[index], self.vrb.take(index), self.position[:, index], self.yaw[:, index],
+                       None if self.state is None else self.state.take(index))
+
+    @staticmethod
+    def concatenate(parts: list["Samples"]) -> "Samples":
+        """Join samples along the time axis."""
+        states = [p.state for p in parts]
+        return Samples(np.concatenate([p.t for p in parts]), VrbState.concatenate([p.vrb for p in parts]),
+                       np.concatenate([p.position for p in parts], axis=1), np.concatenate([p.yaw for p in parts], axis=1),
+                       None if any(s is None for s in states) else FlatState.concatenate(states))
+
+    def quaternions(self) -> np.ndarray:
+        """(T, N, 4) body-to-world attitude, scalar-last, w >= 0."""
+        return quaternions(self.state.rotation)
+
+
+def sample_times(start: float, end: float, rate_hz: float) -> np.ndarray:
+    """Uniform grid ``start + k / rate`` up to ``end`` (the end itself when it lies on the grid), s."""
+    n = int(np.floor((end - start) * rate_hz + 1e-9)) + 1
+    return start + np.arange(n) / rate_hz
+
+
+def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
+             vehicle: VehicleModel | None = None) -> Samples:
+    """Sample a plan at times ``t`` (T,), s: the local plan ``local`` (value shape (N, 3), m, VRB
+    frame) carried by the VRB ``vrb``; with ``vehicle``, the flatness map too."""
+    t = np.asarray(t, dtype=float)
+    state = vrb.state(t)
+    position = vehicle_positions(state, local)
+    n_veh = local.value_shape[0]
+    yaw = np.repeat(state.angles[:3, :, 2][:, :, None], n_veh, axis=2)  # every vehicle flies the VRB's yaw
+    flat = None if vehicle is None else flat_to_state(position, yaw, vehicle)
+    return Samples(t, state, position, yaw, flat)
+
+
+def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray, vehicle: VehicleModel | None,
+                    chunk: int) -> Iterator[Samples]:
+    """:func:`evaluate` over ``t`` in consecutive chunks of at most ``chunk`` samples (bounded memory)."""
+    for a in range(0, t.size, chunk):
+        yield evaluate(vrb, local, t[a : a + chunk], vehicle)

@@ -1,0 +1,93 @@
+"""What a closed-loop flight measured: tracking errors and the flown separation of every pair."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .closed_loop import SimulationResult
+
+#: Teams up to this size measure every pair densely; larger ones through a k-d tree per step.
+DENSE_TEAM = 40
+
+
+@dataclass(frozen=True)
+class SeparationReport:
+    min_m: float
+    pair: tuple[str, str]
+    time_s: float
+    limit_m: float
+    breaches: list[dict]  # one per pair that came closer than its limit: worst distance and time
+
+
+def closed_loop_separation(sim: SimulationResult, radii_m: np.ndarray, names: list[str]) -> SeparationReport:
+    """Minimum pairwise distance of the flown positions at every control step."""
+    pos = sim.position
+    k_steps, n = pos.shape[:2]
+    if n < 2:
+        return SeparationReport(float("inf"), ("", ""), 0.0, 0.0, [])
+    limits = radii_m[:, None] + radii_m[None, :]
+    worst: dict[tuple[int, int], tuple[float, int]] = {}
+    best = (np.inf, 0, 1, 0)
+    if n <= DENSE_TEAM:
+        iu, ju = np.triu_indices(n, 1)
+        for a in range(0, k_steps, 4000):
+            d = np.linalg.norm(pos[a : a + 4000, iu] - pos[a : a + 4000, ju], axis=-1)  # (K, P)
+            k, q = np.unravel_index(np.argmin(d), d.shape)
+            if d[k, q] < best[0]:
+                best = (float(d[k, q]), int(iu[q]), int(ju[q]), a + int(k))
+            for q in np.flatnonzero((d < limits[iu, ju]).any(axis=0)):
+                kk = int(np.argmin(d[:, q]))
+                key = (int(iu[q]), int(ju[q]))
+                if key not in worst or d[kk, q] < worst[key][0]:
+                    worst[key] = (float(d[kk, q]), a + kk)
+    else:
+        reach = 2.0 * float(radii_m.max())
+        for k in range(k_steps):
+            tree = cKDTree(pos[k])
+            d, idx = tree.query(pos[k], k=2)
+            i = int(np.argmin(d[:, 1]))
+            if d[i, 1] < best[0]:
+                best = (float(d[i, 1]), min(i, int(idx[i, 1])), max(i, int(idx[i, 1])), k)
+            for i, j in tree.query_pairs(reach, output_type="ndarray"):
+                dij = float(np.linalg.norm(pos[k, i] - pos[k, j]))
+                if dij < limits[i, j] and ((i, j) not in worst or dij < worst[(i, j)][0]):
+                    worst[(int(i), int(j))] = (dij, k)
+    d, i, j, k = best
+    breaches = [{"pair": [names[a], names[b]], "distance_m": dist, "time_s": float(sim.t[kk]), "limit_m": float(limits[a, b])}
+                for (a, b), (dist, kk) in sorted(worst.items())]
+    return SeparationReport(d, (names[i], names[j]), float(sim.t[k]), float(limits[i, j]), breaches)
+
+
+def summary(sim: SimulationResult, show) -> dict:
+    """Per-vehicle tracking figures and the closed-loop separation (JSON-ready)."""
+    names = list(show.vehicle_names)
+    err = sim.position_error_m
+    dt = 1.0 / sim.settings.control_rate_hz
+    sep = closed_loop_separation(sim, show.clearance_m, names)
+    s = sim.settings
+    return {
+        "show": show.name,
+        "control_rate_hz": s.control_rate_hz,
+        "feedforward": s.feedforward,
+        "disturbances": s.disturbances.__dict__,
+        "gains": show.vehicle.gains.__dict__,
+        "rotor_lag_s": show.vehicle.rotor_lag_s,
+        "drag_nspm": show.vehicle.drag_nspm,
+        "vehicles": {
+            name: {
+                "rms_position_error_m": float(np.sqrt(np.mean(err[:, n] ** 2))),
+                "max_position_error_m": float(err[:, n].max()),
+                "max_position_error_time_s": float(sim.t[int(np.argmax(err[:, n]))]),
+                "max_attitude_error_deg": float(np.degrees(sim.attitude_error_rad[:, n].max())),
+                "saturated_s": float(sim.saturated[:, n].sum() * dt),
+            }
+            for n, name in enumerate(names)
+        },
+        "closed_loop_min_separation": {"distance_m": sep.min_m, "pair": list(sep.pair), "time_s": sep.time_s,
+                                       "limit_m": sep.limit_m, "breaches": sep.breaches},
+        "clearance_held": not sep.breaches,
+        "wall_time_s": sim.wall_time_s,
+    }
