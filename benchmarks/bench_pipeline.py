@@ -27,11 +27,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the timing helper beside this script
 
 from timing import median_time  # noqa: E402
+
 from vrbopt import load_show, make_problem, solve, solve_show  # noqa: E402
+from vrbopt.spline import clear_caches  # noqa: E402
 
 
 def waypoints(n: int, seed: int = 0) -> np.ndarray:
@@ -85,10 +86,8 @@ def bench_min_snap(repeat: int) -> dict:
         solve(make_problem(ref.t_keyframes, np.column_stack([points, yaw]), cost_order=4, rest_order=3,
                            degree=7, continuity=4), "banded")
 
-    from vrbopt.minsnap import _structure
-
     def run_banded_cold():
-        _structure.cache_clear()  # a problem shape never seen before: build the structure too
+        clear_caches()  # a problem shape never seen before: build the structure too
         run_banded()
 
     # interleaved, so that a change of load on the shared machine hits every side alike
@@ -116,7 +115,7 @@ def bench_scaling(repeat: int) -> dict:
     samples = {300: [], 3000: []}
     for _ in range(repeat):  # interleaved, so a change of load hits both sizes alike
         for n, (t, pts) in problems.items():
-            samples[n].append(median_time(lambda: solve(make_problem(t, pts), "banded"), 3))
+            samples[n].append(median_time(lambda t=t, pts=pts: solve(make_problem(t, pts), "banded"), 3))
     small, large = statistics.median(samples[300]), statistics.median(samples[3000])
     return {"banded_300_s": small, "banded_3000_s": large, "ratio_3000_over_300": large / small}
 

@@ -19,10 +19,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from vrbopt import load_show, solve_show  # noqa: E402
-from vrbopt.simulate import Disturbances, SimulationSettings, simulate  # noqa: E402
+from vrbopt.sim import Disturbances, SimulationSettings, simulate  # noqa: E402
 
 
 def main() -> int:

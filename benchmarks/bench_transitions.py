@@ -25,15 +25,20 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the timing helper beside this script
 
 from timing import median_time  # noqa: E402
+
 from vrbopt.checks import certify_clearance  # noqa: E402
 from vrbopt.formation import assign_slots  # noqa: E402
-from vrbopt.optimize import OptimizedTransition, _build_nlp  # noqa: E402
 from vrbopt.polynomial import PiecewisePolynomial  # noqa: E402
-from vrbopt.transition import StraightTransition, TransitionRequest, VectorFieldTransition  # noqa: E402
+from vrbopt.transitions import (  # noqa: E402
+    OptimizedTransition,
+    StraightTransition,
+    TransitionRequest,
+    VectorFieldTransition,
+)
+from vrbopt.transitions.optimized import clear_caches  # noqa: E402
 from vrbopt.vehicle import preset  # noqa: E402
 from vrbopt.vrb import VrbTrajectory  # noqa: E402
 
@@ -81,7 +86,7 @@ def main() -> int:
     t_opt = median_time(lambda: opt.plan(req), args.repeat)
 
     def cold():
-        _build_nlp.cache_clear()
+        clear_caches()
         opt.plan(req)
 
     t_opt_cold = median_time(cold, max(3, args.repeat // 4))
@@ -95,12 +100,12 @@ def main() -> int:
         names = list(req.names)
         row = {"vehicles": n}
         for m in (StraightTransition(), VectorFieldTransition(), opt):
-            _build_nlp.cache_clear()
+            clear_caches()
             t0 = time.perf_counter()
             plan = m.plan(req)
             elapsed = time.perf_counter() - t0
             rep = certify_clearance(plan.local, req.clearance_m, names)
-            entry = {"time_s": elapsed, "status": plan.status, "certified_min_m": rep.certified_m,
+            entry = {"time_s": elapsed, "status": str(plan.outcome), "certified_min_m": rep.certified_m,
                      "snap": float(plan.local.cost(4).sum())}
             if m is opt:
                 rounds = plan.info["rounds"]

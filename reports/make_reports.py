@@ -14,14 +14,12 @@ from __future__ import annotations
 import contextlib
 import io
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from vrbopt.cli import main  # the installed package (pip install -e . for a working tree)
 
-from vrbopt.cli import main  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 SOLVE = ["paper_airshow", "fig8_transition", "two_vehicle", "grid_25", "grid_100"]
 COMPARE = ["paper_airshow", "fig8_transition", "two_vehicle"]

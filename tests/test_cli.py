@@ -6,11 +6,10 @@ import json
 import numpy as np
 import pytest
 import yaml
+from conftest import PROBLEMS
 
 from vrbopt.cli import main
 from vrbopt.outputs import SETPOINT_COLUMNS, vrb_columns
-
-from conftest import PROBLEMS
 
 SMALL = PROBLEMS / "two_vehicle.yaml"
 

@@ -5,13 +5,12 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import PROBLEMS
 
+from vrbopt.cli import main
 from vrbopt.outputs import crazyflie as cf
 from vrbopt.outputs import skybrush as sb
-from vrbopt.cli import main
 from vrbopt.sampling import evaluate
-
-from conftest import PROBLEMS
 
 
 @pytest.fixture(scope="module")

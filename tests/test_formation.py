@@ -1,10 +1,9 @@
 import numpy as np
 import yaml
+from conftest import PROBLEMS
 
 from vrbopt import parse_show, solve_show
 from vrbopt.formation import assign_slots
-
-from conftest import PROBLEMS
 
 
 def test_rigid_during_holds(paper_result):

@@ -56,7 +56,7 @@ def test_cost_equals_sampled_integral():
 
     for k in (2, 4):
         exact = pp.cost(k)
-        sampled = [sum(quad(lambda t: pp(t, k)[a] ** 2, a0, b0, limit=200)[0]
+        sampled = [sum(quad(lambda t, k=k, a=a: pp(t, k)[a] ** 2, a0, b0, limit=200)[0]
                        for a0, b0 in zip(pp.breaks[:-1], pp.breaks[1:])) for a in range(2)]
         assert np.allclose(exact, sampled, rtol=1e-9)
 

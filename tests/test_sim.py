@@ -4,12 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import PROBLEMS
 
 from vrbopt.cli import main
 from vrbopt.sim import Disturbances, Plant, SimulationSettings, closed_loop_separation, simulate, summary
 from vrbopt.vehicle import preset
-
-from conftest import PROBLEMS
 
 
 @pytest.fixture(scope="module")

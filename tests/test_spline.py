@@ -67,10 +67,11 @@ def test_backends_agree_on_equality_problems():
 
 def test_optimality_against_feasible_perturbations():
     """Independent of any solver: moving along the constraints' null space raises the cost."""
-    from vrbopt.spline.constraints import equality_system
-    from vrbopt.spline.problem import cost as _cost
     import scipy.linalg
     import scipy.sparse as sp
+
+    from vrbopt.spline.constraints import equality_system
+    from vrbopt.spline.problem import cost as _cost
 
     t, v = random_keyframes(m=6, d=1, seed=7)
     problem = make_problem(t, v)

@@ -7,7 +7,11 @@ from vrbopt.checks import certify_clearance
 from vrbopt.formation import assign_slots
 from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transitions import (
-    OptimizedTransition, OutcomeKind, StraightTransition, TransitionRequest, VectorFieldTransition,
+    OptimizedTransition,
+    OutcomeKind,
+    StraightTransition,
+    TransitionRequest,
+    VectorFieldTransition,
 )
 from vrbopt.vehicle import preset
 from vrbopt.vrb import VrbTrajectory

@@ -8,6 +8,8 @@ check failed (outputs written, the first line says which); 1 a solver failed (no
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import sys
 import time
 from dataclasses import replace
@@ -15,7 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
+from .outputs import crazyflie, skybrush, write_atomic, write_outputs
+from .outputs.figures import show_report, transition_figures
+from .outputs.summary import crazyflie_table, simulation_summary, solve_summary
+from .outputs.tables import json_text, tracking_csv
+from .pipeline import solve_show
+from .sim import Disturbances, SimulationSettings, simulate, summary
+from .spec import load_show
+from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
 
@@ -82,8 +93,6 @@ def _wind(text: str) -> tuple[float, float, float] | None:
 
 def _simulation_settings(args):
     """SimulationSettings from the flags; every bad flag is a UsageError line naming it."""
-    from .sim import Disturbances, SimulationSettings
-
     d = Disturbances.standard() if args.disturbances == "standard" else Disturbances()
     problems, changes = [], {}
     if args.wind is not None:
@@ -116,8 +125,6 @@ def _simulation_settings(args):
 
 def _load(args):
     """The show, with the rate flags applied."""
-    from .spec import load_show
-
     show = load_show(args.spec)
     rate = getattr(args, "rate", None) if args.command == "solve" else None
     check_rate = getattr(args, "check_rate", None)
@@ -147,10 +154,6 @@ def _validate(args, show, t0: float) -> int:
 
 
 def _solve(args, show, t0: float) -> int:
-    from .outputs import write_outputs
-    from .outputs.summary import solve_summary
-    from .pipeline import solve_show
-
     result = solve_show(show)
     write_outputs(result, Path(args.out), timings=not args.no_timings)
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
@@ -158,12 +161,6 @@ def _solve(args, show, t0: float) -> int:
 
 
 def _simulate(args, show, t0: float) -> int:
-    from .outputs import write_atomic
-    from .outputs.summary import simulation_summary
-    from .outputs.tables import json_text, tracking_csv
-    from .pipeline import solve_show
-    from .sim import simulate, summary
-
     settings = _simulation_settings(args)
     result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz)
     sim = simulate(result, settings)
@@ -173,18 +170,12 @@ def _simulate(args, show, t0: float) -> int:
     write_atomic(out / "tracking.csv", tracking_csv(sim, show.vehicle_names, show.rate_hz))
     write_atomic(out / "simulation.json", json_text(report))
     if args.command == "report":
-        from .outputs.figures import show_report
-
         show_report(result, sim, report, out)
     print("\n".join(simulation_summary(show.name, settings, report)))
     return _verdict(report["clearance_held"])
 
 
 def _export(args, show, t0: float) -> int:
-    from .outputs import write_atomic
-    from .outputs.tables import json_text
-    from .pipeline import solve_show
-
     problems = [f"{flag}: {value:g} must be positive" for flag, value in
                 (("--tolerance-m", args.tolerance_m), ("--yaw-tolerance-deg", args.yaw_tolerance_deg), ("--rate", args.rate))
                 if not (0 < value < 1e6)]
@@ -196,9 +187,6 @@ def _export(args, show, t0: float) -> int:
     if not result.diagnostics.passed:
         lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
     if args.format == "crazyflie":
-        from .outputs import crazyflie
-        from .outputs.summary import crazyflie_table
-
         reports = crazyflie.export(result, out, args.tolerance_m, args.yaw_tolerance_deg)
         write_atomic(out / "crazyflie_report.json", json_text(
             {"show": show.name, "tolerance_m": args.tolerance_m, "yaw_tolerance_deg": args.yaw_tolerance_deg,
@@ -206,8 +194,6 @@ def _export(args, show, t0: float) -> int:
              "vehicles": [r.as_dict() for r in reports]}))
         lines += crazyflie_table(reports, crazyflie.MEMORY_BYTES)
     else:
-        from .outputs import skybrush
-
         report = skybrush.export(result, out / "skybrush.zip", args.rate)
         write_atomic(out / "skybrush_report.json", json_text({"show": show.name, **report}))
         lines.append(f"skybrush.zip: {report['drones']} drones, {report['samples']} samples at {report['rate_hz']:g} Hz")
@@ -217,14 +203,6 @@ def _export(args, show, t0: float) -> int:
 
 
 def _compare(args, show, t0: float) -> int:
-    import csv
-    import io
-
-    from .compare import compare_show, table
-    from .outputs import write_atomic
-    from .outputs.tables import json_text
-    from .transitions import METHOD_NAMES
-
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     unknown = [m for m in methods if m not in METHOD_NAMES]
     if unknown or not methods:
@@ -242,8 +220,6 @@ def _compare(args, show, t0: float) -> int:
         write_atomic(out / "comparison.csv", buf.getvalue())
     write_atomic(out / "comparison.json", json_text({"show": show.name, "rows": rows}))
     if not args.no_figures:
-        from .outputs.figures import transition_figures
-
         for c in comparisons:
             transition_figures(show, c, out)
     lines = table(comparisons)

@@ -43,12 +43,12 @@ class FlatState:
     free_fall: np.ndarray
     heading_singular: np.ndarray
 
-    def take(self, index) -> "FlatState":
+    def take(self, index) -> FlatState:
         """The state at some of the samples: ``index`` selects along the leading (time) axis."""
         return FlatState(*(getattr(self, f.name)[index] for f in fields(self)))
 
     @staticmethod
-    def concatenate(parts: list["FlatState"]) -> "FlatState":
+    def concatenate(parts: list[FlatState]) -> FlatState:
         """Join states along the leading (time) axis."""
         return FlatState(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(FlatState)))
 

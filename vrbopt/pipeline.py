@@ -8,12 +8,20 @@ flat outputs and feed-forward (:mod:`vrbopt.sampling`) -> checks.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 
-from .checks import ClearanceReport, Margin, Violation, certify_clearance, check_actuators, merge_episodes, merge_margins
+from .checks import (
+    ClearanceReport,
+    Margin,
+    Violation,
+    certify_clearance,
+    check_actuators,
+    merge_episodes,
+    merge_margins,
+)
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .sampling import Samples, evaluate_chunks, sample_times

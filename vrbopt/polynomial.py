@@ -152,7 +152,7 @@ class PiecewisePolynomial:
                 out[ks[0] - k_min : ks[-1] - k_min + 1, sel] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
         return out.reshape((n_k,) + shape + self.value_shape)
 
-    def derivative(self, k: int = 1) -> "PiecewisePolynomial":
+    def derivative(self, k: int = 1) -> PiecewisePolynomial:
         """The k-th derivative as a new piecewise polynomial (degree reduced by k, at least 0)."""
         deg = self.degree
         if k == 0:
@@ -179,7 +179,7 @@ class PiecewisePolynomial:
         return np.sum(per_piece * h, axis=0)
 
     # ------------------------------------------------------------------ construction
-    def with_degree(self, degree: int) -> "PiecewisePolynomial":
+    def with_degree(self, degree: int) -> PiecewisePolynomial:
         """The same function stored with a higher degree (zero-padded coefficients)."""
         if degree < self.degree:
             raise ValueError("cannot lower the degree of a piecewise polynomial")
@@ -187,7 +187,7 @@ class PiecewisePolynomial:
         return PiecewisePolynomial(self.breaks, np.pad(self.coefficients, pad))
 
     @staticmethod
-    def concatenate(parts: list["PiecewisePolynomial"]) -> "PiecewisePolynomial":
+    def concatenate(parts: list[PiecewisePolynomial]) -> PiecewisePolynomial:
         """Join piecewise polynomials that meet end to start, in time order, into one."""
         degree = max(p.degree for p in parts)
         for a, b in zip(parts[:-1], parts[1:]):

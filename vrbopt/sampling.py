@@ -9,8 +9,8 @@ Index order is time, vehicle, axis.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -38,13 +38,13 @@ class Samples:
     yaw: np.ndarray
     state: FlatState | None
 
-    def take(self, index) -> "Samples":
+    def take(self, index) -> Samples:
         """Some of the samples: ``index`` selects along the time axis."""
         return Samples(self.t[index], self.vrb.take(index), self.position[:, index], self.yaw[:, index],
                        None if self.state is None else self.state.take(index))
 
     @staticmethod
-    def concatenate(parts: list["Samples"]) -> "Samples":
+    def concatenate(parts: list[Samples]) -> Samples:
         """Join samples along the time axis."""
         states = [p.state for p in parts]
         return Samples(np.concatenate([p.t for p in parts]), VrbState.concatenate([p.vrb for p in parts]),

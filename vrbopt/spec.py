@@ -95,7 +95,7 @@ class Step(_Strict):
     method: Literal["straight", "vector_field", "optimized"] | None = None
 
     @model_validator(mode="after")
-    def _one_kind(self) -> "Step":
+    def _one_kind(self) -> Step:
         if (self.hold is None) == (self.transition is None):
             raise ValueError("give exactly one of 'hold' or 'transition'")
         if self.hold is not None and self.method is not None:

@@ -13,8 +13,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import jet
-from .spline import MinSnapSolution
 from .polynomial import PiecewisePolynomial
+from .spline import MinSnapSolution
 
 #: Derivative orders carried for every flat output (0..4: position to snap).
 K_MAX = 4
@@ -57,12 +57,12 @@ class VrbState:
     angles: np.ndarray
     rotation: np.ndarray
 
-    def take(self, index) -> "VrbState":
+    def take(self, index) -> VrbState:
         """The state at some of the samples: ``index`` selects along the time axis."""
         return VrbState(self.t[index], self.position[:, index], self.angles[:, index], self.rotation[:, index])
 
     @staticmethod
-    def concatenate(parts: list["VrbState"]) -> "VrbState":
+    def concatenate(parts: list[VrbState]) -> VrbState:
         """Join states along the time axis."""
         return VrbState(np.concatenate([p.t for p in parts]),
                         *(np.concatenate([getattr(p, f.name) for p in parts], axis=1) for f in fields(VrbState)[1:]))

@@ -5,16 +5,13 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..compare import TransitionComparison
+from ..spec import Show
 from .files import write_atomic
-
-if TYPE_CHECKING:
-    from ..compare import TransitionComparison
-    from ..spec import Show
 
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
@@ -34,7 +31,7 @@ def _save(fig, path: Path) -> Path:
     return write_atomic(path, buf.getvalue())
 
 
-def transition_figures(show: "Show", comparison: "TransitionComparison", out_dir: Path) -> list[Path]:
+def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Path) -> list[Path]:
     """Two figures for one transition: the paths in the VRB frame for each method, and the
     pairwise distances over time against the clearance."""
     plt = _pyplot()

@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
-if TYPE_CHECKING:
-    from ..pipeline import ShowResult
-    from ..sim.closed_loop import SimulationSettings
-    from .crazyflie import FitReport
+from ..pipeline import ShowResult
+from ..sim.closed_loop import SimulationSettings
+from .crazyflie import FitReport
 
 #: Violations listed in a summary; diagnostics.json lists them all.
 LISTED_VIOLATIONS = 20
 
 
-def solve_summary(result: "ShowResult", elapsed_s: float) -> list[str]:
+def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
     """The summary of ``vrbopt solve``: verdict, size, separation, transitions, worst margins."""
     d = result.diagnostics
     c = d.clearance
@@ -58,7 +55,7 @@ def solve_summary(result: "ShowResult", elapsed_s: float) -> list[str]:
     return lines
 
 
-def simulation_summary(name: str, settings: "SimulationSettings", report: dict) -> list[str]:
+def simulation_summary(name: str, settings: SimulationSettings, report: dict) -> list[str]:
     """The summary of ``vrbopt simulate``: verdict, flown separation, per-vehicle tracking."""
     sep = report["closed_loop_min_separation"]
     lines = [("OK" if report["clearance_held"] else "CLEARANCE BROKEN") + f": {name}: closed loop at "
@@ -76,7 +73,7 @@ def simulation_summary(name: str, settings: "SimulationSettings", report: dict) 
     return lines
 
 
-def crazyflie_table(reports: list["FitReport"], memory_bytes: int) -> list[str]:
+def crazyflie_table(reports: list[FitReport], memory_bytes: int) -> list[str]:
     """One line per vehicle: pieces, worst fit errors, bytes and how it is uploaded."""
     lines = [f"{'vehicle':12} {'pieces':>6} {'pos err mm':>10} {'yaw err deg':>11} {'bytes':>6}  memory"]
     for r in reports:

@@ -9,15 +9,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..pipeline import ShowResult
+from ..sim.closed_loop import SimulationResult
 from .files import write_atomic
-
-if TYPE_CHECKING:
-    from ..pipeline import ShowResult
-    from ..sim.closed_loop import SimulationResult
 
 SETPOINT_COLUMNS = (
     "t_s,vehicle,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,ax_mps2,ay_mps2,az_mps2,jx_mps3,jy_mps3,jz_mps3,"
@@ -62,7 +59,7 @@ def rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> st
     return ",".join(header) + "\n" + "\n".join(rows) + "\n"
 
 
-def setpoints_csv(result: "ShowResult") -> str:
+def setpoints_csv(result: ShowResult) -> str:
     """Long-format setpoint table: one row per sample time and vehicle, time then vehicle order."""
     s = result.samples
     n_t, n_v = s.t.size, len(result.show.vehicle_names)
@@ -88,7 +85,7 @@ def setpoints_csv(result: "ShowResult") -> str:
     return rows_to_text(SETPOINT_COLUMNS, cols)
 
 
-def vrb_csv(result: "ShowResult") -> str:
+def vrb_csv(result: ShowResult) -> str:
     s = result.samples
     cols = [s.t]
     coords = np.concatenate([s.vrb.position, s.vrb.angles], axis=-1)  # (5, T, 6)
@@ -102,7 +99,7 @@ def _vec(a: np.ndarray) -> list[float]:
     return [float(x) + 0.0 for x in a]
 
 
-def plan_dict(result: "ShowResult") -> dict:
+def plan_dict(result: ShowResult) -> dict:
     show = result.show
     return {
         "show": show.name,
@@ -141,7 +138,7 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None  # a lone vehicle has no pair
 
 
-def solver_statuses(result: "ShowResult") -> dict[str, str]:
+def solver_statuses(result: ShowResult) -> dict[str, str]:
     """The spline's and every transition's outcome, as the text diagnostics.json records."""
     statuses = {"vrb_spline": result.diagnostics.spline_status}
     for i, p in enumerate(result.phases):
@@ -150,7 +147,7 @@ def solver_statuses(result: "ShowResult") -> dict[str, str]:
     return statuses
 
 
-def diagnostics_dict(result: "ShowResult", timings: bool = True) -> dict:
+def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
     d = result.diagnostics
     c = d.clearance
     out = {
@@ -187,7 +184,7 @@ def json_text(obj: dict) -> str:
     return json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
 
 
-def write_outputs(result: "ShowResult", out_dir: str | Path, timings: bool = True) -> list[Path]:
+def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True) -> list[Path]:
     """Render every output first, then write them all; returns the paths written."""
     texts = {
         "setpoints.csv": setpoints_csv(result),
@@ -208,7 +205,7 @@ TRACKING_COLUMNS = ["t_s", "vehicle", "x_plan_m", "y_plan_m", "z_plan_m", "x_m",
                     "attitude_error_deg", "f1_n", "f2_n", "f3_n", "f4_n"]
 
 
-def tracking_csv(sim: "SimulationResult", names: tuple[str, ...], rate_hz: float) -> str:
+def tracking_csv(sim: SimulationResult, names: tuple[str, ...], rate_hz: float) -> str:
     """The closed loop's long-format table at ``rate_hz`` (a whole divisor of the control rate is
     exact): planned and flown positions, errors and actual rotor forces."""
     stride = max(1, int(round(sim.settings.control_rate_hz / rate_hz)))

@@ -11,17 +11,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..pipeline import ShowResult
 from ..sampling import Samples, evaluate, sample_times
 from .controller import GeometricController
 from .disturbances import Disturbances, Wind
 from .plant import Plant, hat_matrix
-
-if TYPE_CHECKING:
-    from ..pipeline import ShowResult
 
 
 @dataclass(frozen=True)
@@ -47,7 +44,7 @@ class SimulationResult:
         return np.linalg.norm(self.position - self.planned, axis=-1)
 
 
-def plan_samples(result: "ShowResult", control_rate_hz: float) -> Samples:
+def plan_samples(result: ShowResult, control_rate_hz: float) -> Samples:
     """The plan's feed-forward on the control grid: the pipeline's check-grid samples when they
     were kept and the grids are the same, otherwise evaluated here."""
     t = sample_times(result.vrb.start, result.vrb.end, control_rate_hz)
@@ -57,7 +54,7 @@ def plan_samples(result: "ShowResult", control_rate_hz: float) -> Samples:
     return evaluate(result.vrb, result.local, t, result.show.vehicle)
 
 
-def true_vehicle(result: "ShowResult", dist: Disturbances) -> Plant:
+def true_vehicle(result: ShowResult, dist: Disturbances) -> Plant:
     """The plant: the model with the disturbances' mass, inertia and drag errors applied."""
     veh = result.show.vehicle
     drag = veh.drag_nspm if dist.drag_nspm is None else dist.drag_nspm
@@ -65,7 +62,7 @@ def true_vehicle(result: "ShowResult", dist: Disturbances) -> Plant:
                  veh.rotor_lag_s)
 
 
-def simulate(result: "ShowResult", settings: SimulationSettings = SimulationSettings()) -> SimulationResult:
+def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettings()) -> SimulationResult:
     """Fly the planned show in closed loop; returns the flown trajectories at the control rate."""
     wall = time.perf_counter()
     veh, dist = result.show.vehicle, settings.disturbances

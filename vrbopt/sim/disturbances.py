@@ -33,7 +33,7 @@ class Disturbances:
     seed: int = 0
 
     @staticmethod
-    def standard() -> "Disturbances":
+    def standard() -> Disturbances:
         """The documented disturbance set: 2 m/s wind with gusts (0.5 m/s, 1 s) through the vehicle's
         drag, 10 % mass and inertia error, 5 cm initial offsets, 2 mm / 0.01 m/s / 0.2 deg noise."""
         return Disturbances(wind_mps=(2.0, 0.0, 0.0), gust_std_mps=0.5, gust_time_s=1.0, drag_nspm=None, mass_error=0.10,

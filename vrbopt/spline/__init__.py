@@ -6,7 +6,8 @@ back-ends; ``solve`` the name -> back-end table, :func:`solve` and :func:`min_sn
 ``clarabel`` imports cvxpy, and only when a bound needs it.
 """
 
+from .constraints import clear_caches
 from .problem import MinSnapProblem, MinSnapSolution, auto_degree, make_problem
 from .solve import BACKENDS, min_snap, solve
 
-__all__ = ["BACKENDS", "MinSnapProblem", "MinSnapSolution", "auto_degree", "make_problem", "min_snap", "solve"]
+__all__ = ["BACKENDS", "clear_caches", "MinSnapProblem", "MinSnapSolution", "auto_degree", "make_problem", "min_snap", "solve"]

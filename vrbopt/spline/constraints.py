@@ -151,6 +151,11 @@ def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, patter
     )
 
 
+def clear_caches() -> None:
+    """Forget every cached problem structure (the next solve of any shape is a cold one)."""
+    _structure.cache_clear()
+
+
 def structure_for(problem: MinSnapProblem, axes: np.ndarray) -> Structure:
     pattern = ~np.isnan(problem.fixed[:, :, axes[0]])
     return _structure(problem.n_segments, problem.degree, problem.cost_order, problem.continuity,
@@ -193,7 +198,7 @@ def axis_groups(problem: MinSnapProblem) -> list[np.ndarray]:
     return [np.array(g) for g in groups.values()]
 
 
-def residual(eq: EqualitySystem, x: np.ndarray, st: "Structure | None" = None) -> float:
+def residual(eq: EqualitySystem, x: np.ndarray, st: Structure | None = None) -> float:
     """Largest violation of ``A x = b`` relative to the largest right-hand side; x (n_vars, G).
 
     With the problem's structure the product runs through its cached CSR matrix."""

@@ -12,13 +12,14 @@ Back-ends (each one function ``problem -> (x, status, residual)``):
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from ..errors import SolverError, SpecError
 from ..polynomial import PiecewisePolynomial
 from .banded import solve_banded
+from .clarabel import solve_clarabel
 from .constraints import bounds_certified, constraint_residual
 from .problem import MinSnapProblem, MinSnapSolution, cost, make_problem, trajectory
 
@@ -34,8 +35,6 @@ def _banded(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
 
 
 def _clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
-    from .clarabel import solve_clarabel  # cvxpy is heavy: imported only when a bound needs it
-
     x, status = solve_clarabel(problem)
     return x, "clarabel", status, constraint_residual(problem, x)
 

@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from ..polynomial import PiecewisePolynomial, smoothstep_coefficients
-
-if TYPE_CHECKING:
-    from ..vehicle import VehicleModel
-    from ..vrb import VrbTrajectory
+from ..vehicle import VehicleModel
+from ..vrb import VrbTrajectory
 
 #: Ascending coefficients of the rest-to-rest progress s(tau): derivatives 1..4 vanish at 0 and 1.
 PROGRESS = smoothstep_coefficients(4)
@@ -86,8 +84,8 @@ class TransitionRequest:
     t1: float
     clearance_m: np.ndarray  # (N,) radii s_i
     names: tuple[str, ...] = ()
-    vrb: "VrbTrajectory | None" = None
-    vehicle: "VehicleModel | None" = None
+    vrb: VrbTrajectory | None = None
+    vehicle: VehicleModel | None = None
     check_rate_hz: float = 500.0
 
     @property

@@ -219,6 +219,11 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
     return _Nlp(solver, n_coeff, lift_fn, n_samples, with_limits)
 
 
+def clear_caches() -> None:
+    """Forget every built NLP (the next transition of any shape builds its NLP again)."""
+    _build_nlp.cache_clear()
+
+
 @dataclass(frozen=True)
 class OptimizedTransition:
     """See the module docstring. Options are the spec's ``transitions.optimized`` keys."""

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from ..polynomial import PiecewisePolynomial
 from ..spline import make_problem, solve
-from .base import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, progress, straight_plan, PROGRESS
+from .base import PROGRESS, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, progress, straight_plan
 from .ode import integrate_to_knots
 
 #: A vehicle whose progress along its way falls behind s(tau) by more than this is stalled.
