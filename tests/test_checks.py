@@ -61,3 +61,24 @@ def test_holds_report_exact_constant_distance():
     rep = certify_clearance(local, np.full(3, 0.3), ["a", "b", "c"])
     assert rep.certified_m == pytest.approx(0.7) and rep.achieved_m == pytest.approx(0.7)
     assert rep.violations == []
+
+
+def test_certificate_for_a_large_team_against_dense_sampling():
+    """60 vehicles (pruned by hull boxes and the k-d tree): the certificate bounds the sampled
+    minimum from below and names exactly the pairs that come too close."""
+    rng = np.random.default_rng(11)
+    n = 60
+    start = rng.uniform(0, 6, size=(n, 3)) * [1, 1, 0.1]
+    goal = rng.uniform(0, 6, size=(n, 3)) * [1, 1, 0.1]
+    radii = np.full(n, 0.1)
+    local = StraightTransition().plan(TransitionRequest(start, goal, 0.0, 1.0, radii)).local
+    names = [f"v{i}" for i in range(n)]
+    rep = certify_clearance(local, radii, names)
+    t = np.linspace(0.0, 1.0, 4001)
+    p = local(t)
+    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1).min(axis=0) + np.eye(n) * 1e9
+    assert rep.certified_m <= d.min() + 1e-12
+    found = {tuple(sorted(v.indices)) for v in rep.violations}
+    sure = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < 0.2 - 1e-3}
+    maybe = {(i, j) for i in range(n) for j in range(i + 1, n) if d[i, j] < 0.2 + 1e-3}
+    assert sure and sure <= found <= maybe

@@ -160,8 +160,20 @@ def test_paper_show_outputs(tmp_path):
     out = tmp_path / "paper"
     code = main(["solve", str(PROBLEMS / "paper_airshow.yaml"), "--out", str(out)])
     diag = json.loads((out / "diagnostics.json").read_text())
-    assert code == (0 if diag["passed"] else 3)
-    assert sum(1 for _ in open(out / "setpoints.csv")) == 1 + 7101 * 3
+    assert code == 0 and diag["passed"]  # the shipped demo is a show that flies
+    # an independent look at what was written: the hummingbird preset's limits (0.05..5 N per
+    # rotor, 60 deg tilt) and the 0.6 m clearance hold on every row
+    with open(out / "setpoints.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 7101 * 3
+    forces = np.array([[float(r[f"f{i}_n"]) for i in range(1, 5)] for r in rows])
+    assert forces.min() >= 0.05 and forces.max() <= 5.0
+    quat = np.array([[float(r[c]) for c in ("qx", "qy", "qz", "qw")] for r in rows])
+    tilt = np.arccos(np.clip(1.0 - 2.0 * (quat[:, 0] ** 2 + quat[:, 1] ** 2), -1.0, 1.0))  # angle of body z from world z
+    assert tilt.max() <= np.radians(60.0)
+    pos = np.array([[float(r[c]) for c in ("x_m", "y_m", "z_m")] for r in rows]).reshape(7101, 3, 3)
+    gaps = [np.linalg.norm(pos[:, i] - pos[:, j], axis=1).min() for i, j in ((0, 1), (0, 2), (1, 2))]
+    assert min(gaps) >= 0.6
     # every violation names a vehicle or pair, a time, a quantity, a value and a limit
     for v in diag["violations"]:
         assert {"vehicle", "time_s", "quantity", "value", "limit"} <= set(v)

@@ -44,7 +44,11 @@ def test_certificate_never_overstates_clearance(n, seed):
         p = local(t)
         d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1) + np.eye(n) * 1e9
         assert rep.certified_m <= d.min() + 1e-12
-        assert rep.achieved_m >= rep.certified_m - 1e-12
+        # the achieved distance is attained by the named pair at the named time (evaluated here)
+        names = [str(i) for i in range(n)]
+        i, j = names.index(rep.pair[0]), names.index(rep.pair[1])
+        at = local(rep.time_s)
+        assert abs(np.linalg.norm(at[i] - at[j]) - rep.achieved_m) < 1e-9
 
 
 @settings(max_examples=20, deadline=None, derandomize=True)

@@ -104,3 +104,27 @@ def test_report_cli_renders_figures(tmp_path):
     for name in ("paths.png", "separation.png", "actuators.png", "tracking.png", "report.md"):
         assert (out / name).stat().st_size > 1000 or name == "report.md"
     assert "[paths.png](paths.png)" in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize("n", [6, 45])  # every pair densely (<= 40) and the k-d tree per step
+def test_flown_separation_against_brute_force(n):
+    rng = np.random.default_rng(n)
+
+    class Fake:
+        t = np.linspace(0.0, 1.0, 30)
+        position = rng.uniform(0, 0.5 * n ** (1 / 3), size=(30, n, 3))
+
+    radii = rng.uniform(0.05, 0.2, size=n)
+    names = [f"v{i}" for i in range(n)]
+    rep = closed_loop_separation(Fake(), radii, names)
+    d = np.linalg.norm(Fake.position[:, :, None] - Fake.position[:, None, :], axis=-1) + np.eye(n) * 1e9
+    k, i, j = np.unravel_index(np.argmin(d), d.shape)
+    assert rep.min_m == pytest.approx(d[k, i, j], rel=1e-12) and rep.time_s == Fake.t[k]
+    assert set(rep.pair) == {names[i], names[j]}
+    limits = radii[:, None] + radii[None, :]
+    breached = {(a, b) for a in range(n) for b in range(a + 1, n) if d[:, a, b].min() < limits[a, b]}
+    assert breached  # the case has breaches to find
+    assert {(names.index(b["pair"][0]), names.index(b["pair"][1])) for b in rep.breaches} == breached
+    for b in rep.breaches:
+        a, c = names.index(b["pair"][0]), names.index(b["pair"][1])
+        assert b["distance_m"] == pytest.approx(d[:, a, c].min(), rel=1e-12)

@@ -132,3 +132,34 @@ def test_clearance_pad_buys_margin():
     plan = OptimizedTransition(clearance_pad=0.05).plan(FIG8)
     rep = certify_clearance(plan.local, FIG8.clearance_m, ["v0", "v1", "v2"])
     assert plan.outcome.ok and rep.certified_m >= 0.6 * 1.05 - 1e-3
+
+
+def reference_field(r, limits, d_inf, gain, swirl):
+    """The repelling field of the docstring, pair by pair: sum_j B x^2 (e_ij + c side(e_ij))."""
+    n = r.shape[0]
+    v = np.zeros_like(r)
+    for i in range(n):
+        for j in range(n):
+            if i == j:
+                continue
+            diff = r[i] - r[j]
+            d = np.linalg.norm(diff)
+            x = max((d_inf - d) / (d_inf - limits[i, j]), 0.0)
+            e = diff / d
+            side = np.array([e[1], -e[0], 0.0]) / np.hypot(e[0], e[1])  # e x z, normalised
+            v[i] += gain * x * x * (e + swirl * side)
+    return v
+
+
+@pytest.mark.parametrize("n", [12, 60])  # dense pair matrices (<= 48) and the k-d tree
+def test_repulsion_field_against_the_pairwise_formula(n):
+    rng = np.random.default_rng(n)
+    r = rng.uniform(-1.5, 1.5, size=(n, 3)) * [1, 1, 0.2]
+    radii = rng.uniform(0.05, 0.15, size=n)
+    req = TransitionRequest(r, r, 0.0, 1.0, radii)
+    vf = VectorFieldTransition(swirl=0.3, repulsion_gain_mps=1.7)
+    d_inf = vf.influence(req)
+    got = vf.repulsion_field(req)(r)
+    want = reference_field(r, req.pair_limits(), d_inf, 1.7, 0.3)
+    assert np.abs(want).max() > 0.1  # pairs do interact here
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
