@@ -127,53 +127,80 @@ class _Nlp:
         return np.array(self.lift_fn(coeffs, params)).ravel()
 
 
+class _Symbols:
+    """The NLP's decision variables C and parameters (start, goal, duration, VRB samples) as CasADi
+    symbols, with the paths they define at the K interior sample times."""
+
+    def __init__(self, ca, n: int, n_samples: int, p: int, with_limits: bool):
+        self.ca, self.n, self.p = ca, n, p
+        basis = _basis_polys(p)
+        self.basis = basis
+        tau = np.arange(1, n_samples) / n_samples
+        self.k = tau.size
+        self.phi_b = [ca.DM(np.stack([P.polyval(tau, P.polyder(basis[m], d) if d else basis[m])
+                                      for m in range(p + 1)], axis=1)) for d in range(3)]  # (K, p+1)
+        self.s_k = [ca.DM(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS)) for d in range(3)]  # (K, 1)
+        self.n_coeff = n * 3 * (p + 1)
+        self.c = ca.SX.sym("c", self.n_coeff)
+        self.par = ca.SX.sym("p", 6 * n + 1 + (30 * self.k + 1 if with_limits else 0))
+        self.a = ca.reshape(self.par[: 3 * n], 3, n).T  # (N, 3), numpy row-major order
+        self.b = ca.reshape(self.par[3 * n: 6 * n], 3, n).T
+        self.big_t = self.par[6 * n]
+        self.off = 6 * n + 1  # where the VRB samples start in the parameters
+
+    def coeff(self, i: int, ax: int):
+        start = (i * 3 + ax) * (self.p + 1)
+        return self.c[start: start + self.p + 1]
+
+    def path(self, i: int, d: int):
+        """(K, 3): d-th tau-derivative of r_i at the samples."""
+        cols = []
+        for ax in range(3):
+            base = self.s_k[d] * (self.b[i, ax] - self.a[i, ax]) + (self.a[i, ax] if d == 0 else 0)
+            cols.append(base + self.ca.mtimes(self.phi_b[d], self.coeff(i, ax)))
+        return self.ca.horzcat(*cols)
+
+    def objective(self):
+        """Integrated squared snap (in tau) summed over vehicle-axes, over the straight lines'."""
+        ca, p = self.ca, self.p
+        d4 = [P.polyder(self.basis[m], 4) for m in range(p + 1)]
+        gram = ca.DM([[_integral_product(d4[m], d4[q]) for q in range(p + 1)] for m in range(p + 1)])
+        s4 = P.polyder(PROGRESS, 4)
+        lin = ca.DM([_integral_product(s4, d4[m]) for m in range(p + 1)])
+        straight = _integral_product(s4, s4) * ca.sumsqr(self.b - self.a)
+        obj = straight
+        for i in range(self.n):
+            for ax in range(3):
+                cc = self.coeff(i, ax)
+                obj += ca.bilin(gram, cc, cc) + 2.0 * (self.b[i, ax] - self.a[i, ax]) * ca.dot(lin, cc)
+        return obj / ca.fmax(straight, 1e-12)
+
+    def thrust_acceleration(self, i: int, r0):
+        """(K*3, 1) sample-major thrust acceleration of vehicle i in the world frame (Theorem 2):
+        p_v'' + g e_z + R_v'' r + 2 R_v' r' + R_v r''."""
+        ca, k, off = self.ca, self.k, self.off
+        rot = [ca.reshape(self.par[off + o * 9 * k: off + (o + 1) * 9 * k], 9, k).T for o in range(3)]  # (K, 9)
+        acc_v = ca.reshape(self.par[off + 27 * k: off + 30 * k], 3, k).T  # (K, 3)
+        r, dr, ddr = r0, self.path(i, 1) / self.big_t, self.path(i, 2) / self.big_t**2
+        rows = []
+        for row in range(3):
+            acc = acc_v[:, row]
+            for col in range(3):
+                e = row * 3 + col
+                acc = acc + rot[2][:, e] * r[:, col] + 2.0 * rot[1][:, e] * dr[:, col] + rot[0][:, e] * ddr[:, col]
+            rows.append(acc)
+        return ca.reshape(ca.horzcat(*rows).T, -1, 1)
+
+
 @lru_cache(maxsize=16)
 def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
                max_iterations: int, max_time_s: float) -> _Nlp:
     import casadi as ca
 
-    basis = _basis_polys(p)
-    tau = np.arange(1, n_samples) / n_samples
-    k = tau.size
-    phi_b = [ca.DM(np.stack([P.polyval(tau, P.polyder(basis[m], d) if d else basis[m])
-                             for m in range(p + 1)], axis=1)) for d in range(3)]  # (K, p+1)
-    s_k = [ca.DM(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS)) for d in range(3)]  # (K, 1)
-
-    n_coeff = n * 3 * (p + 1)
-    c = ca.SX.sym("c", n_coeff)
-    n_par = 6 * n + 1 + (30 * k + 1 if with_limits else 0)
-    par = ca.SX.sym("p", n_par)
-    a = ca.reshape(par[: 3 * n], 3, n).T  # (N, 3), numpy row-major order
-    b = ca.reshape(par[3 * n: 6 * n], 3, n).T
-    big_t = par[6 * n]
-    off = 6 * n + 1
-
-    def coeff(i, ax):
-        start = (i * 3 + ax) * (p + 1)
-        return c[start: start + p + 1]
-
-    def path(i, d):
-        """(K, 3): d-th tau-derivative of r_i at the samples."""
-        cols = []
-        for ax in range(3):
-            base = s_k[d] * (b[i, ax] - a[i, ax]) + (a[i, ax] if d == 0 else 0)
-            cols.append(base + ca.mtimes(phi_b[d], coeff(i, ax)))
-        return ca.horzcat(*cols)
-
-    # objective: integrated squared snap (in tau) summed over vehicle-axes, over the straight lines'
-    d4 = [P.polyder(basis[m], 4) for m in range(p + 1)]
-    gram = ca.DM([[_integral_product(d4[m], d4[q]) for q in range(p + 1)] for m in range(p + 1)])
-    s4 = P.polyder(PROGRESS, 4)
-    lin = ca.DM([_integral_product(s4, d4[m]) for m in range(p + 1)])
-    straight = _integral_product(s4, s4) * ca.sumsqr(b - a)
-    obj = straight
-    for i in range(n):
-        for ax in range(3):
-            cc = coeff(i, ax)
-            obj += ca.bilin(gram, cc, cc) + 2.0 * (b[i, ax] - a[i, ax]) * ca.dot(lin, cc)
-    obj = obj / ca.fmax(straight, 1e-12)
-
-    r0 = [path(i, 0) for i in range(n)]
+    sym = _Symbols(ca, n, n_samples, p, with_limits)
+    k = sym.k
+    obj = sym.objective()
+    r0 = [sym.path(i, 0) for i in range(n)]
     d_var = ca.SX.sym("d", len(pairs) * k * 3)
     a_var = ca.SX.sym("a", n * k * 3 if with_limits else 0)
     eq, lifted = [], []
@@ -182,18 +209,8 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
         lifted.append(diff)
         eq.append(d_var[q * k * 3:(q + 1) * k * 3] - diff)
     if with_limits:
-        rot = [ca.reshape(par[off + o * 9 * k: off + (o + 1) * 9 * k], 9, k).T for o in range(3)]  # (K, 9)
-        acc_v = ca.reshape(par[off + 27 * k: off + 30 * k], 3, k).T  # (K, 3)
         for i in range(n):
-            r, dr, ddr = r0[i], path(i, 1) / big_t, path(i, 2) / big_t**2
-            rows = []
-            for row in range(3):
-                acc = acc_v[:, row]
-                for col in range(3):
-                    e = row * 3 + col
-                    acc = acc + rot[2][:, e] * r[:, col] + 2.0 * rot[1][:, e] * dr[:, col] + rot[0][:, e] * ddr[:, col]
-                rows.append(acc)
-            acc_i = ca.reshape(ca.horzcat(*rows).T, -1, 1)
+            acc_i = sym.thrust_acceleration(i, r0[i])
             lifted.append(acc_i)
             eq.append(a_var[i * k * 3:(i + 1) * k * 3] - acc_i)
     g = list(eq)
@@ -203,10 +220,9 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
     if with_limits:
         a3 = ca.reshape(a_var, 3, -1)
         norm2 = ca.sum1(a3 * a3).T
-        cos2 = par[off + 30 * k]
+        cos2 = sym.par[sym.off + 30 * k]
         g += [norm2, a3[2, :].T, (a3[2, :] * a3[2, :]).T - cos2 * norm2]
-    z = ca.vertcat(c, d_var, a_var)
-    problem = {"x": z, "f": obj, "p": par}
+    problem = {"x": ca.vertcat(sym.c, d_var, a_var), "f": obj, "p": sym.par}
     if g:
         problem["g"] = ca.vertcat(*g)
     options = {
@@ -215,8 +231,8 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
                   "tol": 1e-8},
     }
     solver = ca.nlpsol("transition", "ipopt", problem, options)
-    lift_fn = ca.Function("lift", [c, par], [ca.vertcat(c, *lifted)])
-    return _Nlp(solver, n_coeff, lift_fn, n_samples, with_limits)
+    lift_fn = ca.Function("lift", [sym.c, sym.par], [ca.vertcat(sym.c, *lifted)])
+    return _Nlp(solver, sym.n_coeff, lift_fn, n_samples, with_limits)
 
 
 def clear_caches() -> None:
