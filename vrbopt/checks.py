@@ -17,6 +17,10 @@ from .flatness import FlatState
 from .polynomial import PiecewisePolynomial, subdivided_bernstein
 from .vehicle import VehicleModel
 
+#: The one tolerance of every check, in SI units (m, N, rad, rad/s): a value within it of its limit
+#: passes. The spec validator, the clearance certificate and the limit checks use it alike.
+TOLERANCE = 1e-9
+
 #: Sub-intervals per piece for the Bernstein lower bound, and the finer split used for pairs whose
 #: bound is inconclusive (lower bound below the limit, sampled minimum above it).
 CLEARANCE_SUBDIVISIONS = (32, 1024)
@@ -36,21 +40,23 @@ class Violation:
     start_s: float
     end_s: float
     indices: tuple = ()  # the vehicle indices of a pair (clearance violations)
+    bound: bool = False  # the value is a certified bound between samples, not an attained value
 
     def message(self) -> str:
         span = "" if self.start_s == self.end_s else f" (from {self.start_s:.3f} s to {self.end_s:.3f} s)"
+        what = "bound between samples " if self.bound else ""
         return (
-            f"{self.vehicle}: {self.quantity} = {self.value:.6g} at t = {self.time_s:.3f} s, "
+            f"{self.vehicle}: {self.quantity} {what}= {self.value:.6g} at t = {self.time_s:.3f} s, "
             f"limit {self.limit:.6g}{span}"
         )
 
 
 @dataclass(frozen=True)
 class ClearanceReport:
-    """Minimum pairwise separation over the whole plan.
+    """The pair with the smallest clearance margin over the whole plan.
 
-    certified_m is a lower bound valid at every time; achieved_m is attained at ``time_s``
-    (they differ by the certificate's resolution).
+    certified_m is a lower bound of its distance valid at every time; achieved_m is attained at
+    ``time_s`` (they differ by the certificate's resolution); limit_m is its own s_i + s_j.
     """
 
     certified_m: float
@@ -59,6 +65,11 @@ class ClearanceReport:
     time_s: float
     limit_m: float
     violations: list[Violation] = field(default_factory=list)
+
+    @property
+    def margin_m(self) -> float:
+        """certified_m - limit_m: how far the worst pair stays outside its clearance."""
+        return self.certified_m - self.limit_m
 
 
 def _pair_sq_distance(coeffs: np.ndarray, pairs: np.ndarray) -> np.ndarray:
@@ -120,27 +131,33 @@ def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:
 def certify_clearance(
     local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str]
 ) -> ClearanceReport:
-    """Certified minimum separation of a local plan (value shape (N, 3)) over its whole span.
+    """Certified separation of a local plan (value shape (N, 3)) over its whole span.
 
-    Pairs are pruned with hull boxes and a k-d tree, so the cost grows with the number of pairs
-    that come close, not with N^2.
+    The report names the pair with the smallest margin (certified distance minus its own
+    s_i + s_j), which with mixed radii need not be the closest pair. A pair breaks its clearance
+    when its attained distance is below s_i + s_j by more than :data:`TOLERANCE`, or when only
+    the bound (after the fine subdivision) is (reported as a bound). Pairs are pruned with hull
+    boxes and a k-d tree, so the cost grows with the number of pairs that come close, not N^2.
     """
     n_veh = local.value_shape[0]
+    if n_veh < 2:
+        return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
     limit_max = 2.0 * float(np.max(radii_m))
-    best = (np.inf, np.inf, (0, 1), local.start)  # certified, achieved, pair, time
+    best = (np.inf, np.inf, np.inf, (0, 1), local.start)  # margin, certified, achieved, pair, time
     violations: list[Violation] = []
     h = local.durations
     for s in range(local.n_pieces):
         coeffs = local.coefficients[s]
         start = coeffs[0]
-        # an upper bound on this piece's minimum from its start, so pruning keeps the true minimum
-        tree = cKDTree(start)
-        dist, idx = tree.query(start, k=2)
-        threshold = max(limit_max, min(best[1], float(dist[:, 1].min())))
+        # an upper bound on this piece's smallest margin from its start, so pruning keeps it
+        dist, idx = cKDTree(start).query(start, k=2)
+        start_margin = float(np.min(dist[:, 1] - radii_m - radii_m[idx[:, 1]]))
+        threshold = limit_max + max(0.0, min(best[0], start_margin))
         pairs = _candidate_pairs(coeffs, threshold)
         if pairs.size == 0:
             continue
         q = _pair_sq_distance(coeffs, pairs)
+        limit_pair = radii_m[pairs[:, 0]] + radii_m[pairs[:, 1]]
         moving = np.any(np.abs(q[:, 1:]) > 0.0, axis=1)
         lower = q[:, 0].copy()
         achieved = q[:, 0].copy()
@@ -148,7 +165,7 @@ def certify_clearance(
         if np.any(moving):
             lo_m, ach_m, tau_m = _bernstein_bounds(q[moving], CLEARANCE_SUBDIVISIONS[0])
             lower[moving], achieved[moving], tau[moving] = lo_m, ach_m, tau_m
-            limit_sq = (radii_m[pairs[:, 0]] + radii_m[pairs[:, 1]]) ** 2
+            limit_sq = (limit_pair - TOLERANCE) ** 2
             unsure = moving & (lower < limit_sq) & (achieved >= limit_sq)
             if np.any(unsure):
                 lo_f, ach_f, tau_f = _bernstein_bounds(q[unsure], CLEARANCE_SUBDIVISIONS[1])
@@ -156,23 +173,22 @@ def certify_clearance(
         t_min = local.breaks[s] + tau * h[s]
         lower_m = np.sqrt(np.maximum(lower, 0.0))
         achieved_m = np.sqrt(np.maximum(achieved, 0.0))
-        k = int(np.argmin(lower_m))
-        if lower_m[k] < best[0]:
+        margin = lower_m - limit_pair
+        k = int(np.argmin(margin))
+        if margin[k] < best[0]:
             i, j = sorted(pairs[k])
-            best = (float(lower_m[k]), float(achieved_m[k]), (int(i), int(j)), float(t_min[k]))
-        limit_pair = radii_m[pairs[:, 0]] + radii_m[pairs[:, 1]]
-        for p in np.flatnonzero(achieved_m < limit_pair):
+            best = (float(margin[k]), float(lower_m[k]), float(achieved_m[k]), (int(i), int(j)), float(t_min[k]))
+        for p in np.flatnonzero(lower_m < limit_pair - TOLERANCE):
+            attained = achieved_m[p] < limit_pair[p] - TOLERANCE
             i, j = sorted(pairs[p])
             violations.append(Violation(
-                f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]), float(achieved_m[p]),
-                float(limit_pair[p]), float(local.breaks[s]), float(local.breaks[s + 1]), (int(i), int(j)),
+                f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]),
+                float(achieved_m[p] if attained else lower_m[p]), float(limit_pair[p]),
+                float(local.breaks[s]), float(local.breaks[s + 1]), (int(i), int(j)), bound=not attained,
             ))
-    if n_veh < 2:
-        return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
-    i, j = best[2]
+    _, certified, achieved, (i, j), t_best = best
     violations = merge_episodes(violations)  # a pair's violations on consecutive pieces
-    return ClearanceReport(best[0], best[1], (names[i], names[j]), best[3],
-                           float(radii_m[i] + radii_m[j]), violations)
+    return ClearanceReport(certified, achieved, (names[i], names[j]), t_best, float(radii_m[i] + radii_m[j]), violations)
 
 
 def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Violation]:
@@ -184,7 +200,7 @@ def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Viol
         if last and (last.vehicle, last.quantity) == (v.vehicle, v.quantity) and v.start_s - last.end_s <= gap_s + 1e-9:
             worst = v if abs(v.value - v.limit) > abs(last.value - last.limit) else last
             merged[-1] = Violation(v.vehicle, v.quantity, worst.time_s, worst.value, worst.limit,
-                                   last.start_s, v.end_s, v.indices)
+                                   last.start_s, max(last.end_s, v.end_s), v.indices, worst.bound)
         else:
             merged.append(v)
     return sorted(merged, key=lambda v: (v.time_s, v.vehicle, v.quantity))

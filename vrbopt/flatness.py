@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import enclosure as enc
 from . import jet
 from .vehicle import VehicleModel
 
@@ -111,3 +112,69 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     rotor = wrench @ vehicle.mixer_inverse.T
     tilt = np.arccos(np.clip(z_b[0][..., 2], -1.0, 1.0))
     return FlatState(r0, w, w_dot, thrust, torque, rotor, tilt, free_fall, heading_singular)
+
+
+@dataclass(frozen=True, eq=False)
+class FlatBounds:
+    """Bounds of the flatness map's outputs over whole time intervals, leading shape (M, N).
+
+    thrust_n, rotor_force_n : (lo, hi) pairs, (M, N) and (M, N, 4); tilt_rad and
+    body_rate_radps : upper bounds (M, N); free_fall, heading_singular : (M, N) bool where the
+    interval may reach the singularity (the attitude is then not bounded: the other bounds there
+    are infinite).
+    """
+
+    thrust_n: tuple[np.ndarray, np.ndarray]
+    rotor_force_n: tuple[np.ndarray, np.ndarray]
+    tilt_rad: np.ndarray
+    body_rate_radps: np.ndarray
+    free_fall: np.ndarray
+    heading_singular: np.ndarray
+
+
+def _vee_bound(x_b, y_b, z_b, dx, dy, dz, scale: float):
+    """scale * vee(R^T dR) antisymmetrised (as :func:`_body_rate`) on order-0 interval jets."""
+    d = enc.dot
+    return enc.stack([d(z_b, dy) - d(y_b, dz), d(x_b, dz) - d(z_b, dx), d(y_b, dx) - d(x_b, dy)]).scale(0.5 * scale)
+
+
+def flat_bounds(position, yaw, vehicle: VehicleModel) -> FlatBounds:
+    """The flatness map on interval jets (:mod:`vrbopt.enclosure`): bounds over each interval.
+
+    position : IJet (5, M, N, 3) of the vehicles' positions (Taylor coefficients to snap);
+    yaw : IJet (3, M, N) of their yaw.
+    """
+    k = np.arange(3)
+    factor = ((k + 2) * (k + 1)).reshape(-1, 1, 1, 1).astype(float)  # p'' jet from p's jet
+    acc = enc.IJet(position.c[2:5] * factor, position.r[2:5] * factor).shift(np.array([0.0, 0.0, GRAVITY_MPS2]))
+    norm = enc.sqrt(enc.dot(acc, acc))
+    free_fall = norm.lo[0] <= FREE_FALL_MPS2
+    z_b = enc.div(acc, enc.IJet(norm.c[..., None], norm.r[..., None]))
+    s, c = enc.sin_cos(yaw)
+    x_c = enc.stack([c, s, enc.IJet(np.zeros_like(c.c), np.zeros_like(c.r))])
+    y_raw = enc.cross(z_b, x_c)
+    y_norm = enc.sqrt(enc.dot(y_raw, y_raw))
+    heading_singular = y_norm.lo[0] <= HEADING_SINGULAR
+    y_b = enc.div(y_raw, enc.IJet(y_norm.c[..., None], y_norm.r[..., None]))
+    x_b = enc.cross(y_b, z_b)
+    at, d1, d2 = ([enc.IJet(j.c[k : k + 1], j.r[k : k + 1]) for j in (x_b, y_b, z_b)] for k in range(3))
+    w = _vee_bound(*at, *d1, 1.0)  # (1, M, N, 3) intervals of the body rate
+    w_dot = _vee_bound(*at, *d2, 2.0)
+    j_mat = vehicle.inertia_kgm2
+    jw = enc.IJet(w.c @ j_mat.T, w.r @ np.abs(j_mat).T)
+    jwd = enc.IJet(w_dot.c @ j_mat.T, w_dot.r @ np.abs(j_mat).T)
+    torque = jwd + enc.cross(w, jw)
+    thrust = norm.scale(vehicle.mass_kg)
+    wrench_c = np.concatenate([thrust.c[:1, ..., None], torque.c], axis=-1)[0]
+    wrench_r = np.concatenate([thrust.r[:1, ..., None], torque.r], axis=-1)[0]
+    m_inv = vehicle.mixer_inverse
+    rotor_c, rotor_r = wrench_c @ m_inv.T, wrench_r @ np.abs(m_inv).T
+    rotor_r = rotor_r + 4 * np.finfo(float).eps * (np.abs(rotor_c) + rotor_r)
+    tilt = np.arccos(np.clip(z_b.lo[0][..., 2], -1.0, 1.0))
+    rate = np.sqrt(np.sum((np.abs(w.c[0]) + w.r[0]) ** 2, axis=-1))
+    bad = free_fall | heading_singular
+    tilt = np.where(free_fall, np.pi, tilt)
+    rate = np.where(bad, np.inf, rate)
+    rotor_lo = np.where(bad[..., None], -np.inf, rotor_c - rotor_r)
+    rotor_hi = np.where(bad[..., None], np.inf, rotor_c + rotor_r)
+    return FlatBounds((thrust.lo[0], thrust.hi[0]), (rotor_lo, rotor_hi), tilt, rate, free_fall, heading_singular)

@@ -2,7 +2,12 @@
 
 Data flows one way: keyframes -> VRB trajectory (min-snap) -> the phase walk (slot assignment at
 every transition) -> local plan r(t) (holds and transition methods) -> samples of every vehicle's
-flat outputs and feed-forward (:mod:`vrbopt.sampling`) -> checks.
+flat outputs and feed-forward (:mod:`vrbopt.sampling`) -> checks on the check grid, and the
+certificates that hold between samples (clearance, limits and floor, continuity at the switches).
+
+The verdict (:attr:`Diagnostics.passed`) is the show's: every limit, every pair's clearance and the
+floor hold at every instant (within :data:`~vrbopt.checks.TOLERANCE`), the vehicles' trajectories
+are continuous through snap at every switch, and no transition failed or stalled.
 """
 
 from __future__ import annotations
@@ -13,7 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .certificate import LimitCertificate, certify_limits
 from .checks import (
+    TOLERANCE,
     ClearanceReport,
     Margin,
     Violation,
@@ -27,7 +34,7 @@ from .polynomial import PiecewisePolynomial
 from .sampling import Samples, evaluate_chunks, sample_times
 from .spec import Phase, Show
 from .spline import solve
-from .transitions import Outcome, TransitionPlan, TransitionRequest, method
+from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
 from .vrb import VrbTrajectory
 
 #: Check-grid samples x vehicles evaluated at once (bounds memory for large teams).
@@ -64,19 +71,44 @@ class PlannedPhase:
 
 @dataclass(frozen=True, eq=False)
 class Diagnostics:
-    """What the checks found: clearance certificate, worst margins, violations, switch continuity."""
+    """What the checks found.
+
+    clearance : the certified minimum separation and the pairs that break their clearance.
+    margins : per vehicle and quantity, the worst margin attained on the check grid.
+    violations : every limit broken, on the grid, between samples (certified bounds), at the
+        floor or as a jump at a switch, merged into episodes.
+    limits : the certificate between samples (worst certified bounds per quantity).
+    switch_jump : largest jump of any p_i^(k), k = 0..4, at any switch, relative to 1 + |p_i^(k)|.
+    transitions : per transition phase index, its method and outcome.
+    """
 
     clearance: ClearanceReport
     margins: dict[str, dict[str, Margin]]
     violations: list[Violation]
-    switch_jump: float  # largest jump of p_i^(k), k = 0..4, at any switch (relative)
+    limits: LimitCertificate
+    switch_jump: float
     spline_status: str
+    transitions: dict[int, tuple[str, Outcome]]
     timings_s: dict[str, float]
     warnings: list[str] = field(default_factory=list)
 
     @property
+    def failed_transitions(self) -> dict[int, tuple[str, Outcome]]:
+        """The transitions that failed or stalled (they fail the show)."""
+        return {i: mo for i, mo in self.transitions.items() if mo[1].kind in (OutcomeKind.FAILED, OutcomeKind.STALLED)}
+
+    @property
+    def fallback_transitions(self) -> dict[int, tuple[str, Outcome]]:
+        """The transitions that fell back to another method's plan (which passed its checks)."""
+        return {i: mo for i, mo in self.transitions.items() if mo[1].kind is OutcomeKind.FALLBACK}
+
+    @property
+    def all_violations(self) -> list[Violation]:
+        return self.clearance.violations + self.violations
+
+    @property
     def passed(self) -> bool:
-        return not self.violations and not self.clearance.violations
+        return not self.all_violations and not self.failed_transitions
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,19 +178,26 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
     return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, plan.info)
 
 
-def _switch_jump(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: list[PlannedPhase]) -> float:
+#: Names of the derivatives whose continuity at the switches is checked.
+_ORDERS = ("position", "velocity", "acceleration", "jerk", "snap")
+
+
+def _switch_continuity(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: list[PlannedPhase],
+                       names: list[str]) -> tuple[float, list[Violation]]:
     """Largest jump of any vehicle's p^(k), k = 0..4, across the switches, from the exact
-    one-sided limits of the local plan (relative to 1 + |p^(k)|)."""
+    one-sided limits of the local plan, relative to 1 + |p^(k)|; every jump beyond
+    :data:`~vrbopt.checks.TOLERANCE` is a violation (vehicle, switch time, derivative)."""
     switches = np.array([p.phase.start_s for p in phases[1:]])
     if switches.size == 0:
-        return 0.0
+        return 0.0, []
     state = vrb.state(switches)
     left = vehicle_positions(state, local, side="left")
     right = vehicle_positions(state, local, side="right")
-    return max(
-        float(np.max(np.abs(right[k] - left[k]))) / (1.0 + float(np.max(np.abs(right[k]))))
-        for k in range(5)
-    )
+    jump = np.linalg.norm(right - left, axis=-1) / (1.0 + np.linalg.norm(right, axis=-1))  # (5, S, N)
+    violations = [Violation(names[n], f"switch_jump_{_ORDERS[k]}", float(switches[s]), float(jump[k, s, n]), TOLERANCE,
+                            float(switches[s]), float(switches[s]))
+                  for k, s, n in zip(*np.nonzero(jump > TOLERANCE))]
+    return float(jump.max()), violations
 
 
 def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool):
@@ -212,16 +251,23 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     samples, check_samples, margins, violations = _sample_and_check(show, vrb, local, keep_check_samples)
     timings["sampling_flatness_and_checks"] = time.perf_counter() - t0
 
+    names = list(show.vehicle_names)
     t0 = time.perf_counter()
-    clearance = certify_clearance(local, show.clearance_m, list(show.vehicle_names))
+    clearance = certify_clearance(local, show.clearance_m, names)
     timings["clearance_certificate"] = time.perf_counter() - t0
 
+    t0 = time.perf_counter()
+    limits = certify_limits(vrb, local, show.vehicle, names, show.check_rate_hz, show.ground_z_m)
+    timings["limit_certificate"] = time.perf_counter() - t0
+    jump, jumps = _switch_continuity(vrb, local, phases, names)
+    violations = merge_episodes(violations + limits.violations + jumps)
+
     warnings = list(show.warnings)
-    if show.floor_z_m is not None:
-        z_min = float(np.min(samples.position[0, :, :, 2]))
-        if z_min < show.floor_z_m - 1e-6:
-            warnings.append(f"a vehicle goes below the VRB floor: z = {z_min:.4g} m < {show.floor_z_m:g} m")
+    transitions = {i: (p.method, p.outcome) for i, p in enumerate(phases) if p.outcome is not None}
+    for i, (name, outcome) in transitions.items():
+        if outcome.kind is OutcomeKind.FALLBACK:
+            warnings.append(f"transition {i} ({name}) fell back: {outcome.reason}")
     spline_status = f"{vrb.solution.backend}: {vrb.solution.status}"
-    diagnostics = Diagnostics(clearance, margins, violations, _switch_jump(vrb, local, phases), spline_status,
-                              timings, warnings)
+    diagnostics = Diagnostics(clearance, margins, violations, limits, jump, spline_status, transitions, timings,
+                              warnings)
     return ShowResult(show, vrb, phases, local, samples, diagnostics, check_samples)

@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .checks import TOLERANCE
 from .errors import SpecError
 from .spline import MinSnapProblem, make_problem
 from .vehicle import PRESETS, ControllerGains, VehicleModel
@@ -147,6 +148,7 @@ class ShowSpec(_Strict):
                           Field(min_length=1)]
     keyframes: Annotated[list[Keyframe], Field(min_length=2)]
     sequence: Annotated[list[Step], Field(min_length=1)]
+    ground_z_m: Finite | None = 0.0  # every vehicle stays above it (null: no floor)
     spline: SplineSpec = SplineSpec()
     transitions: TransitionsSpec = TransitionsSpec()
     output: OutputSpec = OutputSpec()
@@ -177,7 +179,8 @@ class Show:
     keyframe_times_s: np.ndarray  # (M,)
     vrb_problem: MinSnapProblem  # the six coordinates x, y, z (m), roll, pitch, yaw (rad) through the keyframes
     phases: tuple[Phase, ...]
-    floor_z_m: float | None
+    floor_z_m: float | None  # bound on the VRB origin's z in the spline QP (None: unbounded)
+    ground_z_m: float | None  # every vehicle stays above it, certified (None: no floor)
     rate_hz: float
     check_rate_hz: float
     warnings: tuple[str, ...]
@@ -300,6 +303,7 @@ def parse_show(data: dict) -> Show:
         vrb_problem=problem,
         phases=tuple(phases),
         floor_z_m=spec.spline.floor_z_m,
+        ground_z_m=spec.ground_z_m,
         rate_hz=spec.output.rate_hz,
         check_rate_hz=spec.output.check_rate_hz,
         warnings=tuple(_keyframe_warnings(spec.keyframes)),
@@ -341,7 +345,7 @@ def _resolve_formations(spec_formations: dict, radii: np.ndarray, problems: list
             problems.append(f"formations.{fname}: has {len(fslots)} slots, the team has {n} vehicles")
             continue
         d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1)
-        for i, j in zip(*np.nonzero(np.triu(d < worst_pair - 1e-12, 1))):
+        for i, j in zip(*np.nonzero(np.triu(d < worst_pair - TOLERANCE, 1))):
             problems.append(
                 f"formations.{fname}: slots {i} and {j} are {d[i, j]:.4g} m apart, "
                 f"clearance needs {worst_pair:.4g} m"

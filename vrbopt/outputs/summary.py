@@ -17,33 +17,34 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
     d = result.diagnostics
     c = d.clearance
     show = result.show
-    violations = c.violations + d.violations
-    lines = []
-    if d.passed:
-        lines.append(f"OK: {show.name}: every check passed")
-    else:
-        kinds = sorted({v.quantity for v in violations})
-        lines.append(f"CHECKS FAILED: {show.name}: {len(violations)} violation(s) of {', '.join(kinds)}")
+    violations = d.all_violations
+    lines = [verdict_line(result)]
     lines.append(
         f"{show.n_vehicles} vehicles, {len(result.phases)} phases, {result.vrb.end - result.vrb.start:g} s, "
         f"{result.samples.t.size} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
     )
     if show.n_vehicles > 1:
         lines.append(
-            f"min separation {c.certified_m:.4f} m (certified) between {c.pair[0]} and {c.pair[1]} "
-            f"at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
+            f"smallest clearance margin {c.margin_m:.4f} m: {c.pair[0]} and {c.pair[1]} {c.certified_m:.4f} m apart "
+            f"(certified) at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
         )
-    transitions = [p for p in result.phases if p.outcome is not None]
-    if transitions:
-        kinds = sorted({f"{p.method}: {p.outcome.name}" for p in transitions})
-        lines.append(f"{len(transitions)} transitions: {'; '.join(kinds)}")
+    if d.transitions:
+        kinds = sorted({f"{name}: {o.name}" for name, o in d.transitions.values()})
+        lines.append(f"{len(d.transitions)} transitions: {'; '.join(kinds)}")
+    for i, (name, o) in d.failed_transitions.items():
+        lines.append(f"transition {i} ({name}): {o}")
     worst = {}
     for qs in d.margins.values():
         for q, m in qs.items():
             if q not in worst or m.margin < worst[q].margin:
                 worst[q] = m
     for q, m in worst.items():
-        lines.append(f"worst {q}: {m.value:.4g} at t = {m.time_s:.3f} s (limit {m.limit:.4g}, margin {m.margin:.4g})")
+        bound = d.limits.worst.get(q)
+        between = f"; certified {bound.value:.4g} between samples, margin {bound.margin:.4g}" if bound else ""
+        lines.append(f"worst {q}: {m.value:.4g} at t = {m.time_s:.3f} s (limit {m.limit:.4g}, margin {m.margin:.4g}{between})")
+    if "height_m" in d.limits.worst:
+        h = d.limits.worst["height_m"]
+        lines.append(f"lowest vehicle: {h.value:.4g} m at t = {h.time_s:.3f} s (certified; floor {h.limit:g} m)")
     for v in violations[:LISTED_VIOLATIONS]:
         lines.append("violation: " + v.message())
     extra = len(violations) - LISTED_VIOLATIONS
@@ -53,6 +54,19 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
         lines.append("warning: " + w)
     lines.append(f"solved in {sum(d.timings_s.values()):.3f} s ({elapsed_s:.3f} s with loading and writing)")
     return lines
+
+
+def verdict_line(result: ShowResult) -> str:
+    """The first line: OK, or CHECKS FAILED with what broke, naming every failed, stalled or
+    fallen-back transition."""
+    d, name = result.diagnostics, result.show.name
+    notes = [f"transition {i} ({m}) {o.kind.value}" for i, (m, o) in {**d.failed_transitions, **d.fallback_transitions}.items()]
+    if d.passed:
+        extra = f" ({'; '.join(notes)}: see the warnings)" if notes else ""
+        return f"OK: {name}: every check passed{extra}"
+    kinds = sorted({v.quantity for v in d.all_violations})
+    parts = [f"{len(d.all_violations)} violation(s) of {', '.join(kinds)}"] if kinds else []
+    return f"CHECKS FAILED: {name}: " + "; ".join(parts + notes)
 
 
 def simulation_summary(name: str, settings: SimulationSettings, report: dict) -> list[str]:

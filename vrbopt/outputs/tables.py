@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..checks import TOLERANCE
 from ..pipeline import ShowResult
 from ..sim.closed_loop import SimulationResult
 from .files import write_atomic
@@ -138,13 +139,13 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None  # a lone vehicle has no pair
 
 
-def solver_statuses(result: ShowResult) -> dict[str, str]:
-    """The spline's and every transition's outcome, as the text diagnostics.json records."""
-    statuses = {"vrb_spline": result.diagnostics.spline_status}
-    for i, p in enumerate(result.phases):
-        if p.outcome is not None:
-            statuses[f"phase[{i}]"] = f"{p.method}: {p.outcome}"
-    return statuses
+def _violation(v) -> dict:
+    return {"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value, "limit": v.limit,
+            "start_s": v.start_s, "end_s": v.end_s, "bound": v.bound, "message": v.message()}
+
+
+def _margin(m) -> dict:
+    return {"margin": m.margin, "value": m.value, "limit": m.limit, "time_s": m.time_s}
 
 
 def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
@@ -152,26 +153,24 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
     c = d.clearance
     out = {
         "passed": d.passed,
-        "min_separation": {
+        "tolerance": TOLERANCE,
+        "min_separation": {  # the pair with the smallest margin (distance minus its own s_i + s_j)
             "certified_m": _finite_or_none(c.certified_m),
             "achieved_m": _finite_or_none(c.achieved_m),
+            "margin_m": _finite_or_none(c.margin_m),
             "pair": list(c.pair),
             "time_s": c.time_s,
             "limit_m": c.limit_m,
         },
-        "worst_margins": {
-            name: {q: {"margin": m.margin, "value": m.value, "limit": m.limit, "time_s": m.time_s}
-                   for q, m in qs.items()}
-            for name, qs in d.margins.items()
-        },
+        "worst_margins": {name: {q: _margin(m) for q, m in qs.items()} for name, qs in d.margins.items()},
+        "certified_between_samples": {q: _margin(m) for q, m in d.limits.worst.items()},
         "check_rate_hz": result.show.check_rate_hz,
-        "violations": [
-            {"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value,
-             "limit": v.limit, "start_s": v.start_s, "end_s": v.end_s, "message": v.message()}
-            for v in c.violations + d.violations
-        ],
+        "violations": [_violation(v) for v in d.all_violations],
         "switch_continuity_max_relative_jump": d.switch_jump,
-        "solver_statuses": solver_statuses(result),
+        "vrb_spline": d.spline_status,
+        "transitions": [{"phase": i, "method": name, "outcome": o.kind.value, "label": o.label, "reason": o.reason,
+                         "solver_status": o.solver_status, "iterations": o.iterations, "text": str(o)}
+                        for i, (name, o) in d.transitions.items()],
         "warnings": d.warnings,
     }
     if timings:

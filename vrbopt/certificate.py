@@ -1,0 +1,153 @@
+"""Limits certified between samples: thrust, rotor forces, tilt, body rate and height above the
+floor hold at every instant, not only on the check grid.
+
+The show is cut into intervals that never straddle a break of the VRB spline or of the local
+plan (so a phase shorter than the check period is an interval of its own), ``CERTIFY_STRIDE``
+check periods long at most. On each, the flatness map runs on interval jets
+(:mod:`vrbopt.enclosure`), which bound every output over the whole interval. An interval whose
+bound breaks a limit is looked at closer: if the quantity breaks the limit at the interval's
+midpoint (evaluated through :mod:`vrbopt.sampling`), that is a violation, attained; otherwise the
+interval is halved, up to ``MAX_REFINEMENTS`` times, after which the bound itself is reported as
+the violation (the certificate never passes what it cannot bound).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import enclosure as enc
+from .checks import TOLERANCE, Margin, Violation, actuator_quantities, merge_episodes
+from .flatness import flat_bounds
+from .polynomial import PiecewisePolynomial
+from .sampling import evaluate
+from .vehicle import VehicleModel
+from .vrb import VrbTrajectory
+
+#: Base interval of the certificate, in check periods (refined where a bound is inconclusive).
+CERTIFY_STRIDE = 10
+#: Halvings of an inconclusive interval before its bound is reported as the violation.
+MAX_REFINEMENTS = 20
+#: Quantities bounded between samples (the actuator ones of :func:`~vrbopt.checks.check_actuators`
+#: and the height above the floor).
+QUANTITIES = ("rotor_force_n", "thrust_n", "tilt_rad", "body_rate_radps", "free_fall", "heading_singular", "height_m")
+
+
+@dataclass(frozen=True, eq=False)
+class LimitCertificate:
+    """What held between samples: every violation found, and per quantity the worst certified bound
+    of the intervals that passed (as a :class:`~vrbopt.checks.Margin`, limit minus bound)."""
+
+    violations: list[Violation]
+    worst: dict[str, Margin]
+    intervals: int  # intervals evaluated, refinements included
+
+
+def intervals(start: float, end: float, step: float, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Consecutive intervals covering [start, end]: at most ``step`` long, split at every break."""
+    n = max(1, int(np.ceil((end - start) / step - 1e-9)))
+    edges = np.union1d(start + (end - start) * np.arange(n + 1) / n, breaks[(breaks > start) & (breaks < end)])
+    keep = np.diff(edges) > 1e-12 * max(1.0, abs(end))
+    return edges[:-1][keep], edges[1:][keep]
+
+
+def _bounds(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, lo: np.ndarray, hi: np.ndarray):
+    """Per interval and vehicle, (bound, limit, bad) of every quantity; ``bad`` (M, N) bool."""
+    coords = enc.enclose(vrb.coordinates, lo, hi, 4)  # (5, M, 6)
+    rot = enc.euler_zyx(coords[..., 3:6])  # (5, M, 3, 3)
+    r = enc.enclose(local, lo, hi, 4)  # (5, M, N, 3)
+    origin = enc.IJet(coords.c[..., None, :3], coords.r[..., None, :3])
+    pos = origin + enc.matvec(enc.IJet(rot.c[:, :, None], rot.r[:, :, None]), r)  # (5, M, N, 3)
+    n = r.c.shape[2]
+    yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
+    fb = flat_bounds(pos, yaw, vehicle)
+    return fb, pos.lo[0][..., 2]
+
+
+def _two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
+    """(margin, bound, limit) of an interval [lo, hi] against [low, high]: the nearer side."""
+    below, above = lo - low, high - hi
+    lower = below < above
+    return np.minimum(below, above), np.where(lower, lo, hi), np.where(lower, low, high)
+
+
+def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float | None) -> dict:
+    """quantity -> (margin, bound, limit), each (M, N): the margin is how far the bound stays inside
+    the limit (negative: broken), the bound and limit those of the nearer side."""
+    u_lo, u_hi = fb.rotor_force_n
+    rotor = _two_sided(u_lo, u_hi, vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)  # (M, N, 4) each
+    worst_rotor = np.argmin(rotor[0], axis=-1)[..., None]
+    out = {"rotor_force_n": tuple(np.take_along_axis(x, worst_rotor, axis=-1)[..., 0] for x in rotor),
+           "thrust_n": _two_sided(*fb.thrust_n, vehicle.thrust_min_n, vehicle.thrust_max_n),
+           "tilt_rad": (vehicle.max_tilt_rad - fb.tilt_rad, fb.tilt_rad, np.full_like(fb.tilt_rad, vehicle.max_tilt_rad)),
+           "body_rate_radps": (vehicle.max_body_rate_radps - fb.body_rate_radps, fb.body_rate_radps,
+                               np.full_like(fb.body_rate_radps, vehicle.max_body_rate_radps))}
+    for q, flag in (("free_fall", fb.free_fall), ("heading_singular", fb.heading_singular)):
+        out[q] = (np.where(flag, -1.0, np.inf), np.ones_like(fb.tilt_rad), np.zeros_like(fb.tilt_rad))
+    if floor_z_m is not None:
+        out["height_m"] = (height_lo - floor_z_m, height_lo, np.full_like(height_lo, floor_z_m))
+    return out
+
+
+def _points(vrb, local, vehicle, floor_z_m, t: np.ndarray) -> dict:
+    """quantity -> (margin, value, limit), each (T, N), at the times t (T,): the attained values."""
+    s = evaluate(vrb, local, t, vehicle)
+    out = {q: (margin, value, limit) for q, (value, margin, limit) in actuator_quantities(s.state, vehicle).items()}
+    ones = np.ones_like(s.state.thrust_n)
+    for q, flag in (("free_fall", s.state.free_fall), ("heading_singular", s.state.heading_singular)):
+        out[q] = (np.where(flag, -1.0, np.inf), ones, 0.0 * ones)
+    if floor_z_m is not None:
+        z = s.position[0][..., 2]
+        out["height_m"] = (z - floor_z_m, z, np.full_like(z, floor_z_m))
+    return out
+
+
+def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
+                   check_rate_hz: float, floor_z_m: float | None) -> LimitCertificate:
+    """Certify every actuator limit and the floor between samples over the whole plan."""
+    breaks = np.union1d(vrb.coordinates.breaks, local.breaks)
+    lo, hi = intervals(vrb.start, vrb.end, CERTIFY_STRIDE / check_rate_hz, breaks)
+    violations: list[Violation] = []
+    worst: dict[str, Margin] = {}
+    evaluated = 0
+    for depth in range(MAX_REFINEMENTS + 1):
+        if lo.size == 0:
+            break
+        evaluated += lo.size
+        fb, height = _bounds(vrb, local, vehicle, lo, hi)
+        checks = _checks(fb, height, vehicle, floor_z_m)
+        _update_worst(worst, checks, lo, hi)
+        rows = np.flatnonzero(np.any([c[0] < -TOLERANCE for c in checks.values()], axis=(0, 2)))
+        if rows.size == 0:
+            break
+        mid = 0.5 * (lo[rows] + hi[rows])
+        points = _points(vrb, local, vehicle, floor_z_m, mid)
+        unresolved = np.zeros(rows.size, dtype=bool)
+        for q, (margin, bound, limit) in checks.items():
+            p_margin, value, p_limit = points[q]
+            for m, n in zip(*np.nonzero(margin[rows] < -TOLERANCE)):
+                i = rows[m]
+                if p_margin[m, n] < -TOLERANCE:  # attained at the midpoint
+                    violations.append(Violation(names[n], q, float(mid[m]), float(value[m, n]), float(p_limit[m, n]),
+                                                float(lo[i]), float(hi[i])))
+                elif depth == MAX_REFINEMENTS:  # only the bound is known to break the limit
+                    violations.append(Violation(names[n], q, float(mid[m]), float(bound[i, n]), float(limit[i, n]),
+                                                float(lo[i]), float(hi[i]), bound=True))
+                else:
+                    unresolved[m] = True
+        split = rows[unresolved]
+        centre = 0.5 * (lo[split] + hi[split])
+        lo, hi = np.concatenate([lo[split], centre]), np.concatenate([centre, hi[split]])
+    return LimitCertificate(merge_episodes(violations), worst, evaluated)
+
+
+def _update_worst(worst: dict[str, Margin], checks: dict, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Keep, per quantity, the smallest margin among the intervals whose bound passed."""
+    for q, (margin, bound, limit) in checks.items():
+        passed = np.where(margin >= -TOLERANCE, margin, np.inf)
+        if q in ("free_fall", "heading_singular") or not np.isfinite(passed).any():
+            continue
+        m, n = np.unravel_index(np.argmin(passed), passed.shape)
+        if q not in worst or passed[m, n] < worst[q].margin:
+            worst[q] = Margin(float(passed[m, n]), float(bound[m, n]), float(limit[m, n]), float(0.5 * (lo[m] + hi[m])))
