@@ -106,8 +106,11 @@ def test_translation_invariance():
 
 
 def test_two_keyframes_single_segment():
+    # rest to snap at both ends is 10 conditions: degree 9 would be the plain interpolant, so the
+    # default leaves one free coefficient (degree 11), and its snap is lower than the interpolant's
     pp = min_snap([0.0, 2.0], [[0.0], [1.0]])
-    assert pp.degree == 9  # rest to snap at both ends needs 10 coefficients
+    assert pp.degree == 11
+    assert pp.cost(4)[0] < min_snap([0.0, 2.0], [[0.0], [1.0]], degree=9).cost(4)[0]
     assert pp(2.0)[0] == pytest.approx(1.0)
     for k in range(1, 5):
         assert abs(pp(0.0, k)[0]) < 1e-10 and abs(pp(2.0, k)[0]) < 1e-10

@@ -224,9 +224,17 @@ def _compare(args, show, t0: float) -> int:
             transition_figures(show, c, out)
     lines = table(comparisons)
     write_atomic(out / "comparison.txt", "\n".join(lines) + "\n")
-    print(f"{show.name}: {len(comparisons)} transitions x {len(methods)} methods")
+    # the verdict is the flown method's: the one the spec names for each transition
+    flown = [r for c in comparisons for r in c.rows if r.method == show.phases[c.index].method]
+    broken = [r for r in flown if not r.feasible or r.outcome in ("failed", "stalled")]
+    head = f"{show.name}: {len(comparisons)} transitions x {len(methods)} methods"
+    if broken:
+        print("CHECKS FAILED: " + head + "; the spec's method breaks a limit or fails on transition(s) "
+              + ", ".join(f"{r.transition} ({r.method}: {r.outcome})" for r in broken))
+    else:
+        print(("OK: " if flown else "") + head)
     print("\n".join(lines))
-    return EXIT_OK
+    return EXIT_CHECKS_FAILED if broken else EXIT_OK
 
 
 COMMANDS = {"validate": _validate, "solve": _solve, "compare": _compare, "export": _export,

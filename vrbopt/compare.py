@@ -91,7 +91,7 @@ def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> Comparis
 def compare_show(show: Show, methods: tuple[str, ...] = METHOD_NAMES) -> list[TransitionComparison]:
     """Plan every transition of the show with every method (the pipeline's own phase walk, so
     every method starts from the slots the show flies) and measure each."""
-    vrb = solve_vrb(show)
+    vrb, _ = solve_vrb(show)
     out = []
     for step in phase_walk(show):
         if step.phase.kind == "hold":

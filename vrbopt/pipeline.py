@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from .checks import (
     merge_episodes,
     merge_margins,
 )
+from .errors import SolverError
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .sampling import Samples, evaluate_chunks, sample_times
@@ -91,6 +92,7 @@ class Diagnostics:
     transitions: dict[int, tuple[str, Outcome]]
     timings_s: dict[str, float]
     warnings: list[str] = field(default_factory=list)
+    vrb_excursion_m: float = 0.0  # how far the VRB origin leaves its keyframes' bounding box
 
     @property
     def failed_transitions(self) -> dict[int, tuple[str, Outcome]]:
@@ -125,14 +127,48 @@ class ShowResult:
     check_samples: Samples | None = None
 
 
-def solve_vrb(show: Show) -> VrbTrajectory:
-    """The VRB trajectory through the show's keyframes (banded back-end; Clarabel with a floor)."""
-    solution = solve(show.vrb_problem)
-    return VrbTrajectory(solution.trajectory, solution)
+#: Degrees tried above the spec's when the VRB floor makes the bounded QP infeasible.
+MAX_DEGREE = 15
+
+
+def solve_vrb(show: Show) -> tuple[VrbTrajectory, list[str]]:
+    """The VRB trajectory through the show's keyframes (banded back-end; Clarabel with a floor),
+    and warnings. When ``spline.floor_z_m`` makes the bounded QP infeasible at the chosen degree,
+    the degree is raised (by 2, up to :data:`MAX_DEGREE`) before giving up, and a warning says so."""
+    problem = show.vrb_problem
+    while True:
+        try:
+            solution = solve(problem)
+            break
+        except SolverError:
+            if not problem.has_bounds or problem.degree + 2 > MAX_DEGREE:
+                raise
+            problem = replace(problem, degree=problem.degree + 2)
+    warnings = []
+    if problem.degree != show.vrb_problem.degree:
+        warnings.append(f"spline: degree raised from {show.vrb_problem.degree} to {problem.degree} to keep the VRB "
+                        f"above spline.floor_z_m = {show.floor_z_m:g} m (infeasible at the lower degree)")
+    return VrbTrajectory(solution.trajectory, solution), warnings
+
+
+#: The VRB may leave its keyframes' bounding box by this share of the box's largest side (or
+#: ``EXCURSION_MIN_M``, whichever is larger) before a warning.
+EXCURSION_SHARE, EXCURSION_MIN_M = 0.25, 0.5
+
+
+def vrb_excursion(show: Show, samples: Samples) -> float:
+    """How far (m) the VRB origin leaves the bounding box of its keyframe positions."""
+    keyframes = show.vrb_problem.values[:, :3]
+    lo, hi = keyframes.min(axis=0), keyframes.max(axis=0)
+    p = samples.vrb.position[0]
+    outside = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
+    return float(np.max(np.linalg.norm(outside, axis=1)))
 
 
 def phase_walk(show: Show) -> Iterator[PhaseStep]:
-    """Every phase in order with its start and end slots (Hungarian assignment at transitions)."""
+    """Every phase in order with its start and end slots: at a transition, the assignment the
+    spec asks for (the Hungarian minimum total squared distance by default, the same slot
+    indices, or the slots listed)."""
     local_now = show.formations[show.phases[0].formation][show.initial_slots]
     slots_now = show.initial_slots.copy()
     current = show.phases[0].formation
@@ -141,7 +177,12 @@ def phase_walk(show: Show) -> Iterator[PhaseStep]:
             yield PhaseStep(index, phase, local_now, local_now, slots_now, current)
         else:
             formation = show.formations[phase.formation]
-            slots_next = assign_slots(local_now, formation)
+            if phase.assignment == "keep":
+                slots_next = slots_now.copy()
+            elif isinstance(phase.assignment, tuple):
+                slots_next = np.array(phase.assignment)
+            else:
+                slots_next = assign_slots(local_now, formation)
             goal = formation[slots_next]
             yield PhaseStep(index, phase, local_now, goal, slots_next, current)
             local_now, slots_now = goal, slots_next
@@ -240,7 +281,7 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    vrb = solve_vrb(show)
+    vrb, warnings = solve_vrb(show)
     timings["vrb_spline"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -262,12 +303,17 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     jump, jumps = _switch_continuity(vrb, local, phases, names)
     violations = merge_episodes(violations + limits.violations + jumps)
 
-    warnings = list(show.warnings)
+    warnings = list(show.warnings) + warnings
+    excursion = vrb_excursion(show, samples)
+    box = np.ptp(show.vrb_problem.values[:, :3], axis=0).max()
+    if excursion > max(EXCURSION_MIN_M, EXCURSION_SHARE * box):
+        warnings.append(f"the VRB leaves its keyframes' bounding box by {excursion:.3g} m (more than "
+                        f"max({EXCURSION_MIN_M:g} m, {EXCURSION_SHARE:g} x the box's {box:.3g} m)): check the spline")
     transitions = {i: (p.method, p.outcome) for i, p in enumerate(phases) if p.outcome is not None}
     for i, (name, outcome) in transitions.items():
         if outcome.kind is OutcomeKind.FALLBACK:
             warnings.append(f"transition {i} ({name}) fell back: {outcome.reason}")
     spline_status = f"{vrb.solution.backend}: {vrb.solution.status}"
     diagnostics = Diagnostics(clearance, margins, violations, limits, jump, spline_status, transitions, timings,
-                              warnings)
+                              warnings, excursion)
     return ShowResult(show, vrb, phases, local, samples, diagnostics, check_samples)

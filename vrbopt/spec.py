@@ -94,13 +94,14 @@ class Step(_Strict):
     transition: str | None = None
     duration_s: Positive
     method: Literal["straight", "vector_field", "optimized"] | None = None
+    assignment: Literal["optimal", "keep"] | list[Annotated[int, Field(ge=0)]] | None = None
 
     @model_validator(mode="after")
     def _one_kind(self) -> Step:
         if (self.hold is None) == (self.transition is None):
             raise ValueError("give exactly one of 'hold' or 'transition'")
-        if self.hold is not None and self.method is not None:
-            raise ValueError("'method' belongs to transitions only")
+        if self.hold is not None and (self.method is not None or self.assignment is not None):
+            raise ValueError("'method' and 'assignment' belong to transitions only")
         return self
 
 
@@ -157,13 +158,18 @@ class ShowSpec(_Strict):
 # ------------------------------------------------------------------------------------ the result
 @dataclass(frozen=True)
 class Phase:
-    """One entry of the sequence, with its time window."""
+    """One entry of the sequence, with its time window.
+
+    ``assignment`` (transitions only): ``"optimal"`` (minimum total squared distance), ``"keep"``
+    (every vehicle keeps its slot index) or a tuple giving each vehicle's slot (team order).
+    """
 
     kind: Literal["hold", "transition"]
     formation: str
     start_s: float
     end_s: float
     method: str | None  # transitions only
+    assignment: str | tuple[int, ...] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -486,7 +492,16 @@ def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, probl
                 f"sequence[{i}].hold: formation {fname!r} follows {current!r} without a transition"
             )
         method = (step.method or spec.transitions.default_method) if kind == "transition" else None
-        phases.append(Phase(kind, fname, t, t + step.duration_s, method))
+        assignment = None
+        if kind == "transition":
+            assignment = step.assignment or "optimal"
+            if isinstance(assignment, list):
+                n = len(spec.team)
+                if sorted(assignment) != list(range(n)):
+                    problems.append(f"sequence[{i}].assignment: {assignment} is not a permutation of the slots "
+                                    f"0..{n - 1} (one slot per vehicle, in team order)")
+                assignment = tuple(assignment)
+        phases.append(Phase(kind, fname, t, t + step.duration_s, method, assignment))
         t += step.duration_s
         current = fname
     span = float(times[-1] - times[0])
@@ -498,5 +513,5 @@ def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, probl
         )
     elif phases:
         last = phases[-1]
-        phases[-1] = Phase(last.kind, last.formation, last.start_s, float(times[-1]), last.method)
+        phases[-1] = replace(last, end_s=float(times[-1]))
     return phases

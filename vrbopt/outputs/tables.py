@@ -167,6 +167,7 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
         "check_rate_hz": result.show.check_rate_hz,
         "violations": [_violation(v) for v in d.all_violations],
         "switch_continuity_max_relative_jump": d.switch_jump,
+        "vrb_excursion_m": d.vrb_excursion_m,
         "vrb_spline": d.spline_status,
         "transitions": [{"phase": i, "method": name, "outcome": o.kind.value, "label": o.label, "reason": o.reason,
                          "solver_status": o.solver_status, "iterations": o.iterations, "text": str(o)}

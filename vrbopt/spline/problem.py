@@ -69,13 +69,16 @@ class MinSnapSolution:
 
 
 def auto_degree(n_segments: int, cost_order: int, n_conditions: int) -> int:
-    """Smallest odd degree >= 2r-1 with at least as many coefficients as conditions.
+    """Smallest odd degree >= 2r-1 that leaves the optimiser at least one free coefficient per
+    segment beyond the conditions.
 
     ``n_conditions`` counts every equality: values at both ends of every segment, continuity rows
-    and fixed derivatives (rest conditions included).
+    and fixed derivatives (rest conditions included). With no freedom left the "optimum" is the
+    plain interpolant of the conditions, which can swing far from the keyframes (rest to snap at
+    both ends of a short spline, or derivatives pinned at interior keyframes).
     """
     degree = 2 * cost_order - 1
-    while n_segments * (degree + 1) < n_conditions:
+    while n_segments * (degree + 1) < n_conditions + n_segments:
         degree += 2
     return degree
 

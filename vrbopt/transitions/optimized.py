@@ -43,8 +43,27 @@ P = np.polynomial.polynomial
 PAIR_REACH = 1.5
 #: Pieces the optimised paths are stored in (one polynomial of degree 16 over the window, split).
 PIECES = 8
+#: Options of the vector-field seed tried when the configured seed stalls (a swirl about the VRB
+#: z axis and a stronger push turn head-on encounters aside).
+SWIRL_SEED = {"swirl": 0.5, "repulsion_gain_mps": 3.0}
 #: Rounds of "solve, certify, add what was missed".
 MAX_ROUNDS = 4
+
+
+#: Share of the window over which the clearance pad fades in from a pair's start slots (and out
+#: to its goal slots) when those sit closer than the padded clearance.
+PAD_FADE = 0.25
+
+
+def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.ndarray) -> np.ndarray:
+    """(K,) the clearance pad of pair (i, j) at the samples tau: ``pad`` in the middle of the
+    window, never more near an end than the pair's own slots there allow (their distance over
+    s_i + s_j, minus one), ramping linearly over ``PAD_FADE`` of the window. The padded constraint
+    is then satisfiable wherever the unpadded one is, so the pad never makes a feasible
+    transition infeasible."""
+    lim = request.clearance_m[i] + request.clearance_m[j]
+    room = [float(np.clip(np.linalg.norm(x[i] - x[j]) / lim - 1.0, 0.0, pad)) for x in (request.start, request.goal)]
+    return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
 
 
 @lru_cache(maxsize=256)
@@ -101,15 +120,16 @@ class _Nlp:
 
     def parameters(self, request: TransitionRequest, pairs: tuple, pad: float):
         """The parameter vector and the constraint bounds (lbg, ubg) for a request; the clearance
-        constraint is ``|r_i - r_j| >= (1 + pad)(s_i + s_j)`` at the samples."""
+        constraint is ``|r_i - r_j| >= (1 + pad_ij(tau))(s_i + s_j)`` at the samples, the pad
+        faded (:func:`faded_pad`) where a pair's own slots sit closer than the padded clearance."""
         n = request.n_vehicles
         tau = np.arange(1, self.n_samples) / self.n_samples
         k = tau.size
         limits = request.pair_limits()
-        pair_lim = np.array([(limits[i, j] * (1.0 + pad)) ** 2 for i, j in pairs])
+        pair_lim = np.array([(limits[i, j] * (1.0 + faded_pad(request, i, j, pad, tau))) ** 2 for i, j in pairs])
         parts = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
         n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)
-        lbg = [np.zeros(n_eq), np.repeat(pair_lim, k)]
+        lbg = [np.zeros(n_eq), pair_lim.ravel()]
         ubg = [np.zeros(n_eq), np.full(len(pairs) * k, np.inf)]
         if self.with_limits:
             veh = request.vehicle
@@ -333,6 +353,10 @@ class OptimizedTransition:
     def plan(self, request: TransitionRequest) -> TransitionPlan:
         t_start = time.perf_counter()
         seed_plan = VectorFieldTransition(**self.seed).plan(request)
+        if seed_plan.outcome.kind is OutcomeKind.STALLED:  # e.g. a head-on swap: break the symmetry
+            swirled = VectorFieldTransition(**{**self.seed, **SWIRL_SEED}).plan(request)
+            if swirled.outcome.ok:
+                seed_plan = swirled
         seed = seed_plan.local
         x0 = self._seed_coeffs(request, seed).ravel()
         pairs = self._candidate_pairs(request, [seed, straight_plan(request)])
