@@ -29,6 +29,8 @@ from .vrb import VrbTrajectory
 CERTIFY_STRIDE = 10
 #: Halvings of an inconclusive interval before its bound is reported as the violation.
 MAX_REFINEMENTS = 20
+#: Attained violations refined further to find their worst point, when at most this many per level.
+LOCALIZE_MAX = 64
 #: Quantities bounded between samples (the actuator ones of :func:`~vrbopt.checks.check_actuators`
 #: and the height above the floor).
 QUANTITIES = ("rotor_force_n", "thrust_n", "tilt_rad", "body_rate_radps", "free_fall", "heading_singular", "height_m")
@@ -83,11 +85,17 @@ def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float |
            "tilt_rad": (vehicle.max_tilt_rad - fb.tilt_rad, fb.tilt_rad, np.full_like(fb.tilt_rad, vehicle.max_tilt_rad)),
            "body_rate_radps": (vehicle.max_body_rate_radps - fb.body_rate_radps, fb.body_rate_radps,
                                np.full_like(fb.body_rate_radps, vehicle.max_body_rate_radps))}
+    # where the attitude may be undefined the flag carries the violation; what depends on the
+    # attitude is judged on the refined intervals that are clear of it
+    undefined = fb.free_fall | fb.heading_singular
+    for q in ("rotor_force_n", "tilt_rad", "body_rate_radps"):
+        out[q] = (np.where(undefined, np.inf, out[q][0]),) + out[q][1:]
     for q, flag in (("free_fall", fb.free_fall), ("heading_singular", fb.heading_singular)):
         out[q] = (np.where(flag, -1.0, np.inf), np.ones_like(fb.tilt_rad), np.zeros_like(fb.tilt_rad))
     if floor_z_m is not None:
         out["height_m"] = (height_lo - floor_z_m, height_lo, np.full_like(height_lo, floor_z_m))
-    return out
+    # a bound that could not be computed is not a pass
+    return {q: (np.where(np.isnan(m), -np.inf, m), b, lim) for q, (m, b, lim) in out.items()}
 
 
 def _points(vrb, local, vehicle, floor_z_m, t: np.ndarray) -> dict:
@@ -124,11 +132,13 @@ def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: Vehi
         mid = 0.5 * (lo[rows] + hi[rows])
         points = _points(vrb, local, vehicle, floor_z_m, mid)
         unresolved = np.zeros(rows.size, dtype=bool)
+        attained = np.zeros(rows.size, dtype=bool)
         for q, (margin, bound, limit) in checks.items():
             p_margin, value, p_limit = points[q]
             for m, n in zip(*np.nonzero(margin[rows] < -TOLERANCE)):
                 i = rows[m]
                 if p_margin[m, n] < -TOLERANCE:  # attained at the midpoint
+                    attained[m] = True
                     violations.append(Violation(names[n], q, float(mid[m]), float(value[m, n]), float(p_limit[m, n]),
                                                 float(lo[i]), float(hi[i])))
                 elif depth == MAX_REFINEMENTS:  # only the bound is known to break the limit
@@ -136,6 +146,8 @@ def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: Vehi
                                                 float(lo[i]), float(hi[i]), bound=True))
                 else:
                     unresolved[m] = True
+        if attained.sum() <= LOCALIZE_MAX:  # few: look closer for the worst point
+            unresolved |= attained
         split = rows[unresolved]
         centre = 0.5 * (lo[split] + hi[split])
         lo, hi = np.concatenate([lo[split], centre]), np.concatenate([centre, hi[split]])

@@ -24,7 +24,9 @@ _EPS = 4.0 * np.finfo(float).eps  # rounding allowance per operation, relative t
 
 
 def _widen(c: np.ndarray, r: np.ndarray) -> np.ndarray:
-    return r + _EPS * (np.abs(c) + r)
+    """Radius widened for rounding; an unknown radius (inf * 0 upstream) becomes infinite."""
+    r = r + _EPS * (np.abs(c) + r)
+    return np.where(np.isnan(r) | np.isnan(c), np.inf, r)
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +79,10 @@ class IJet:
 
     def __mul__(self, other: IJet) -> IJet:
         """Cauchy product with interval coefficients."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self._mul(other)
+
+    def _mul(self, other: IJet) -> IJet:
         a, b = self, other
         shape = np.broadcast_shapes(a.c.shape, b.c.shape)
         c, r = np.empty(shape), np.empty(shape)
@@ -102,8 +108,9 @@ def _recip(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _times0(a_c, a_r, b_c, b_r):
     """Product of two plain intervals."""
-    c = a_c * b_c
-    return c, _widen(c, np.abs(a_c) * b_r + a_r * (np.abs(b_c) + b_r))
+    with np.errstate(invalid="ignore", over="ignore"):
+        c = a_c * b_c
+        return c, _widen(c, np.abs(a_c) * b_r + a_r * (np.abs(b_c) + b_r))
 
 
 def div(a: IJet, b: IJet) -> IJet:

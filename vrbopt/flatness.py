@@ -144,6 +144,11 @@ def flat_bounds(position, yaw, vehicle: VehicleModel) -> FlatBounds:
     position : IJet (5, M, N, 3) of the vehicles' positions (Taylor coefficients to snap);
     yaw : IJet (3, M, N) of their yaw.
     """
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):  # unbounded where singular
+        return _flat_bounds(position, yaw, vehicle)
+
+
+def _flat_bounds(position, yaw, vehicle: VehicleModel) -> FlatBounds:
     k = np.arange(3)
     factor = ((k + 2) * (k + 1)).reshape(-1, 1, 1, 1).astype(float)  # p'' jet from p's jet
     acc = enc.IJet(position.c[2:5] * factor, position.r[2:5] * factor).shift(np.array([0.0, 0.0, GRAVITY_MPS2]))

@@ -140,7 +140,8 @@ def _finite_or_none(x: float) -> float | None:
 
 
 def _violation(v) -> dict:
-    return {"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value, "limit": v.limit,
+    return {"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": _finite_or_none(v.value),
+            "limit": v.limit,
             "start_s": v.start_s, "end_s": v.end_s, "bound": v.bound, "message": v.message()}
 
 

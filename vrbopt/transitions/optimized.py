@@ -43,9 +43,9 @@ P = np.polynomial.polynomial
 PAIR_REACH = 1.5
 #: Pieces the optimised paths are stored in (one polynomial of degree 16 over the window, split).
 PIECES = 8
-#: Options of the vector-field seed tried when the configured seed stalls (a swirl about the VRB
-#: z axis and a stronger push turn head-on encounters aside).
-SWIRL_SEED = {"swirl": 0.5, "repulsion_gain_mps": 3.0}
+#: Options of the vector-field seeds tried, in order, when the configured seed stalls (a swirl
+#: about the VRB z axis and a stronger push turn head-on encounters aside).
+SWIRL_SEEDS = ({"swirl": 0.5, "repulsion_gain_mps": 3.0}, {"swirl": 1.0, "repulsion_gain_mps": 3.0})
 #: Rounds of "solve, certify, add what was missed".
 MAX_ROUNDS = 4
 
@@ -354,9 +354,11 @@ class OptimizedTransition:
         t_start = time.perf_counter()
         seed_plan = VectorFieldTransition(**self.seed).plan(request)
         if seed_plan.outcome.kind is OutcomeKind.STALLED:  # e.g. a head-on swap: break the symmetry
-            swirled = VectorFieldTransition(**{**self.seed, **SWIRL_SEED}).plan(request)
-            if swirled.outcome.ok:
-                seed_plan = swirled
+            for extra in SWIRL_SEEDS:  # the first swirled field whose paths keep the clearance
+                swirled = VectorFieldTransition(**{**self.seed, **extra}).plan(request)
+                if not certify_clearance(swirled.local, request.clearance_m, request.vehicle_names()).violations:
+                    seed_plan = swirled
+                    break
         seed = seed_plan.local
         x0 = self._seed_coeffs(request, seed).ravel()
         pairs = self._candidate_pairs(request, [seed, straight_plan(request)])

@@ -1,0 +1,190 @@
+"""The verdict: OK only when every vehicle, at every instant, stays above the floor, within every
+limit and every pair's clearance, continuous through the switches, with every transition solved.
+Each test is a case that used to pass or fail wrongly."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+import yaml
+from conftest import PROBLEMS
+
+from vrbopt import parse_show, solve_show
+from vrbopt.certificate import certify_limits
+from vrbopt.checks import TOLERANCE, certify_clearance
+from vrbopt.cli import main
+from vrbopt.polynomial import PiecewisePolynomial
+from vrbopt.sampling import sample_times
+from vrbopt.vehicle import preset
+from vrbopt.vrb import VrbTrajectory
+
+#: Two 0.5 kg vehicles on a line, 0.6 m clearance, a hover at 1.5 m between take-off and landing.
+PAIR = {
+    "format": "vrbopt-show/1", "name": "pair", "vehicle": {"preset": "hummingbird"},
+    "team": [{"name": "a", "clearance_m": 0.3, "slot": 0}, {"name": "b", "clearance_m": 0.3, "slot": 1}],
+    "formations": {"line": [[-1.0, 0, 0], [1.0, 0, 0]], "turned": [[0, -1.0, 0], [0, 1.0, 0]]},
+    "keyframes": [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
+                  {"t_s": 3, "position_m": [0, 0, 1.5], "euler_deg": [0, 0, 0]},
+                  {"t_s": 9, "position_m": [0, 0, 1.5], "euler_deg": [0, 0, 0]},
+                  {"t_s": 12, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]}],
+    "sequence": [{"hold": "line", "duration_s": 4}, {"transition": "turned", "duration_s": 4},
+                 {"hold": "turned", "duration_s": 4}],
+}
+
+
+def spec(change=None) -> dict:
+    data = copy.deepcopy(PAIR)
+    if change:
+        change(data)
+    return data
+
+
+def run(tmp_path, data, command="solve"):
+    path = tmp_path / "spec.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    return main([command, str(path), "--out", str(out)]), out
+
+
+def test_the_pair_show_passes(tmp_path, capsys):
+    code, out = run(tmp_path, spec())
+    assert code == 0 and capsys.readouterr().out.startswith("OK: pair: every check passed")
+
+
+def test_a_vehicle_below_the_ground_fails_naming_vehicle_time_and_depth(tmp_path, capsys):
+    def below(d):  # vehicle a's slot hangs 0.5 m under the VRB, which starts and ends on the ground
+        d["formations"]["line"][0][2] = -0.5
+        d["formations"]["turned"][0][2] = -0.5
+    code, out = run(tmp_path, spec(below))
+    first = capsys.readouterr().out.splitlines()[0]
+    assert code == 3 and first.startswith("CHECKS FAILED") and "height_m" in first
+    v = [v for v in json.loads((out / "diagnostics.json").read_text())["violations"] if v["quantity"] == "height_m"]
+    assert {x["vehicle"] for x in v} == {"a"} and v[0]["limit"] == 0.0
+    assert min(x["value"] for x in v) == pytest.approx(-0.5, abs=1e-6)  # the depth: 0.5 m below
+    # the floor can be moved or turned off explicitly
+    assert run(tmp_path, spec(lambda d: (below(d), d.update(ground_z_m=-0.6))))[0] == 0
+    assert run(tmp_path, spec(lambda d: (below(d), d.update(ground_z_m=None))))[0] == 0
+
+
+def test_a_dip_below_the_floor_between_samples_is_found():
+    """A VRB that dips 1 um below the floor for 1.4 ms, between two 500 Hz samples."""
+    t_star, h, depth, curve = 1.001, 2.0, 1e-6, 2.0  # midway between the samples at 1.000 and 1.002 s
+    # z(t) = curve (t - t*)^2 - depth, in tau = t / h: the samples see +1 um, the minimum is -1 um
+    coeffs = np.zeros((1, 3, 6))
+    coeffs[0, :, 2] = [curve * t_star**2 - depth, -2 * curve * t_star * h, curve * h**2]
+    vrb = VrbTrajectory(PiecewisePolynomial(np.array([0.0, h]), coeffs))
+    local = PiecewisePolynomial(np.array([0.0, h]), np.zeros((1, 1, 1, 3)))
+    t = sample_times(0.0, h, 500.0)
+    assert vrb.state(t).position[0][:, 2].min() >= depth * 0.99  # the grid sees no problem
+    cert = certify_limits(vrb, local, preset("hummingbird"), ["a"], 500.0, 0.0)
+    assert [v.quantity for v in cert.violations] == ["height_m"] and cert.violations[0].vehicle == "a"
+    dip = cert.violations[0]
+    assert dip.value == pytest.approx(-depth, rel=1e-3) and abs(dip.time_s - t_star) < 1e-5
+
+
+def test_a_one_millisecond_transition_is_a_named_violation(tmp_path, capsys):
+    def fast(d):  # 0.28 m in 1 ms, between two samples of the 500 Hz grid
+        d["formations"]["turned"] = [[-1.0, 0, 0.28], [1.0, 0, 0.28]]
+        d["sequence"] = [{"hold": "line", "duration_s": 5.0005}, {"transition": "turned", "duration_s": 0.001,
+                                                                   "method": "straight"},
+                         {"hold": "turned", "duration_s": 6.9985}]
+    code, out = run(tmp_path, spec(fast))
+    assert code == 3 and capsys.readouterr().out.startswith("CHECKS FAILED")
+    diag = json.loads((out / "diagnostics.json").read_text())
+    inside = [v for v in diag["violations"] if 5.0005 - 1e-9 <= v["time_s"] <= 5.0015 + 1e-9]
+    assert {v["vehicle"] for v in inside} == {"a", "b"}
+    assert {"thrust_n", "rotor_force_n"} <= {v["quantity"] for v in inside}
+
+
+def test_a_stalled_transition_fails_the_show_and_is_named_first(tmp_path, capsys):
+    def swap(d):  # head-on swap through the vector field: it stalls
+        d["sequence"][1] = {"transition": "line", "duration_s": 4, "method": "vector_field", "assignment": [1, 0]}
+        d["sequence"][2] = {"hold": "line", "duration_s": 4}
+    code, _ = run(tmp_path, spec(swap))
+    first = capsys.readouterr().out.splitlines()[0]
+    assert code == 3 and first.startswith("CHECKS FAILED") and "transition 1 (vector_field) stalled" in first
+    code, _ = run(tmp_path, spec(swap), command="compare")
+    assert code == 3 and capsys.readouterr().out.startswith("CHECKS FAILED")
+
+
+def test_a_head_on_swap_can_be_asked_for_and_is_solved(tmp_path):
+    def swap(d):
+        d["sequence"][1] = {"transition": "line", "duration_s": 4, "assignment": [1, 0]}
+        d["sequence"][2] = {"hold": "line", "duration_s": 4}
+    show = parse_show(spec(swap))
+    result = solve_show(show)
+    step = result.phases[1].step
+    assert np.allclose(step.end_local, show.formations["line"][[1, 0]])  # a and b really swap
+    assert result.phases[1].outcome.ok, result.phases[1].outcome
+    assert result.diagnostics.passed and result.diagnostics.clearance.certified_m >= 0.6 - TOLERANCE
+    # the default assignment would have made it a no-op, and "keep" keeps the slot indices
+    swap_default = spec(lambda d: (swap(d), d["sequence"][1].pop("assignment")))
+    assert np.allclose(solve_show(parse_show(swap_default)).phases[1].step.end_local, show.formations["line"])
+
+
+def test_a_line_can_fly_through_itself(tmp_path):
+    def line(d):
+        d["team"] = [{"name": f"v{i}", "clearance_m": 0.3, "slot": i} for i in range(4)]
+        d["formations"] = {"line": [[x, 0, 0] for x in (-1.5, -0.5, 0.5, 1.5)]}
+        d["sequence"] = [{"hold": "line", "duration_s": 3}, {"transition": "line", "duration_s": 6, "assignment": [3, 2, 1, 0]},
+                         {"hold": "line", "duration_s": 3}]
+    result = solve_show(parse_show(spec(line)))
+    assert result.phases[1].outcome.ok, result.phases[1].outcome
+    assert result.diagnostics.passed, result.diagnostics.all_violations[:3]
+
+
+def test_slots_exactly_at_the_clearance_are_valid_and_fly(tmp_path, capsys):
+    def tight(d):  # 0.75 m apart for a 0.375 + 0.375 m clearance, one of them by a rounding hair
+        d["team"][0]["clearance_m"] = d["team"][1]["clearance_m"] = 0.375
+        d["formations"] = {"line": [[-0.375, 0, 0], [0.37499999999999994, 0, 0]],
+                           "turned": [[-0.375, 0, 0.0], [0.375, 0, 0.0]]}
+        d["sequence"][1]["method"] = "straight"
+    code, out = run(tmp_path, spec(tight))
+    assert code == 0, capsys.readouterr().out
+    diag = json.loads((out / "diagnostics.json").read_text())
+    assert diag["min_separation"]["certified_m"] == pytest.approx(0.75, abs=1e-12) and diag["violations"] == []
+
+
+def test_the_pad_does_not_break_a_pair_at_its_clearance():
+    """A pair 0.6 m apart (exactly its clearance) turning through 90 degrees: the padded NLP still
+    solves it, with a modest detour, and the pair never comes closer than 0.6 m."""
+    def at_clearance(d):
+        d["formations"] = {"line": [[-0.3, 0, 0], [0.3, 0, 0]], "turned": [[0, -0.3, 0], [0, 0.3, 0]]}
+    result = solve_show(parse_show(spec(at_clearance)))
+    assert result.phases[1].outcome.ok and result.diagnostics.passed
+    t = np.linspace(4.0, 8.0, 401)
+    r = result.local(t)
+    radius = np.linalg.norm(r[..., :2], axis=-1)  # the pair turns about the middle
+    assert radius.max() < 0.3 + 0.15  # a modest detour, not a swing of metres
+    assert result.diagnostics.clearance.certified_m >= 0.6 - TOLERANCE
+
+
+def test_the_report_names_the_worst_margin_not_the_closest_pair():
+    """a-b and a-c are both 0.6 m apart; a-c's limit is 0.5 m (fine), a-b's 0.7 m (broken)."""
+    slots = np.array([[0.0, 0, 0], [0.6, 0, 0], [-0.6, 0, 0]])
+    local = PiecewisePolynomial(np.array([0.0, 1.0]), slots[None, None])
+    rep = certify_clearance(local, np.array([0.2, 0.5, 0.3]), ["a", "b", "c"])
+    assert rep.pair == ("a", "b") and rep.limit_m == pytest.approx(0.7) and rep.margin_m == pytest.approx(-0.1)
+    assert [v.vehicle for v in rep.violations] == ["a-b"]
+
+
+def test_a_flip_in_free_fall_between_samples_is_named():
+    """The thrust acceleration passes through zero 0.7 ms after a sample: the attitude flips,
+    which the grid cannot see; the certificate names free fall or the body rate there."""
+    t_star, h = 1.0007, 2.0
+    # z'' = -g + 10 (t - t*): z = -g t^2 / 2 + 10 (t - t*)^3 / 6 + 5 (a smooth cubic in t)
+    p = np.polynomial.polynomial
+    z = p.polyadd(p.polyadd([5.0, 0.0, -9.81 / 2], p.polymul([10.0 / 6.0], p.polypow([-t_star, 1.0], 3))), [0.0])
+    coeffs = np.zeros((1, 4, 6))
+    coeffs[0, : z.size, 2] = z * h ** np.arange(z.size)
+    vrb = VrbTrajectory(PiecewisePolynomial(np.array([0.0, h]), coeffs))
+    local = PiecewisePolynomial(np.array([0.0, h]), np.zeros((1, 1, 1, 3)))
+    cert = certify_limits(vrb, local, preset("hummingbird"), ["a"], 500.0, None)
+    near = [v for v in cert.violations if abs(v.time_s - t_star) < 2e-3]
+    assert near and {v.quantity for v in near} & {"free_fall", "body_rate_radps"}
+
+
+def test_the_shipped_problems_keep_their_exit_codes():
+    for name in ("paper_airshow", "two_vehicle", "fig8_transition"):
+        assert main(["validate", str(PROBLEMS / f"{name}.yaml")]) == 0
