@@ -188,3 +188,61 @@ def test_a_flip_in_free_fall_between_samples_is_named():
 def test_the_shipped_problems_keep_their_exit_codes():
     for name in ("paper_airshow", "two_vehicle", "fig8_transition"):
         assert main(["validate", str(PROBLEMS / f"{name}.yaml")]) == 0
+
+
+def test_a_fallback_that_passes_is_ok_with_a_warning(tmp_path, capsys):
+    def capped(d):  # one IPOPT iteration: the NLP cannot converge, the vector-field seed is flown
+        d["transitions"] = {"optimized": {"max_iterations": 1}}
+    code, out = run(tmp_path, spec(capped))
+    text = capsys.readouterr().out
+    assert code == 0 and text.startswith("OK: pair: every check passed (transition 1 (optimized) fallback")
+    assert "warning: transition 1 (optimized) fell back: to vector_field (IPOPT Maximum_Iterations_Exceeded)" in text
+    diag = json.loads((out / "diagnostics.json").read_text())
+    assert diag["transitions"][0]["outcome"] == "fallback" and diag["passed"]
+
+
+def test_an_infeasible_vrb_floor_raises_the_degree_and_says_so(monkeypatch):
+    """When the bounded QP is infeasible at the spec's degree, the next degrees are tried."""
+    import vrbopt.pipeline as pipeline
+    from vrbopt.errors import SolverError
+
+    real = pipeline.solve
+
+    def infeasible_below_9(problem):
+        if problem.degree < 9:
+            raise SolverError("min-snap (clarabel), axis 2: solver status infeasible")
+        return real(problem)
+
+    monkeypatch.setattr(pipeline, "solve", infeasible_below_9)
+    data = spec(lambda d: d.update(spline={"floor_z_m": 0.0, "degree": 7}))
+    result = solve_show(parse_show(data))
+    assert result.vrb.coordinates.degree == 9
+    assert any("degree raised from 7 to 9" in w for w in result.diagnostics.warnings)
+    monkeypatch.setattr(pipeline, "solve", lambda p: (_ for _ in ()).throw(SolverError("infeasible")))
+    with pytest.raises(SolverError):
+        solve_show(parse_show(data))
+
+
+def test_pinned_hover_keyframes_leave_the_spline_freedom_and_a_swing_is_named():
+    """Velocity pinned at two hover keyframes 6 s apart: degree 7 has no free coefficient (the
+    plain interpolant dips to -4.5 m between them); the default degree keeps freedom (less snap,
+    a smaller dip), the excursion is warned about and the vehicles under the ground fail the show.
+    Bounding the VRB (spline.floor_z_m) makes it fly."""
+    from dataclasses import replace
+
+    from vrbopt.spline import solve
+
+    def pinned(d):
+        for j in (1, 2):
+            d["keyframes"][j]["velocity"] = {"x": 0, "y": 0, "z": 0, "roll": 0, "pitch": 0, "yaw": 0}
+    show = parse_show(spec(pinned))
+    assert show.vrb_problem.degree == 9
+    result = solve_show(show)
+    interpolant = solve(replace(show.vrb_problem, degree=7))
+    assert result.vrb.solution.cost[2] < interpolant.cost[2]
+    assert interpolant.trajectory(np.array([6.0]))[0, 2] < -4.0  # the swing the old default flew
+    d = result.diagnostics
+    assert d.vrb_excursion_m > 0.5 and any("bounding box" in w for w in d.warnings)
+    assert not d.passed and {v.quantity for v in d.violations} >= {"height_m"}
+    bounded = solve_show(parse_show(spec(lambda x: (pinned(x), x.update(spline={"floor_z_m": 0.0})))))
+    assert bounded.diagnostics.passed, bounded.diagnostics.all_violations[:2]

@@ -26,7 +26,7 @@ from .vehicle import VehicleModel
 from .vrb import VrbTrajectory
 
 #: Base interval of the certificate, in check periods (refined where a bound is inconclusive).
-CERTIFY_STRIDE = 10
+CERTIFY_STRIDE = 20
 #: Halvings of an inconclusive interval before its bound is reported as the violation.
 MAX_REFINEMENTS = 20
 #: Attained violations refined further to find their worst point, when at most this many per level.

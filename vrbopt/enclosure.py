@@ -24,9 +24,9 @@ _EPS = 4.0 * np.finfo(float).eps  # rounding allowance per operation, relative t
 
 
 def _widen(c: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Radius widened for rounding; an unknown radius (inf * 0 upstream) becomes infinite."""
-    r = r + _EPS * (np.abs(c) + r)
-    return np.where(np.isnan(r) | np.isnan(c), np.inf, r)
+    """Radius widened for rounding. (An unknown radius, inf * 0 upstream, is NaN: whoever reads
+    a bound treats NaN as unbounded.)"""
+    return r * (1.0 + _EPS) + _EPS * np.abs(c)
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,8 +180,22 @@ def cross(a: IJet, b: IJet) -> IJet:
 
 
 def matvec(m: IJet, v: IJet) -> IJet:
-    """Matrix-vector product: ``m`` (K+1, ..., 3, 3), ``v`` (K+1, ..., 3)."""
-    return stack([m[..., i, 0] * v[..., 0] + m[..., i, 1] * v[..., 1] + m[..., i, 2] * v[..., 2] for i in range(3)])
+    """Matrix-vector product: ``m`` (K+1, ..., 3, 3), ``v`` (K+1, ..., 3). Orders of ``v`` that are
+    exactly zero (a hold's constant slots) are skipped."""
+    order = m.c.shape[0]
+    live = [k for k in range(order) if np.any(v.c[k]) or np.any(v.r[k])]
+    shape = np.broadcast_shapes(m.c.shape[:-1], v.c.shape)
+    c, r = np.zeros(shape), np.zeros(shape)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for k in range(order):
+            for j in live:
+                if j > k:
+                    break
+                mc, mr, vc, vr = m.c[k - j], m.r[k - j], v.c[j][..., None, :], v.r[j][..., None, :]
+                c[k] += np.sum(mc * vc, axis=-1)
+                r[k] += np.sum(np.abs(mc) * vr + mr * (np.abs(vc) + vr), axis=-1)
+        r = _widen(c, r)
+    return IJet(c, r)
 
 
 def enclose(pp: PiecewisePolynomial, lo: np.ndarray, hi: np.ndarray, order: int) -> IJet:

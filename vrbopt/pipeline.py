@@ -39,7 +39,7 @@ from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest
 from .vrb import VrbTrajectory
 
 #: Check-grid samples x vehicles evaluated at once (bounds memory for large teams).
-CHECK_CHUNK_SAMPLES = 8_000
+CHECK_CHUNK_SAMPLES = 16_000
 
 
 @dataclass(frozen=True, eq=False)
