@@ -10,13 +10,17 @@ from conftest import PROBLEMS
 from vrbopt.cli import main
 from vrbopt.outputs import crazyflie as cf
 from vrbopt.outputs import skybrush as sb
+from vrbopt.outputs.crazyflie_export import bundle, export_crazyflie
 from vrbopt.sampling import evaluate
 
 
 @pytest.fixture(scope="module")
 def crazyflie_files(paper_result, tmp_path_factory):
     out = tmp_path_factory.mktemp("cf")
-    return out, cf.export(paper_result, out)
+    x = export_crazyflie(paper_result, tol_m=0.01)
+    for name, text in bundle(paper_result, x, {}).items():
+        (out / name).write_text(text)
+    return out, x.reports
 
 
 def test_crazyflie_round_trip_within_tolerance(paper_result, crazyflie_files):
@@ -24,15 +28,15 @@ def test_crazyflie_round_trip_within_tolerance(paper_result, crazyflie_files):
     t = np.linspace(paper_result.vrb.start, paper_result.vrb.end, 71001)  # 1 kHz
     s = evaluate(paper_result.vrb, paper_result.local, t)
     pos, yaw = s.position, s.yaw
-    bounds = [0.01, 0.05, 0.2, 1.0]  # m, m/s, m/s^2, m/s^3 for the default 1 cm tolerance
+    bounds = [0.01, 0.05, 0.2, 1.0]  # m, m/s, m/s^2, m/s^3 for a 1 cm tolerance
     for n, name in enumerate(paper_result.show.vehicle_names):
         f = cf.read_csv(out / f"{name}.csv")
-        assert f.breaks[-1] == pytest.approx(71.0, abs=1e-9)
+        assert f.breaks[-1] == pytest.approx(71.0, abs=1e-5)
         err = np.linalg.norm(f.evaluate(t)[:, :3] - pos[0, :, n], axis=1).max()
-        assert err <= 0.01 + 1e-6
+        assert err <= 0.01 + 1e-5
         for k in range(1, 4):
             assert np.abs(f.evaluate(t, k)[:, :3] - pos[k, :, n]).max() < bounds[k], (name, k)
-        assert np.degrees(np.abs(f.evaluate(t)[:, 3] - yaw[0, :, n]).max()) <= 1.0 + 1e-6
+        assert np.degrees(np.abs(f.evaluate(t)[:, 3] - yaw[0, :, n]).max()) <= 1.0 + 1e-4
         assert reports[n].max_position_error_m <= 0.01
 
 
@@ -41,39 +45,34 @@ def test_crazyflie_continuity_through_jerk(crazyflie_files, paper_result):
     for name in paper_result.show.vehicle_names:
         f = cf.read_csv(out / f"{name}.csv")
         inner = f.breaks[1:-1]
-        for k in range(4):
-            left = np.array([f.evaluate(np.array([b - 1e-12]), k)[0, :3] for b in inner])
+        for k in range(4):  # float32 coefficients: continuous to their rounding
+            left = np.array([f.evaluate(np.array([b - 1e-9]), k)[0, :3] for b in inner])
             right = f.evaluate(inner, k)[:, :3]
-            assert np.abs(left - right).max() < 1e-6 * 10**k, k
-        # yaw through its acceleration
+            assert np.abs(left - right).max() < 1e-5 * 10**k, k
         for k in range(3):
-            left = np.array([f.evaluate(np.array([b - 1e-12]), k)[0, 3] for b in inner])
-            assert np.abs(left - f.evaluate(inner, k)[:, 3]).max() < 1e-6 * 10**k
+            left = np.array([f.evaluate(np.array([b - 1e-9]), k)[0, 3] for b in inner])
+            assert np.abs(left - f.evaluate(inner, k)[:, 3]).max() < 1e-5 * 10**k
 
 
 def test_budget_report_when_it_fits(crazyflie_files):
     _, reports = crazyflie_files
     for r in reports:
-        assert r.bytes == r.pieces * 132 and r.fits_memory == (r.pieces <= 31) and r.fits_memory
-        assert r.uploads == []
+        assert r.bytes == r.pieces * 132 and r.fits_memory and r.part_pieces == [r.pieces]
 
 
 def test_budget_report_when_it_does_not_fit(paper_result, tmp_path):
-    reports = cf.export(paper_result, tmp_path, tol_m=5e-5)
-    r = reports[0]
+    x = export_crazyflie(paper_result, tol_m=5e-5)
+    r = x.reports[0]
     assert r.pieces > 31 and not r.fits_memory and r.bytes == r.pieces * 132 > 4096
-    assert len(r.uploads) == -(-r.pieces // 31)
+    assert len(r.part_pieces) == len(x.parts) >= 2 and sum(r.part_pieces) == r.pieces
+    for name, text in bundle(paper_result, x, {}).items():
+        (tmp_path / name).write_text(text)
     whole = cf.read_csv(tmp_path / f"{r.vehicle}.csv")
-    total = 0
-    for u in r.uploads:
-        part = cf.read_csv(tmp_path / u["file"])
-        assert part.durations.size == u["pieces"] <= 31
-        assert u["start_s"] == pytest.approx(whole.breaks[total], abs=1e-9)
-        # the part plays the same trajectory from its start time
+    for p in x.parts:  # each part plays the same trajectory from its start time
+        part = cf.read_csv(tmp_path / f"{r.vehicle}.part{p.index + 1:02d}.csv")
+        assert part.durations.size == r.part_pieces[p.index] <= 15
         s = np.linspace(0, part.breaks[-1], 50)
-        assert np.allclose(part.evaluate(s), whole.evaluate(s + u["start_s"]), atol=1e-9)
-        total += u["pieces"]
-    assert total == r.pieces
+        assert np.allclose(part.evaluate(s), whole.evaluate(s + p.start_s - paper_result.vrb.start), atol=1e-5)
 
 
 def test_one_piece_file_loads(tmp_path):

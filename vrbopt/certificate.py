@@ -19,7 +19,7 @@ import numpy as np
 
 from . import enclosure as enc
 from .checks import TOLERANCE, Margin, Violation, actuator_quantities, merge_episodes
-from .flatness import flat_bounds
+from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
 from .sampling import evaluate
 from .vehicle import VehicleModel
@@ -54,17 +54,64 @@ def intervals(start: float, end: float, step: float, breaks: np.ndarray) -> tupl
     return edges[:-1][keep], edges[1:][keep]
 
 
-def _bounds(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, lo: np.ndarray, hi: np.ndarray):
-    """Per interval and vehicle, (bound, limit, bad) of every quantity; ``bad`` (M, N) bool."""
-    coords = enc.enclose(vrb.coordinates, lo, hi, 4)  # (5, M, 6)
-    rot = enc.euler_zyx(coords[..., 3:6])  # (5, M, 3, 3)
-    r = enc.enclose(local, lo, hi, 4)  # (5, M, N, 3)
-    origin = enc.IJet(coords.c[..., None, :3], coords.r[..., None, :3])
-    pos = origin + enc.matvec(enc.IJet(rot.c[:, :, None], rot.r[:, :, None]), r)  # (5, M, N, 3)
-    n = r.c.shape[2]
-    yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
-    fb = flat_bounds(pos, yaw, vehicle)
-    return fb, pos.lo[0][..., 2]
+@dataclass(frozen=True, eq=False)
+class PlanSource:
+    """The planned flight: a VRB trajectory carrying the local plan (every vehicle flies the VRB's yaw)."""
+
+    vrb: VrbTrajectory
+    local: PiecewisePolynomial
+
+    @property
+    def span(self) -> tuple[float, float]:
+        return self.vrb.start, self.vrb.end
+
+    def breaks(self) -> np.ndarray:
+        return np.union1d(self.vrb.coordinates.breaks, self.local.breaks)
+
+    def enclosures(self, lo: np.ndarray, hi: np.ndarray) -> tuple[enc.IJet, enc.IJet]:
+        """Interval jets of the positions (5, M, N, 3) and yaws (3, M, N) over each interval."""
+        coords = enc.enclose(self.vrb.coordinates, lo, hi, 4)  # (5, M, 6)
+        rot = enc.euler_zyx(coords[..., 3:6])  # (5, M, 3, 3)
+        r = enc.enclose(self.local, lo, hi, 4)  # (5, M, N, 3)
+        origin = enc.IJet(coords.c[..., None, :3], coords.r[..., None, :3])
+        pos = origin + enc.matvec(enc.IJet(rot.c[:, :, None], rot.r[:, :, None]), r)
+        n = r.c.shape[2]
+        yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
+        return pos, yaw
+
+    def points(self, t: np.ndarray, vehicle: VehicleModel):
+        """Positions (5, T, N, 3) and the flatness map at the times t."""
+        s = evaluate(self.vrb, self.local, t, vehicle)
+        return s.position, s.state
+
+
+@dataclass(frozen=True, eq=False)
+class FlownSource:
+    """A flown flight given as world-frame pieces: positions (value shape (N, 3), m) and yaws
+    (value shape (N,), rad) on common breaks, e.g. the pieces an export uploads."""
+
+    position: PiecewisePolynomial
+    yaw: PiecewisePolynomial
+
+    @property
+    def span(self) -> tuple[float, float]:
+        return self.position.start, self.position.end
+
+    def breaks(self) -> np.ndarray:
+        return np.union1d(self.position.breaks, self.yaw.breaks)
+
+    def enclosures(self, lo: np.ndarray, hi: np.ndarray) -> tuple[enc.IJet, enc.IJet]:
+        return enc.enclose(self.position, lo, hi, 4), enc.enclose(self.yaw, lo, hi, 2)
+
+    def points(self, t: np.ndarray, vehicle: VehicleModel):
+        position = self.position.derivatives(t, 4)
+        return position, flat_to_state(position, self.yaw.derivatives(t, 2), vehicle)
+
+
+def _bounds(source, vehicle: VehicleModel, lo: np.ndarray, hi: np.ndarray):
+    """The flatness map's bounds over each interval, and the lowest height (M, N)."""
+    pos, yaw = source.enclosures(lo, hi)
+    return flat_bounds(pos, yaw, vehicle), pos.lo[0][..., 2]
 
 
 def _two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
@@ -93,29 +140,36 @@ def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float |
     for q, flag in (("free_fall", fb.free_fall), ("heading_singular", fb.heading_singular)):
         out[q] = (np.where(flag, -1.0, np.inf), np.ones_like(fb.tilt_rad), np.zeros_like(fb.tilt_rad))
     if floor_z_m is not None:
-        out["height_m"] = (height_lo - floor_z_m, height_lo, np.full_like(height_lo, floor_z_m))
+        out["height_m"] = (height_lo - floor_z_m, height_lo, np.broadcast_to(floor_z_m, height_lo.shape) + 0.0)
     # a bound that could not be computed is not a pass
     return {q: (np.where(np.isnan(m), -np.inf, m), b, lim) for q, (m, b, lim) in out.items()}
 
 
-def _points(vrb, local, vehicle, floor_z_m, t: np.ndarray) -> dict:
+def _points(source, vehicle, floor_z_m, t: np.ndarray) -> dict:
     """quantity -> (margin, value, limit), each (T, N), at the times t (T,): the attained values."""
-    s = evaluate(vrb, local, t, vehicle)
-    out = {q: (margin, value, limit) for q, (value, margin, limit) in actuator_quantities(s.state, vehicle).items()}
-    ones = np.ones_like(s.state.thrust_n)
-    for q, flag in (("free_fall", s.state.free_fall), ("heading_singular", s.state.heading_singular)):
+    position, state = source.points(t, vehicle)
+    out = {q: (margin, value, limit) for q, (value, margin, limit) in actuator_quantities(state, vehicle).items()}
+    ones = np.ones_like(state.thrust_n)
+    for q, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
         out[q] = (np.where(flag, -1.0, np.inf), ones, 0.0 * ones)
     if floor_z_m is not None:
-        z = s.position[0][..., 2]
-        out["height_m"] = (z - floor_z_m, z, np.full_like(z, floor_z_m))
+        z = position[0][..., 2]
+        out["height_m"] = (z - floor_z_m, z, np.broadcast_to(floor_z_m, z.shape) + 0.0)
     return out
 
 
 def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
                    check_rate_hz: float, floor_z_m: float | None) -> LimitCertificate:
     """Certify every actuator limit and the floor between samples over the whole plan."""
-    breaks = np.union1d(vrb.coordinates.breaks, local.breaks)
-    lo, hi = intervals(vrb.start, vrb.end, CERTIFY_STRIDE / check_rate_hz, breaks)
+    return certify(PlanSource(vrb, local), vehicle, names, check_rate_hz, floor_z_m)
+
+
+def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: float,
+            floor_z_m: float | np.ndarray | None) -> LimitCertificate:
+    """Certify every actuator limit of ``vehicle`` and the floor between samples over a flight
+    (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,)."""
+    start, end = source.span
+    lo, hi = intervals(start, end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
     evaluated = 0
@@ -123,14 +177,14 @@ def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: Vehi
         if lo.size == 0:
             break
         evaluated += lo.size
-        fb, height = _bounds(vrb, local, vehicle, lo, hi)
+        fb, height = _bounds(source, vehicle, lo, hi)
         checks = _checks(fb, height, vehicle, floor_z_m)
         _update_worst(worst, checks, lo, hi)
         rows = np.flatnonzero(np.any([c[0] < -TOLERANCE for c in checks.values()], axis=(0, 2)))
         if rows.size == 0:
             break
         mid = 0.5 * (lo[rows] + hi[rows])
-        points = _points(vrb, local, vehicle, floor_z_m, mid)
+        points = _points(source, vehicle, floor_z_m, mid)
         unresolved = np.zeros(rows.size, dtype=bool)
         attained = np.zeros(rows.size, dtype=bool)
         for q, (margin, bound, limit) in checks.items():

@@ -20,8 +20,10 @@ import numpy as np
 from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
 from .outputs import crazyflie, skybrush, write_atomic, write_outputs
+from .outputs.crazyflie_export import bundle as crazyflie_bundle
+from .outputs.crazyflie_export import export_crazyflie
 from .outputs.figures import show_report, transition_figures
-from .outputs.summary import crazyflie_table, simulation_summary, solve_summary
+from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv
 from .pipeline import solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
@@ -60,7 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
     e.add_argument("--out", required=True, help="output folder (created if missing)")
-    e.add_argument("--tolerance-m", type=float, default=0.01, help="Crazyflie: position fit tolerance (default 0.01 m)")
+    e.add_argument("--tolerance-m", type=float, default=None,
+                   help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
+                        "at most 0.01 m)")
     e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
     e.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="Skybrush: sample rate (default 4 Hz)")
     return p
@@ -176,9 +180,9 @@ def _simulate(args, show, t0: float) -> int:
 
 
 def _export(args, show, t0: float) -> int:
-    problems = [f"{flag}: {value:g} must be positive" for flag, value in
-                (("--tolerance-m", args.tolerance_m), ("--yaw-tolerance-deg", args.yaw_tolerance_deg), ("--rate", args.rate))
-                if not (0 < value < 1e6)]
+    problems = [f"{flag}: {value:g} must be in {lo:g}..{hi:g}" for flag, value, lo, hi in
+                (("--tolerance-m", args.tolerance_m, 1e-6, 1.0), ("--yaw-tolerance-deg", args.yaw_tolerance_deg, 1e-6, 90.0),
+                 ("--rate", args.rate, 0.1, 1000.0)) if value is not None and not (lo <= value <= hi)]
     if problems:
         raise UsageError(problems)
     result = solve_show(show)
@@ -187,12 +191,19 @@ def _export(args, show, t0: float) -> int:
     if not result.diagnostics.passed:
         lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
     if args.format == "crazyflie":
-        reports = crazyflie.export(result, out, args.tolerance_m, args.yaw_tolerance_deg)
-        write_atomic(out / "crazyflie_report.json", json_text(
-            {"show": show.name, "tolerance_m": args.tolerance_m, "yaw_tolerance_deg": args.yaw_tolerance_deg,
-             "memory_bytes": crazyflie.MEMORY_BYTES, "piece_bytes": crazyflie.PIECE_BYTES,
-             "vehicles": [r.as_dict() for r in reports]}))
-        lines += crazyflie_table(reports, crazyflie.MEMORY_BYTES)
+        x = export_crazyflie(result, args.tolerance_m, args.yaw_tolerance_deg)
+        files = crazyflie_bundle(result, x, show.uris)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, text in files.items():
+            write_atomic(out / name, text)
+        write_atomic(out / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
+        flown = crazyflie_flown_lines(result, x)
+        if not x.certificate.passed:
+            lines.insert(0, f"CHECKS FAILED: {show.name}: the flown Crazyflie pieces break the plan's checks: "
+                            + ", ".join(sorted({v.quantity for v in x.certificate.violations})))
+        lines += flown + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES) + ["warning: " + w for w in x.warnings]
+        print("\n".join(lines))
+        return _verdict(result.diagnostics.passed and x.certificate.passed)
     else:
         report = skybrush.export(result, out / "skybrush.zip", args.rate)
         write_atomic(out / "skybrush_report.json", json_text({"show": show.name, **report}))

@@ -68,6 +68,7 @@ class TeamMember(_Strict):
     clearance_m: Positive
     slot: Annotated[int, Field(ge=0)]
     color: Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)] | None = None
+    uri: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^\S+$")] | None = None  # e.g. radio://0/80/2M/E7E7E7E701
 
 
 class Derivative(_Strict):
@@ -192,6 +193,7 @@ class Show:
     warnings: tuple[str, ...]
     method_options: dict  # transition method name -> options
     colours: dict  # vehicle name -> (r, g, b) 0..255, for the vehicles that give one
+    uris: dict  # vehicle name -> the vehicle's link address (Crazyflie URI), for the vehicles that give one
 
     @property
     def n_vehicles(self) -> int:
@@ -314,6 +316,7 @@ def parse_show(data: dict) -> Show:
         check_rate_hz=spec.output.check_rate_hz,
         warnings=tuple(_keyframe_warnings(spec.keyframes)),
         colours={m.name: tuple(m.color) for m in spec.team if m.color is not None},
+        uris={m.name: m.uri for m in spec.team if m.uri is not None},
         method_options={
             "straight": {},
             "vector_field": spec.transitions.vector_field.model_dump(),

@@ -25,11 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sampling import evaluate, sample_times
-from .files import write_atomic
+from ..polynomial import subdivided_bernstein
 
-#: The verification grid is this many times finer than the fitting grid.
-VERIFY_FACTOR = 3
 PIECE_BYTES = 132
 MEMORY_BYTES = 4096
 PIECES_PER_UPLOAD = MEMORY_BYTES // PIECE_BYTES  # 31
@@ -73,7 +70,7 @@ class FitReport:
     max_yaw_error_rad: float
     bytes: int
     fits_memory: bool
-    uploads: list[dict]  # [{"part": k, "start_s": t, "pieces": n}] when it does not fit
+    part_pieces: list[int]  # pieces in each upload part (one part when the show fits)
 
     def as_dict(self) -> dict:
         return {**self.__dict__, "max_yaw_error_deg": math.degrees(self.max_yaw_error_rad)}
@@ -141,6 +138,15 @@ class CrazyflieTrajectory:
     def rows(self) -> np.ndarray:
         return np.column_stack([self.durations, self.coefficients.reshape(self.pieces, 32)])
 
+    def as_float32(self) -> CrazyflieTrajectory:
+        """The numbers the firmware stores (float32), held exactly in float64."""
+        return CrazyflieTrajectory(self.durations.astype(np.float32).astype(float),
+                                   self.coefficients.astype(np.float32).astype(float))
+
+    def take(self, first: int, last: int) -> CrazyflieTrajectory:
+        """Pieces first..last-1."""
+        return CrazyflieTrajectory(self.durations[first:last], self.coefficients[first:last])
+
 
 def build(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, bounds: list[tuple[int, int]]) -> CrazyflieTrajectory:
     durations, coeffs = [], []
@@ -157,9 +163,11 @@ def build(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, bounds: list[tuple[in
 
 
 def csv_text(traj: CrazyflieTrajectory) -> str:
+    """The CSV the Crazyswarm loaders read: one header line, one row per piece. Values are the
+    float32 numbers the firmware stores, printed so that they read back to the same float32."""
     lines = [",".join(HEADER)]
     for row in traj.rows():
-        lines.append(",".join(f"{x + 0.0:.17g}" for x in row))
+        lines.append(",".join(f"{float(np.float32(x)) + 0.0:.9g}" for x in row))
     return "\n".join(lines) + "\n"
 
 
@@ -203,58 +211,25 @@ def read_csv(path: str | Path) -> CrazyflieFile:
     return CrazyflieFile(data[:, 0], data[:, 1:].reshape(-1, 4, 8))
 
 
-# ------------------------------------------------------------------------------------- export
+
+
 def _piece_errors(traj: CrazyflieTrajectory, t: np.ndarray, t_fine: np.ndarray, pos: np.ndarray,
-                  yaw: np.ndarray, bounds: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
-    """Worst position and yaw error of every piece on the fine grid (times relative to t[0])."""
-    err_p, err_y = np.zeros(len(bounds)), np.zeros(len(bounds))
+                  yaw: np.ndarray, bounds: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per piece, on the fine grid: worst position error (m), worst yaw error (rad) and the lowest
+    height of the fit (m). ``pos`` (F, 3) and ``yaw`` (F,) are the plan on the fine grid."""
+    err_p, err_y, low = np.zeros(len(bounds)), np.zeros(len(bounds)), np.zeros(len(bounds))
     for i, (a, b) in enumerate(bounds):
         sel = (t_fine >= t[a] - 1e-12) & (t_fine <= t[b] + 1e-12)
         s = t_fine[sel] - t[a]
         fit = _eval(traj.coefficients[i, :3].T, s)
         err_p[i] = np.linalg.norm(fit - pos[sel], axis=1).max()
         err_y[i] = np.abs(_eval(traj.coefficients[i, 3], s) - yaw[sel]).max()
-    return err_p, err_y
+        low[i] = _lowest(traj.coefficients[i, 2], traj.durations[i])
+    return err_p, err_y, low
 
 
-def export(result, out_dir: str | Path, tol_m: float = 0.01, tol_yaw_deg: float = 1.0,
-           fit_rate_hz: float = 200.0) -> list[FitReport]:
-    """Fit and write one Crazyflie CSV per vehicle (and per-upload parts when the memory is too
-    small); returns the fit reports. Time 0 of every file is the start of the show."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    start, end = result.vrb.start, result.vrb.end
-    t = sample_times(start, end, fit_rate_hz)
-    if t[-1] < end - 1e-9:
-        t = np.append(t, end)
-    t_fine = np.unique(np.concatenate([sample_times(start, end, VERIFY_FACTOR * fit_rate_hz), t]))
-    fit, fine = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, t_fine)
-    pos, yaw, pos_f, yaw_f = fit.position, fit.yaw, fine.position, fine.yaw
-    tol_yaw = math.radians(tol_yaw_deg)
-    reports = []
-    for n, name in enumerate(result.show.vehicle_names):
-        p, y = pos[:4, :, n], yaw[:, :, n]
-        bounds = fit_vehicle(t, p, y, tol_m, tol_yaw)
-        while True:  # verify on the finer grid; split what fails there
-            traj = build(t, p, y, bounds)
-            err_p, err_y = _piece_errors(traj, t, t_fine, pos_f[0, :, n], yaw_f[0, :, n], bounds)
-            bad = [i for i, (a, b) in enumerate(bounds) if (err_p[i] > tol_m or err_y[i] > tol_yaw) and b - a > 1]
-            if not bad:
-                break
-            for i in reversed(bad):
-                a, b = bounds[i]
-                bounds[i : i + 1] = [(a, (a + b) // 2), ((a + b) // 2, b)]
-        text = csv_text(traj)
-        write_atomic(out / f"{name}.csv", text)
-        uploads = []
-        if traj.pieces > PIECES_PER_UPLOAD:
-            for part, first in enumerate(range(0, traj.pieces, PIECES_PER_UPLOAD)):
-                chunk = CrazyflieTrajectory(traj.durations[first : first + PIECES_PER_UPLOAD],
-                                            traj.coefficients[first : first + PIECES_PER_UPLOAD])
-                part_name = f"{name}.part{part + 1:02d}.csv"
-                write_atomic(out / part_name, csv_text(chunk))
-                uploads.append({"part": part + 1, "file": part_name, "start_s": float(t[bounds[first][0]] - start),
-                                "pieces": chunk.pieces, "bytes": chunk.pieces * PIECE_BYTES})
-        reports.append(FitReport(name, traj.pieces, float(err_p.max()), float(err_y.max()),
-                                 traj.pieces * PIECE_BYTES, traj.pieces * PIECE_BYTES <= MEMORY_BYTES, uploads))
-    return reports
+def _lowest(c: np.ndarray, h: float) -> float:
+    """A lower bound (m) of the polynomial c (ascending in local time) over [0, h]: the smallest
+    Bernstein coefficient on 8 sub-intervals (a polynomial stays within the hull of them)."""
+    tau = c * h ** np.arange(c.size)  # in tau = s / h
+    return float((subdivided_bernstein(c.size - 1, 8) @ tau).min())

@@ -6,7 +6,8 @@ import numpy as np
 
 from ..pipeline import ShowResult
 from ..sim.closed_loop import SimulationSettings
-from .crazyflie import FitReport
+from .crazyflie import MEMORY_BYTES, PIECE_BYTES, FitReport
+from .crazyflie_export import CrazyflieExport
 
 #: Violations listed in a summary; diagnostics.json lists them all.
 LISTED_VIOLATIONS = 20
@@ -88,12 +89,47 @@ def simulation_summary(name: str, settings: SimulationSettings, report: dict) ->
 
 
 def crazyflie_table(reports: list[FitReport], memory_bytes: int) -> list[str]:
-    """One line per vehicle: pieces, worst fit errors, bytes and how it is uploaded."""
+    """One line per vehicle: pieces, worst fit errors, bytes and its pieces per upload part."""
     lines = [f"{'vehicle':12} {'pieces':>6} {'pos err mm':>10} {'yaw err deg':>11} {'bytes':>6}  memory"]
     for r in reports:
-        memory = f"fits in {memory_bytes} bytes" if r.fits_memory else (
-            f"needs {r.bytes} bytes: {len(r.uploads)} uploads starting at "
-            + ", ".join(f"{u['start_s']:.2f} s" for u in r.uploads))
+        memory = f"fits in {memory_bytes} bytes" if len(r.part_pieces) == 1 else (
+            f"needs {r.bytes} bytes: {len(r.part_pieces)} parts of {', '.join(map(str, r.part_pieces))} pieces")
         lines.append(f"{r.vehicle:12} {r.pieces:6d} {r.max_position_error_m * 1e3:10.3f} "
                      f"{np.degrees(r.max_yaw_error_rad):11.4f} {r.bytes:6d}  {memory}")
     return lines
+
+
+def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
+    """What the uploaded pieces fly, certified: separation, parts, violations."""
+    c = x.certificate
+    lines = [f"fit tolerance {x.tolerance_m * 1e3:.3f} mm per vehicle; flown pieces (float32, as the firmware "
+             f"evaluates them) certified for the {c.target} preset"]
+    if result.show.n_vehicles > 1:
+        lines.append(f"flown separation {c.separation_m:.4f} m (certified) between {c.clearance.pair[0]} and "
+                     f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {c.clearance.limit_m:.4f} m")
+    if len(x.parts) > 1:
+        lines.append(f"{len(x.parts)} upload parts, common to every vehicle, starting at "
+                     + ", ".join(f"{p.start_s - result.vrb.start:.2f} s" for p in x.parts)
+                     + " (trajectory ids 1 and 2 alternate, pieces at offsets 0 and 15); see fly_show.py")
+    lines += ["violation: " + v.message() for v in c.violations[:LISTED_VIOLATIONS]]
+    return lines
+
+
+def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
+    """crazyflie_report.json: fit, parts, upload plan and the certificate of the flown pieces."""
+    c = x.certificate
+    return {
+        "show": result.show.name, "tolerance_m": x.tolerance_m, "memory_bytes": MEMORY_BYTES, "piece_bytes": PIECE_BYTES,
+        "target_vehicle": c.target, "passed": c.passed,
+        "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
+                             "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
+        "allowance_m": c.allowance_m,
+        "certified_between_samples": {q: {"margin": m.margin, "value": m.value, "limit": m.limit, "time_s": m.time_s}
+                                      for q, m in c.limits.worst.items()},
+        "violations": [{"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value,
+                        "limit": v.limit, "bound": v.bound, "message": v.message()} for v in c.violations],
+        "parts": [{"part": p.index + 1, "start_s": p.start_s - result.vrb.start, "end_s": p.end_s - result.vrb.start,
+                   "trajectory_id": p.trajectory_id, "piece_offset": p.piece_offset} for p in x.parts],
+        "vehicles": [r.as_dict() for r in x.reports],
+        "warnings": x.warnings,
+    }

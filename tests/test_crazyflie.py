@@ -1,0 +1,268 @@
+"""The Crazyflie export as the vehicles fly it: the firmware's float32 evaluation (pptraj.c), cflib's
+packing, the Crazyswarm loaders, and the generated crazyflie_py script replayed on firmware
+semantics (memory regions, start times, relative=False)."""
+
+import json
+import sys
+import types
+
+import numpy as np
+import pytest
+import yaml
+from cflib.crazyflie.mem.trajectory_memory import Poly4D
+from conftest import PROBLEMS
+
+from vrbopt import parse_show, solve_show
+from vrbopt.cli import main
+from vrbopt.outputs.crazyflie import HEADER
+from vrbopt.outputs.crazyflie_export import REGION_PIECES, bundle, export_crazyflie
+from vrbopt.sampling import evaluate
+
+F32 = np.float32
+MEMORY_PIECES = 4096 // 132  # the firmware's default trajectory memory
+
+
+# ------------------------------------------------------------------ consumers, from their sources
+def crazyswarm_loadcsv(path):
+    """crazyflie_py.uav_trajectory.Trajectory.loadcsv, as it reads a file (np.loadtxt, one row per
+    piece, iterated row by row; data[:, 0] for the durations)."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1, usecols=range(33))
+    pieces = [(row[0], row[1:9], row[9:17], row[17:25], row[25:33]) for row in data]
+    return pieces, float(np.sum(data[:, 0]))
+
+
+def cflib_bytes(pieces) -> bytes:
+    """What the Crazyflie server uploads: cflib's Poly4D.pack of every piece (float32)."""
+    out = bytearray()
+    for d, x, y, z, w in pieces:
+        out += Poly4D(d, Poly4D.Poly(list(x)), Poly4D.Poly(list(y)), Poly4D.Poly(list(z)), Poly4D.Poly(list(w))).pack()
+    return bytes(out)
+
+
+def unpack(data: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Firmware memory -> (durations (P,), coefficients (P, 4, 8)) as float32 (struct poly4d)."""
+    raw = np.frombuffer(data, dtype="<f4").reshape(-1, 33)
+    return raw[:, 32].copy(), raw[:, :32].reshape(-1, 4, 8).copy()
+
+
+def horner32(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    x = np.zeros(s.shape, F32)
+    for ci in c[::-1]:
+        x = (x * s + F32(ci)).astype(F32)
+    return x
+
+
+def piecewise_eval(durations: np.ndarray, coeffs: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """pptraj.c piecewise_eval (timescale 1, relative=False): subtract the float32 durations one
+    after another from t - t_begin, Horner in float32, hold the last point after the end."""
+    t = np.asarray(t, dtype=F32)
+    out = np.zeros(t.shape + (3,), F32)
+    done = np.zeros(t.shape, bool)
+    for d, c in zip(durations, coeffs):
+        here = ~done & (t <= d)
+        for a in range(3):
+            out[here, a] = horner32(c[a], t[here])
+        done |= here
+        t = np.where(done, t, (t - d).astype(F32)).astype(F32)
+    for a in range(3):
+        out[~done, a] = horner32(coeffs[-1, a], np.full((~done).sum(), durations[-1], F32))
+    return out
+
+
+class Firmware:
+    """The high-level commander's trajectory memory and playback, for one vehicle."""
+
+    def __init__(self):
+        self.memory = [None] * MEMORY_PIECES
+        self.trajectories = {}  # id -> (offset, count)
+        self.active = None  # (id, t_begin)
+        self.uploads_into_active = 0
+
+    def upload(self, trajectory_id, offset, data: bytes):
+        durations, coeffs = unpack(data)
+        assert offset + durations.size <= MEMORY_PIECES, "the trajectory memory overflows"
+        if self.active is not None:
+            a_off, a_n = self.trajectories[self.active[0]]
+            if offset < a_off + a_n and a_off < offset + durations.size:
+                self.uploads_into_active += 1
+        for k in range(durations.size):
+            self.memory[offset + k] = (durations[k], coeffs[k])
+        self.trajectories[trajectory_id] = (offset, durations.size)
+
+    def start(self, trajectory_id, t, relative):
+        assert relative is False, "a show in absolute coordinates needs relative=False"
+        self.active = (trajectory_id, t)
+
+    def position(self, t: np.ndarray, starts: list) -> np.ndarray:
+        """Replay: at each time, the trajectory started last (starts: [(t_begin, id, offset, count)])."""
+        out = np.zeros(t.shape + (3,))
+        for k, (t0, _, _, n) in enumerate(starts):
+            end = starts[k + 1][0] if k + 1 < len(starts) else np.inf
+            sel = (t >= t0) & (t < end)
+            d = np.array([self.snapshot[k][i][0] for i in range(n)])
+            c = np.array([self.snapshot[k][i][1] for i in range(n)])
+            out[sel] = piecewise_eval(d, c, t[sel] - t0)
+        return out
+
+
+# ------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="module")
+def paper():
+    return solve_show(parse_show(yaml.safe_load((PROBLEMS / "paper_airshow.yaml").read_text())))
+
+
+def plan_position(result, t):
+    return evaluate(result.vrb, result.local, t).position[0]
+
+
+# ------------------------------------------------------------------ tests
+def test_default_export_of_the_paper_show_flies_certified(paper, tmp_path, capsys):
+    code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    report = json.loads((tmp_path / "crazyflie_report.json").read_text())
+    assert report["passed"] and report["flown_separation"]["certified_m"] >= 0.6
+    assert any("planned for the vehicle model 'hummingbird'" in w for w in report["warnings"])
+    # evaluated as the firmware does, from the bytes cflib uploads: within the tolerance of the plan
+    t = np.linspace(paper.vrb.start, paper.vrb.end, 35501)
+    plan = plan_position(paper, t)
+    flown = []
+    for n, name in enumerate(paper.show.vehicle_names):
+        pieces, total = crazyswarm_loadcsv(tmp_path / f"{name}.csv")
+        assert total == pytest.approx(71.0, abs=1e-5) and len(pieces) <= MEMORY_PIECES
+        d, c = unpack(cflib_bytes(pieces))
+        flown.append(piecewise_eval(d, c, t - paper.vrb.start))
+        err = np.linalg.norm(flown[-1] - plan[:, n], axis=1).max()
+        assert err <= report["tolerance_m"] + 1e-5, (name, err)
+    flown = np.array(flown)  # (N, T, 3)
+    gaps = [np.linalg.norm(flown[i] - flown[j], axis=1).min() for i in range(3) for j in range(i + 1, 3)]
+    assert min(gaps) >= 0.6  # what the vehicles fly keeps the clearance
+
+
+def test_a_tolerance_that_breaks_the_clearance_fails_naming_the_pair(tmp_path, capsys):
+    code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path),
+                 "--tolerance-m", "0.01"])
+    first = capsys.readouterr().out.splitlines()[0]
+    assert code == 3 and first.startswith("CHECKS FAILED") and "separation_m" in first
+    report = json.loads((tmp_path / "crazyflie_report.json").read_text())
+    bad = [v for v in report["violations"] if v["quantity"] == "separation_m"]
+    assert bad and bad[0]["vehicle"] == "uav1-uav3" and bad[0]["value"] < 0.6
+    assert main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out",
+                 str(tmp_path / "x"), "--tolerance-m", "10"]) == 2  # refused outright
+
+
+def fake_crazyflie_py(calls):
+    """A stand-in for crazyflie_py with the real signatures (Crazyswarm2's crazyflie.py and
+    uav_trajectory.py), recording every call with the simulated time."""
+    clock = {"t": 0.0}
+
+    class TimeHelper:
+        def time(self):
+            return clock["t"]
+
+        def sleep(self, duration):
+            clock["t"] += duration
+
+    class Crazyflie:
+        def __init__(self, name):
+            self.name = name
+
+        def uploadTrajectory(self, trajectoryId, pieceOffset, trajectory):  # noqa: N802, N803
+            calls.append(("upload", clock["t"], self.name, trajectoryId, pieceOffset, trajectory))
+
+    class Server:
+        def __init__(self, names):
+            self.crazyfliesByName = {n: Crazyflie(n) for n in names}  # noqa: N815
+
+        def startTrajectory(self, trajectoryId, timescale=1.0, reverse=False, relative=True, groupMask=0):  # noqa: N802, N803
+            calls.append(("start", clock["t"], trajectoryId, timescale, reverse, relative))
+
+        def land(self, targetHeight, duration, groupMask=0):  # noqa: N803
+            calls.append(("land", clock["t"], targetHeight, duration))
+
+    class Trajectory:
+        def __init__(self):
+            self.pieces = None
+
+        def loadcsv(self, filename):
+            self.pieces, self.duration = crazyswarm_loadcsv(filename)
+
+    names = []
+
+    class Crazyswarm:
+        def __init__(self):
+            self.timeHelper = TimeHelper()  # noqa: N815
+            self.allcfs = Server(names)
+
+    package = types.ModuleType("crazyflie_py")
+    package.Crazyswarm = Crazyswarm
+    sub = types.ModuleType("crazyflie_py.uav_trajectory")
+    sub.Trajectory = Trajectory
+    return package, sub, names
+
+
+def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, monkeypatch):
+    x = export_crazyflie(paper, tol_m=2e-4)
+    assert len(x.parts) >= 3  # the show needs several uploads per vehicle
+    files = bundle(paper, x, {})
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    for p in x.parts:  # every part fits its memory region, and parts are common to all vehicles
+        for name in paper.show.vehicle_names:
+            assert 2 <= x.part_pieces[name][p.index].pieces <= REGION_PIECES
+    calls = []
+    package, sub, names = fake_crazyflie_py(calls)
+    names += list(paper.show.vehicle_names)
+    monkeypatch.setitem(sys.modules, "crazyflie_py", package)
+    monkeypatch.setitem(sys.modules, "crazyflie_py.uav_trajectory", sub)
+    script = (tmp_path / "fly_show.py").read_text()
+    code = compile(script, str(tmp_path / "fly_show.py"), "exec")
+    exec(code, {"__name__": "__main__", "__file__": str(tmp_path / "fly_show.py")})  # noqa: S102
+    # replay the recorded calls on firmware semantics, vehicle by vehicle
+    starts = [c for c in calls if c[0] == "start"]
+    assert [round(c[1], 6) for c in starts] == [round(p.start_s - paper.vrb.start, 6) for p in x.parts]
+    assert all(c[5] is False for c in starts)  # relative=False
+    assert calls[-1][0] == "land"
+    t = np.linspace(0.0, paper.vrb.end - paper.vrb.start, 71001)
+    plan = plan_position(paper, t + paper.vrb.start)
+    for n, name in enumerate(paper.show.vehicle_names):
+        fw = Firmware()
+        fw.snapshot, replay_starts = [], []
+        for c in calls:
+            if c[0] == "upload" and c[2] == name:
+                fw.upload(c[3], c[4], cflib_bytes(c[5].pieces))
+            elif c[0] == "start":
+                fw.start(c[2], c[1], c[5])
+                off, cnt = fw.trajectories[c[2]]
+                fw.snapshot.append(list(fw.memory[off:off + cnt]))
+                replay_starts.append((c[1], c[2], off, cnt))
+        assert fw.uploads_into_active == 0  # the part that flies is never overwritten
+        flown = fw.position(t, replay_starts)
+        assert np.linalg.norm(flown - plan[:, n], axis=1).max() <= 2e-4 + 1e-5
+        step = np.linalg.norm(np.diff(flown, axis=0), axis=1)
+        assert step.max() < 3e-3  # continuous across the part switches (1 kHz steps of a 1.5 m/s show)
+
+
+def test_every_file_loads_in_the_crazyswarm_loader_even_a_short_show(tmp_path):
+    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
+    result = solve_show(parse_show(data))
+    x = export_crazyflie(result, tol_m=0.05)  # a loose fit: few pieces
+    files = bundle(result, x, {"cf1": "radio://0/80/2M/E7E7E7E7AA"})
+    for name, text in files.items():
+        if name.endswith(".csv"):
+            (tmp_path / name).write_text(text)
+            pieces, _ = crazyswarm_loadcsv(tmp_path / name)
+            assert len(pieces) >= 2 and text.splitlines()[0].split(",") == HEADER
+    robots = yaml.safe_load(files["crazyflies.yaml"])["robots"]
+    assert robots["cf1"]["uri"] == "radio://0/80/2M/E7E7E7E7AA" and robots["cf2"]["enabled"] is True
+    first = result.samples.position[0, 0]
+    assert np.allclose(robots["cf2"]["initial_position"], first[1], atol=1e-4)
+
+
+def test_colliding_vehicle_file_names_are_bad_input(tmp_path, capsys):
+    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
+    data["team"][1]["name"] = "CF1"  # the same file as cf1.csv on a case-insensitive file system
+    spec = tmp_path / "s.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    code = main(["export", str(spec), "--format", "crazyflie", "--out", str(tmp_path / "out")])
+    assert code == 2 and "collide" in capsys.readouterr().err and not (tmp_path / "out").exists()

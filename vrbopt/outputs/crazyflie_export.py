@@ -1,0 +1,393 @@
+"""The Crazyflie export: fit, upload plan, and the certificate of what the vehicles will fly.
+
+What a Crazyflie flies is not the plan but the uploaded pieces, evaluated by the firmware's
+``piecewise_eval`` (``src/modules/src/pptraj.c``): float32 coefficients, Horner's rule in float32
+on the piece-local time, obtained by subtracting the float32 piece durations one after another
+from the time since the trajectory's start. So the export certifies those pieces, like the plan:
+
+- every pair's separation, by the Bernstein certificate on the pieces re-expanded over the merged
+  breakpoints of all vehicles, less an allowance per vehicle for the firmware's float32
+  arithmetic (Horner rounding ``14 u sum |c_j| h^j`` and a time error ``u T (pieces + 1)`` times
+  the largest speed, u = 2^-24);
+- the floor (to within the same allowance: a landing at z = 0 cannot be certified closer) and
+  every actuator limit of the *target* vehicle (the Crazyflie preset), from the pieces' own
+  derivatives, between samples (:mod:`vrbopt.certificate`).
+
+The default fit tolerance spends at most ``FIT_MARGIN_SHARE`` of the plan's smallest certified
+clearance margin (shared by the two vehicles of a pair), within [MIN_TOLERANCE_M, MAX_TOLERANCE_M].
+
+Shows longer than the trajectory memory (31 pieces of 132 bytes in 4096 bytes) fly in parts with
+common boundaries for every vehicle, each of at most ``REGION_PIECES`` pieces, alternating between
+two memory regions: while part k flies from one region, part k+1 is uploaded into the other and
+started, with one broadcast, at its start time. Part ends meet through jerk (Hermite pieces).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..certificate import FlownSource, LimitCertificate, certify
+from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
+from ..errors import SpecError
+from ..pipeline import ShowResult
+from ..polynomial import PiecewisePolynomial
+from ..sampling import evaluate, sample_times
+from ..vehicle import PRESETS, VehicleModel
+from .crazyflie import (
+    MEMORY_BYTES,
+    PIECE_BYTES,
+    PIECES_PER_UPLOAD,
+    CrazyflieTrajectory,
+    FitReport,
+    _piece_errors,
+    build,
+    csv_text,
+    fit_vehicle,
+)
+
+#: Verification grid of the fit, in times the fitting grid.
+VERIFY_FACTOR = 3
+#: Share of the plan's smallest clearance margin that the fits of a pair may spend together.
+FIT_MARGIN_SHARE = 0.5
+MIN_TOLERANCE_M, MAX_TOLERANCE_M = 1e-4, 0.01
+#: Pieces of one memory region when a show flies in parts (two regions fit the 31-piece memory).
+REGION_PIECES = PIECES_PER_UPLOAD // 2
+#: float32 unit roundoff.
+U32 = 2.0**-24
+
+
+@dataclass(frozen=True)
+class Part:
+    """One upload part, common to every vehicle: show times [start_s, end_s], memory region."""
+
+    index: int
+    start_s: float
+    end_s: float
+    trajectory_id: int
+    piece_offset: int
+
+
+@dataclass(frozen=True, eq=False)
+class FlownCertificate:
+    """What the uploaded pieces fly: clearance (allowances subtracted), floor and limits of the
+    target vehicle, and the per-vehicle float32 allowance (m)."""
+
+    clearance: ClearanceReport
+    separation_m: float  # certified flown distance of the worst pair, allowances subtracted
+    limits: LimitCertificate
+    allowance_m: dict[str, float]
+    target: str
+
+    @property
+    def violations(self) -> list[Violation]:
+        return self.clearance.violations + self.limits.violations
+
+    @property
+    def passed(self) -> bool:
+        return not self.violations
+
+
+@dataclass(frozen=True, eq=False)
+class CrazyflieExport:
+    """The fitted pieces per vehicle (float32 values), the parts, the fit reports, the certificate."""
+
+    trajectories: dict[str, CrazyflieTrajectory]
+    part_pieces: dict[str, list[CrazyflieTrajectory]]
+    parts: list[Part]
+    reports: list[FitReport]
+    tolerance_m: float
+    certificate: FlownCertificate
+    warnings: list[str]
+
+
+def default_tolerance(result: ShowResult) -> float:
+    """Fit tolerance per vehicle: a share of the plan's smallest certified clearance margin."""
+    if result.show.n_vehicles < 2:
+        return MAX_TOLERANCE_M
+    margin = result.diagnostics.clearance.margin_m
+    return float(np.clip(FIT_MARGIN_SHARE * margin / 2.0, MIN_TOLERANCE_M, MAX_TOLERANCE_M))
+
+
+def _fit_grid(result: ShowResult, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
+    start, end = result.vrb.start, result.vrb.end
+    t = sample_times(start, end, rate_hz)
+    if t[-1] < end - 1e-9:
+        t = np.append(t, end)
+    fine = np.unique(np.concatenate([sample_times(start, end, VERIFY_FACTOR * rate_hz), t]))
+    return t, fine
+
+
+def _common_parts(bounds: list[list[tuple[int, int]]], n_grid: int) -> list[int]:
+    """Grid indices of part boundaries common to every vehicle, each part at most REGION_PIECES
+    pieces for every vehicle (a vehicle's piece that straddles a boundary is split there)."""
+    if max(len(b) for b in bounds) <= PIECES_PER_UPLOAD:
+        return [0, n_grid - 1]
+    cuts = [0]
+    while cuts[-1] < n_grid - 1:
+        start = cuts[-1]
+        ends = []
+        for b in bounds:
+            later = [e for _, e in b if e > start]
+            # pieces that start after the cut, plus the one the cut splits, stay within the region
+            ends.append(later[REGION_PIECES - 2] if len(later) >= REGION_PIECES - 1 else n_grid - 1)
+        cut = max(min(ends), start + 1)
+        cuts.append(min(cut, n_grid - 1))
+    return cuts
+
+
+def _split_at(bounds: list[tuple[int, int]], cuts: list[int]) -> list[tuple[int, int]]:
+    """Piece bounds with every cut made a piece boundary."""
+    out = []
+    for a, b in bounds:
+        inner = [c for c in cuts if a < c < b]
+        edges = [a] + inner + [b]
+        out += list(zip(edges[:-1], edges[1:]))
+    return out
+
+
+def fit_show(result: ShowResult, tol_m: float, tol_yaw_rad: float, rate_hz: float = 200.0, ground_z_m: float | None = 0.0):
+    """Per vehicle the piece bounds on the fitting grid, common part cuts, and the grids.
+
+    Every piece is verified on a grid ``VERIFY_FACTOR`` times finer against the position and yaw
+    tolerances and the floor; pieces that fail there are split. Every part has two pieces at
+    least (the Crazyswarm loaders read a one-row file as a 1-D array and fail).
+    """
+    t, fine = _fit_grid(result, rate_hz)
+    fit, ver = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, fine)
+    n_veh = result.show.n_vehicles
+    bounds = [fit_vehicle(t, fit.position[:4, :, n], fit.yaw[:, :, n], tol_m, tol_yaw_rad) for n in range(n_veh)]
+    while True:  # cuts common to all vehicles; verification may split pieces, so cut again until stable
+        cuts = _common_parts(bounds, t.size)
+        worst = []
+        for n in range(n_veh):
+            bounds[n], errors = _verified(t, fine, fit, ver, n, _at_least_two_per_part(_split_at(bounds[n], cuts), cuts),
+                                          tol_m, tol_yaw_rad, ground_z_m)
+            worst.append(errors)
+        limit = PIECES_PER_UPLOAD if len(cuts) == 2 else REGION_PIECES
+        if all(sum(1 for a, _ in b if lo <= a < hi) <= limit for b in bounds for lo, hi in zip(cuts[:-1], cuts[1:])):
+            return t, bounds, cuts, worst
+
+
+def _verified(t, fine, fit, ver, n, b, tol_m, tol_yaw_rad, ground_z_m):
+    """Vehicle n's piece bounds after splitting every piece that fails on the fine grid, and its
+    worst position and yaw errors."""
+    p, y = fit.position[:4, :, n], fit.yaw[:, :, n]
+    while True:
+        traj = build(t, p, y, b)
+        err_p, err_y, low = _piece_errors(traj, t, fine, ver.position[0, :, n], ver.yaw[0, :, n], b)
+        floor_bad = (low < ground_z_m - TOLERANCE) if ground_z_m is not None else np.zeros(len(b), bool)
+        bad = [i for i, (a, e) in enumerate(b)
+               if (err_p[i] > tol_m or err_y[i] > tol_yaw_rad or floor_bad[i]) and e - a > 1]
+        if not bad:
+            return b, (float(err_p.max()), float(err_y.max()))
+        for i in reversed(bad):
+            a, e = b[i]
+            b[i : i + 1] = [(a, (a + e) // 2), ((a + e) // 2, e)]
+
+
+def _at_least_two_per_part(bounds: list[tuple[int, int]], cuts: list[int]) -> list[tuple[int, int]]:
+    out = []
+    for lo, hi in zip(cuts[:-1], cuts[1:]):
+        inside = [ab for ab in bounds if lo <= ab[0] and ab[1] <= hi]
+        if len(inside) == 1 and inside[0][1] - inside[0][0] > 1:
+            a, b = inside[0]
+            inside = [(a, (a + b) // 2), ((a + b) // 2, b)]
+        out += inside
+    return out
+
+
+def _flown_source(trajs: list[CrazyflieTrajectory], start_s: float) -> FlownSource:
+    """The pieces of every vehicle as one piecewise polynomial over the merged breakpoints."""
+    starts = [start_s + np.concatenate([[0.0], np.cumsum(tr.durations)]) for tr in trajs]
+    end = min(s[-1] for s in starts)
+    breaks = np.unique(np.concatenate([s[(s >= start_s) & (s <= end)] for s in starts] + [[end]]))
+    breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12])]
+    lo, hi = breaks[:-1], breaks[1:]
+    coeffs = np.zeros((lo.size, 8, len(trajs), 4))
+    binom = np.array([[math.comb(j, i) for j in range(8)] for i in range(8)], dtype=float)
+    for n, (tr, st) in enumerate(zip(trajs, starts)):
+        piece = np.clip(np.searchsorted(st, 0.5 * (lo + hi), side="right") - 1, 0, tr.pieces - 1)
+        s0, h = lo - st[piece], hi - lo  # the sub-interval in the piece's local time
+        c = tr.coefficients[piece]  # (M, 4, 8) ascending in local time
+        # c(s0 + h tau) = sum_j c_j sum_i C(j, i) s0^(j-i) h^i tau^i
+        powers = s0[:, None, None] ** np.maximum(np.arange(8)[None, :] - np.arange(8)[:, None], 0)[None]  # (M, i, j)
+        shift = binom[None] * np.where(np.arange(8)[None, :] >= np.arange(8)[:, None], powers, 0.0)
+        tau = np.einsum("mij,maj->mia", shift, c) * (h[:, None] ** np.arange(8)[None, :])[:, :, None]
+        coeffs[:, :, n, :] = tau
+    return FlownSource(PiecewisePolynomial(breaks, coeffs[..., :3]), PiecewisePolynomial(breaks, coeffs[..., 3]))
+
+
+def _allowance(tr: CrazyflieTrajectory, show_s: float, speed_mps: float) -> float:
+    """Bound (m) of the firmware's float32 evaluation error for one vehicle's pieces."""
+    h = tr.durations[:, None, None] ** np.arange(8)[None, None, :]
+    horner = 14 * U32 / (1 - 14 * U32) * np.sqrt(np.sum((np.abs(tr.coefficients[:, :3]) * h[:, :1]).sum(-1) ** 2, axis=-1))
+    timing = U32 * show_s * (tr.pieces + 1) * speed_mps
+    return float(horner.max() + timing)
+
+
+def target_vehicle(result: ShowResult) -> tuple[VehicleModel, list[str]]:
+    """The Crazyflie preset the pieces are certified for, and a warning when the plan was not."""
+    cf = PRESETS["crazyflie"]
+    plan = result.show.vehicle
+    same = plan.mass_kg == cf.mass_kg and np.array_equal(plan.inertia_kgm2, cf.inertia_kgm2) and all(
+        getattr(plan, f) == getattr(cf, f) for f in ("rotor_force_min_n", "rotor_force_max_n", "max_body_rate_radps",
+                                                       "max_tilt_rad", "arm_length_m", "torque_to_thrust_m"))
+    if same:
+        return plan, []
+    return cf, [f"the show was planned for the vehicle model {plan.name!r} ({plan.mass_kg:g} kg) and is exported to the "
+                f"Crazyflie stack: the flown pieces are certified against the crazyflie preset's limits "
+                f"({cf.mass_kg:g} kg, rotors {cf.rotor_force_min_n:g}..{cf.rotor_force_max_n:g} N)"]
+
+
+def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel) -> FlownCertificate:
+    """Certify what the uploaded pieces fly (see the module docstring)."""
+    show = result.show
+    names = list(show.vehicle_names)
+    source = _flown_source(trajs, result.vrb.start)
+    t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
+    speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
+    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v) for tr, v in zip(trajs, speed)])
+    clearance = certify_clearance(source.position, show.clearance_m + allowance, names)
+    if show.n_vehicles > 1:
+        i, j = names.index(clearance.pair[0]), names.index(clearance.pair[1])
+        separation = clearance.certified_m - allowance[i] - allowance[j]
+        clearance = replace(clearance, limit_m=float(show.clearance_m[i] + show.clearance_m[j]))
+    else:
+        separation = math.inf
+    # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)
+    floor = None if show.ground_z_m is None else show.ground_z_m - allowance
+    limits = certify(source, vehicle, names, show.check_rate_hz, floor)
+    return FlownCertificate(clearance, float(separation), limits, dict(zip(names, allowance.tolist())), vehicle.name)
+
+
+def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg: float = 1.0,
+                     fit_rate_hz: float = 200.0) -> CrazyflieExport:
+    """Fit, split into parts, and certify a show for the Crazyflie (nothing is written here)."""
+    tol = default_tolerance(result) if tol_m is None else float(tol_m)
+    tol_yaw = math.radians(tol_yaw_deg)
+    vehicle, warnings = target_vehicle(result)
+    t, bounds, cuts, worst = fit_show(result, tol, tol_yaw, fit_rate_hz, result.show.ground_z_m)
+    fit = evaluate(result.vrb, result.local, t)
+    names = list(result.show.vehicle_names)
+    trajs, part_pieces, reports = {}, {}, []
+    parts = [Part(k, float(t[a]), float(t[b]), 1 + k % 2, (k % 2) * REGION_PIECES if len(cuts) > 2 else 0)
+             for k, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
+    for n, name in enumerate(names):
+        traj = build(t, fit.position[:4, :, n], fit.yaw[:, :, n], bounds[n]).as_float32()
+        trajs[name] = traj
+        ends = np.array([b for _, b in bounds[n]])
+        first = [int(np.searchsorted(ends, a, side="right")) for a in cuts[:-1]] + [traj.pieces]
+        part_pieces[name] = [traj.take(first[k], first[k + 1]) for k in range(len(parts))]
+        reports.append(FitReport(name, traj.pieces, worst[n][0], worst[n][1], traj.pieces * PIECE_BYTES,
+                                 traj.pieces * PIECE_BYTES <= MEMORY_BYTES, [p.pieces for p in part_pieces[name]]))
+    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle)
+    return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings)
+
+
+#: Crazyswarm2 robot type written into the crazyflies.yaml fragment.
+ROBOT_TYPE = "cf21"
+
+
+def part_file(name: str, part: Part, parts: int) -> str:
+    """The file of a vehicle's part: NAME.csv for a show that fits, NAME.partNN.csv otherwise."""
+    return f"{name}.csv" if parts == 1 else f"{name}.part{part.index + 1:02d}.csv"
+
+
+def bundle(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> dict[str, str]:
+    """Every file of the export: per vehicle its pieces (NAME.csv, the whole show, and, when the
+    show needs several uploads, NAME.partNN.csv), a crazyflies.yaml fragment for Crazyswarm2 and a
+    crazyflie_py script that flies the show. Raises SpecError when two files would share a name
+    (names are compared case-insensitively: file systems may not tell them apart)."""
+    names = list(result.show.vehicle_names)
+    files: dict[str, str] = {}
+    for name in names:
+        files[f"{name}.csv"] = csv_text(x.trajectories[name])
+        if len(x.parts) > 1:
+            for part, pieces in zip(x.parts, x.part_pieces[name]):
+                files[part_file(name, part, len(x.parts))] = csv_text(pieces)
+    files["crazyflies.yaml"] = _crazyflies_yaml(result, uris)
+    files["fly_show.py"] = _script(result, x)
+    seen: dict[str, str] = {}
+    problems = []
+    for f in list(files) + ["crazyflie_report.json"]:
+        if f.lower() in seen:
+            problems.append(f"team: the files {seen[f.lower()]!r} and {f!r} collide (vehicle names must differ "
+                            "case-insensitively and from the part files NAME.partNN.csv)")
+        seen[f.lower()] = f
+    if problems:
+        raise SpecError(problems)
+    return files
+
+
+def _crazyflies_yaml(result: ShowResult, uris: dict[str, str]) -> str:
+    """A fragment for Crazyswarm2's crazyflie/config/crazyflies.yaml: every vehicle, enabled, at
+    the show's first position (the trajectory starts there, relative=False)."""
+    first = result.samples.position[0, 0]  # (N, 3) at the show's start
+    lines = ["# vrbopt: merge under `robots:` of crazyflie/config/crazyflies.yaml (Crazyswarm2).",
+             "# initial_position: where each vehicle stands when the show starts (m, world frame).", "robots:"]
+    for n, name in enumerate(result.show.vehicle_names):
+        x, y, z = (float(v) + 0.0 for v in first[n])
+        uri = uris.get(name, f"radio://0/80/2M/E7E7E7E7{n + 1:02X}")
+        lines += [f"  {name}:", "    enabled: true", f"    uri: {uri}", f"    initial_position: [{x:.4f}, {y:.4f}, {z:.4f}]",
+                  f"    type: {ROBOT_TYPE}"]
+    return "\n".join(lines) + "\n"
+
+
+def _script(result: ShowResult, x: CrazyflieExport) -> str:
+    """A crazyflie_py script (Crazyswarm2) that uploads, starts every part at its time with one
+    broadcast (relative=False: the show's own coordinates) and lands."""
+    names = list(result.show.vehicle_names)
+    parts = [(p.start_s - result.vrb.start, p.trajectory_id, p.piece_offset, part_file("{name}", p, len(x.parts)))
+             for p in x.parts]
+    duration = result.vrb.end - result.vrb.start
+    return f'''"""Fly {result.show.name!r} with Crazyswarm2 (crazyflie_py), as exported by vrbopt.
+
+Run it next to the CSV files, with the crazyflie server up (ros2 launch crazyflie launch.py).
+Every part is uploaded before it flies, into the memory region the flying part does not use, and
+started with one broadcast at its time; relative=False plays the show in its own coordinates
+(the default, relative=True, would shift it to start at the current setpoint).
+"""
+
+from pathlib import Path
+
+from crazyflie_py import Crazyswarm
+from crazyflie_py.uav_trajectory import Trajectory
+
+HERE = Path(__file__).resolve().parent
+VEHICLES = {names!r}
+#: (start s from the show's start, trajectory id, piece offset, file pattern)
+PARTS = {parts!r}
+DURATION_S = {duration!r}
+
+
+def upload(cfs, k):
+    _, trajectory_id, piece_offset, pattern = PARTS[k]
+    for name, cf in cfs.items():
+        trajectory = Trajectory()
+        trajectory.loadcsv(str(HERE / pattern.format(name=name)))
+        cf.uploadTrajectory(trajectory_id, piece_offset, trajectory)
+
+
+def main():
+    swarm = Crazyswarm()
+    time_helper, allcfs = swarm.timeHelper, swarm.allcfs
+    cfs = {{name: allcfs.crazyfliesByName[name] for name in VEHICLES}}
+    for k in range(min(2, len(PARTS))):
+        upload(cfs, k)
+    t0 = time_helper.time()
+    for k, (start, trajectory_id, _, _) in enumerate(PARTS):
+        time_helper.sleep(max(0.0, t0 + start - time_helper.time()))
+        allcfs.startTrajectory(trajectory_id, relative=False)
+        if 1 <= k and k + 1 < len(PARTS):
+            upload(cfs, k + 1)  # into the region part k - 1 flew from
+    time_helper.sleep(max(0.0, t0 + DURATION_S - time_helper.time()) + 1.0)
+    allcfs.land(targetHeight=0.0, duration=2.0)
+    time_helper.sleep(2.0)
+
+
+if __name__ == "__main__":
+    main()
+'''
