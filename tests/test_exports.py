@@ -97,22 +97,25 @@ def test_hermite_pieces_match_end_derivatives():
         assert np.allclose([P.polyval(1.7, x) for x in ck], d1[k])
 
 
-def test_skybrush_zip_round_trip(paper_result, tmp_path):
-    report = sb.export(paper_result, tmp_path / "show.zip")
+def test_skybrush_csv_round_trip_within_the_tolerance(paper_result, tmp_path):
+    data, t, pos = sb.csv_zip(paper_result, 10.0)
+    (tmp_path / "show.zip").write_bytes(data)
     drones = sb.read_zip(tmp_path / "show.zip")
     assert sorted(drones) == sorted(paper_result.show.vehicle_names)
     with zipfile.ZipFile(tmp_path / "show.zip") as z:
         first = z.read("uav1.csv").decode().splitlines()
     assert first[0] == "Time [msec],x [m],y [m],z [m],Red,Green,Blue"
-    assert first[2].split(",")[0] == "250"  # 4 Hz, integer milliseconds
+    assert first[2].split(",")[0] == "100"  # 10 Hz, integer milliseconds
+    fine = np.linspace(paper_result.vrb.start, paper_result.vrb.end, 14201)
+    exact = evaluate(paper_result.vrb, paper_result.local, fine).position[0]
     for n, name in enumerate(paper_result.show.vehicle_names):
         d = drones[name]
-        t = paper_result.vrb.start + d.t_ms / 1000.0
-        pos = evaluate(paper_result.vrb, paper_result.local, t).position
-        assert np.abs(d.position_m - pos[0, :, n]).max() <= 0.0005 + 1e-12  # rounded to the millimetre
+        ts = paper_result.vrb.start + d.t_ms / 1000.0
+        lin = np.stack([np.interp(fine, ts, d.position_m[:, a]) for a in range(3)], axis=-1)  # as Studio interpolates
+        assert np.linalg.norm(lin - exact[:, n], axis=1).max() <= 0.0015 + 1e-9
         assert np.all(d.colour == 255)
-    assert report["samples"] == 285 and report["rate_hz"] == 4.0
-    assert any("distance 0.606 m" in w and "3 m" in w for w in report["warnings"])
+    rate, err = sb.choose_rate(paper_result, 0.0015)
+    assert rate == 10.0 and err <= 0.0015
 
 
 def test_skybrush_same_bytes_and_colours_from_spec(tmp_path):
@@ -123,12 +126,13 @@ def test_skybrush_same_bytes_and_colours_from_spec(tmp_path):
     spec = tmp_path / "s.yaml"
     spec.write_text(yaml.safe_dump(data))
     assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "a")]) == 0
-    assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "b"), "--rate", "4"]) == 0
-    assert (tmp_path / "a" / "skybrush.zip").read_bytes() == (tmp_path / "b" / "skybrush.zip").read_bytes()
+    assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "b")]) == 0
+    for f in ("skybrush.zip", "show.skyc"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     drones = sb.read_zip(tmp_path / "a" / "skybrush.zip")
     assert drones["cf1"].colour[0].tolist() == [255, 0, 0] and drones["cf2"].colour[0].tolist() == [255, 255, 255]
     rep = json.loads((tmp_path / "a" / "skybrush_report.json").read_text())
-    assert rep["drones"] == 2
+    assert rep["passed"] and rep["csv"]["colour_space"].startswith("sRGB")
 
 
 def test_export_cli_crazyflie(tmp_path, capsys):

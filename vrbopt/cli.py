@@ -19,10 +19,11 @@ import numpy as np
 
 from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
-from .outputs import crazyflie, skybrush, write_atomic, write_outputs
+from .outputs import crazyflie, write_atomic, write_outputs
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
-from .outputs.crazyflie_export import export_crazyflie
+from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
+from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv
 from .pipeline import solve_show
@@ -66,7 +67,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
                         "at most 0.01 m)")
     e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
-    e.add_argument("--rate", type=float, default=4.0, metavar="HZ", help="Skybrush: sample rate (default 4 Hz)")
+    e.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="Skybrush Studio CSV: sample rate (default: the lowest of 1..100 Hz whose linear "
+                        "interpolation stays within the tolerance)")
     return p
 
 
@@ -204,13 +207,26 @@ def _export(args, show, t0: float) -> int:
         lines += flown + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES) + ["warning: " + w for w in x.warnings]
         print("\n".join(lines))
         return _verdict(result.diagnostics.passed and x.certificate.passed)
-    else:
-        report = skybrush.export(result, out / "skybrush.zip", args.rate)
-        write_atomic(out / "skybrush_report.json", json_text({"show": show.name, **report}))
-        lines.append(f"skybrush.zip: {report['drones']} drones, {report['samples']} samples at {report['rate_hz']:g} Hz")
-        lines += ["warning: " + w for w in report["warnings"]]
+    tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
+    x = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "show.skyc", x.skyc)
+    write_atomic(out / "skybrush.zip", x.csv_zip)
+    write_atomic(out / "skybrush_report.json", json_text({"show": show.name, **x.report}))
+    if not x.passed:
+        lines.insert(0, f"CHECKS FAILED: {show.name}: the .skyc trajectories break the plan's checks: "
+                        + ", ".join(sorted({v.quantity for v in x.violations})))
+    sky, csv_ = x.report["skyc"], x.report["csv"]
+    if show.n_vehicles > 1:
+        lines.append(f"show.skyc (Skybrush Live): cubic Bezier segments, mm and ms; flown separation "
+                     f"{sky['flown_separation_m']:.4f} m (certified) between {sky['pair'][0]} and {sky['pair'][1]}, "
+                     f"limit {sky['limit_m']:.4f} m")
+    lines.append(f"skybrush.zip (Skybrush Studio): {csv_['samples']} samples at {csv_['rate_hz']:g} Hz, linear "
+                 f"interpolation within {csv_['interpolation_error_m'] * 1e3:.2f} mm of the plan; colours "
+                 f"{csv_['colour_space']}")
+    lines += ["violation: " + v.message() for v in x.violations[:20]] + ["warning: " + w for w in x.report["warnings"]]
     print("\n".join(lines))
-    return _verdict(result.diagnostics.passed)
+    return _verdict(result.diagnostics.passed and x.passed)
 
 
 def _compare(args, show, t0: float) -> int:

@@ -1,4 +1,4 @@
-"""Skybrush CSV export (a zip of one CSV per drone), its reader, and Skybrush's default checks.
+"""Skybrush Studio's CSV import (a zip of one CSV per drone), its reader, and Studio's checks.
 
 Skybrush imports a zip of CSV files, one per drone, named after the drone, with the header
 ``Time [msec],x [m],y [m],z [m],Red,Green,Blue``: integer milliseconds from the start of the show,
@@ -7,8 +7,10 @@ date, so the same show gives the same bytes.
 
 Skybrush Studio's safety checks, with their defaults (skybrush-io/studio-blender, safety_check.py):
 minimum distance 3 m between drones, horizontal speed 10 m/s, vertical speed 2 m/s (up and down),
-acceleration 4 m/s^2, altitude 150 m. The exporter measures all of them on the exact trajectory
-(check grid) and warns, with the values, where the show breaks them.
+acceleration 4 m/s^2, altitude 150 m; proximity is checked only for drones above the minimum
+navigation altitude (2.5 m). Studio interpolates the samples linearly: the sample rate is chosen
+so that this stays within the export's tolerance, and the warnings are computed as Studio will
+compute them, from the samples. (Skybrush Live takes the compiled .skyc format: :mod:`.skyc`.)
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from ..sampling import evaluate, sample_times
-from .files import write_atomic
 
 HEADER = ["Time [msec]", "x [m]", "y [m]", "z [m]", "Red", "Green", "Blue"]
 DEFAULT_RATE_HZ = 4.0
@@ -46,56 +47,86 @@ def drone_csv(t_ms: np.ndarray, pos: np.ndarray, colour: tuple[int, int, int]) -
     return "\n".join(lines) + "\n"
 
 
-def show_limits(result, check_rate_hz: float | None = None) -> list[str]:
-    """Warnings for every Skybrush default check the show breaks (on the exact trajectory)."""
-    show = result.show
-    t = sample_times(result.vrb.start, result.vrb.end, check_rate_hz or show.check_rate_hz)
-    pos = evaluate(result.vrb, result.local, t).position
-    p, v, a = pos[0], pos[1], pos[2]
-    names = show.vehicle_names
+#: Skybrush Studio's defaults for its checks on imported CSV shows.
+MIN_NAVIGATION_ALTITUDE_M = 2.5  # its proximity check looks only at drones above this height
+#: Sample rates offered for the CSV (Studio's timestamps are whole milliseconds).
+RATES_HZ = (1.0, 2.0, 4.0, 5.0, 8.0, 10.0, 20.0, 25.0, 40.0, 50.0, 100.0)
+
+
+def _interpolation_error(result, rate_hz: float, fine: np.ndarray, exact: np.ndarray) -> float:
+    """Largest distance (m) between Studio's linear interpolation of the samples and the plan."""
+    t = sample_times(result.vrb.start, result.vrb.end, rate_hz)
+    if t[-1] < result.vrb.end - 1e-9:
+        t = np.append(t, result.vrb.end)
+    samples = np.round(evaluate(result.vrb, result.local, t).position[0], 3)  # as written, in mm
+    lin = np.stack([np.stack([np.interp(fine, t, samples[:, n, a]) for a in range(3)], axis=-1)
+                    for n in range(samples.shape[1])], axis=1)
+    return float(np.linalg.norm(lin - exact, axis=-1).max())
+
+
+def choose_rate(result, tol_m: float) -> tuple[float, float]:
+    """The lowest offered rate whose linear interpolation stays within tol_m (and its error)."""
+    fine = sample_times(result.vrb.start, result.vrb.end, 200.0)
+    exact = evaluate(result.vrb, result.local, fine).position[0]
+    for rate in RATES_HZ:
+        err = _interpolation_error(result, rate, fine, exact)
+        if err <= tol_m:
+            return rate, err
+    return RATES_HZ[-1], err
+
+
+def studio_warnings(result, t: np.ndarray, pos: np.ndarray) -> list[str]:
+    """What Skybrush Studio will report on the CSV, computed as it estimates: speeds and
+    accelerations from frame-to-frame differences of the samples, proximity only between drones
+    above the minimum navigation altitude."""
+    names = result.show.vehicle_names
+    dt = np.diff(t)[:, None, None]
+    v = np.diff(pos, axis=0) / dt
+    a = np.diff(v, axis=0) / dt[1:]
     warnings = []
-
-    def where(values: np.ndarray) -> tuple[float, int, int]:
+    checks = [("horizontal speed", np.linalg.norm(v[..., :2], axis=-1), "max_velocity_xy_mps", "m/s", t[:-1]),
+              ("vertical speed", np.abs(v[..., 2]), "max_velocity_z_mps", "m/s", t[:-1]),
+              ("acceleration", np.linalg.norm(a, axis=-1), "max_acceleration_mps2", "m/s^2", t[1:-1]),
+              ("altitude", pos[..., 2], "max_altitude_m", "m", t)]
+    for label, values, key, unit, times in checks:
+        if values.size == 0:
+            continue
         k, n = np.unravel_index(np.argmax(values), values.shape)
-        return float(values[k, n]), int(k), int(n)
-
-    checks = [
-        ("horizontal speed", np.linalg.norm(v[..., :2], axis=-1), "max_velocity_xy_mps", "m/s"),
-        ("vertical speed", np.abs(v[..., 2]), "max_velocity_z_mps", "m/s"),
-        ("acceleration", np.linalg.norm(a, axis=-1), "max_acceleration_mps2", "m/s^2"),
-        ("altitude", p[..., 2], "max_altitude_m", "m"),
-    ]
-    for label, values, key, unit in checks:
-        value, k, n = where(values)
-        if value > SKYBRUSH_LIMITS[key]:
-            warnings.append(f"{label} {value:.3f} {unit} of {names[n]} at t = {t[k]:.3f} s exceeds Skybrush's "
-                            f"default {SKYBRUSH_LIMITS[key]:g} {unit}")
-    c = result.diagnostics.clearance  # distances are the same in the VRB frame: certified there
-    if len(names) > 1 and c.achieved_m < SKYBRUSH_LIMITS["min_distance_m"]:
-        warnings.append(f"distance {c.achieved_m:.3f} m between {c.pair[0]} and {c.pair[1]} at t = {c.time_s:.3f} s "
-                        f"is below Skybrush's default minimum {SKYBRUSH_LIMITS['min_distance_m']:g} m")
+        if values[k, n] > SKYBRUSH_LIMITS[key]:
+            warnings.append(f"Studio's frame-by-frame {label} {values[k, n]:.3f} {unit} of {names[n]} at t = "
+                            f"{times[k] - t[0]:.3f} s exceeds its default {SKYBRUSH_LIMITS[key]:g} {unit}")
+    if len(names) > 1:
+        d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1) + np.eye(len(names)) * 1e9
+        above = (pos[..., 2] >= MIN_NAVIGATION_ALTITUDE_M)
+        seen = np.where(above[:, :, None] & above[:, None, :], d, np.inf)
+        if np.isfinite(seen).any() and seen.min() < SKYBRUSH_LIMITS["min_distance_m"]:
+            k, i, j = np.unravel_index(np.argmin(seen), seen.shape)
+            warnings.append(f"Studio's proximity check: {names[i]} and {names[j]} {seen[k, i, j]:.3f} m apart at "
+                            f"t = {t[k] - t[0]:.3f} s, below its default {SKYBRUSH_LIMITS['min_distance_m']:g} m")
+        low = d[~(above[:, :, None] & above[:, None, :])]
+        if low.size and low.min() < SKYBRUSH_LIMITS["min_distance_m"]:
+            warnings.append(f"Studio checks proximity only above {MIN_NAVIGATION_ALTITUDE_M:g} m: pairs closer than "
+                            f"{SKYBRUSH_LIMITS['min_distance_m']:g} m below it (down to {low.min():.3f} m) are not "
+                            "checked there; vrbopt certified every pair at every height")
     return warnings
 
 
-def export(result, path: str | Path, rate_hz: float = DEFAULT_RATE_HZ) -> dict:
-    """Write the Skybrush zip (colours from the spec's ``team[i].color``); returns a report."""
+def csv_zip(result, rate_hz: float) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """The zipped CSV for Skybrush Studio at rate_hz, with its sample times and positions."""
     show = result.show
     t = sample_times(result.vrb.start, result.vrb.end, rate_hz)
-    pos = evaluate(result.vrb, result.local, t).position
+    if t[-1] < result.vrb.end - 1e-9:
+        t = np.append(t, result.vrb.end)
+    pos = np.round(evaluate(result.vrb, result.local, t).position[0], 3) + 0.0
     t_ms = np.round((t - t[0]) * 1000.0).astype(np.int64)
-    colours = result.show.colours
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
         for n, name in enumerate(show.vehicle_names):
             info = zipfile.ZipInfo(f"{name}.csv", date_time=_ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
-            z.writestr(info, drone_csv(t_ms, pos[0, :, n], tuple(colours.get(name, DEFAULT_COLOUR))))
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_atomic(path, buf.getvalue())
-    return {"file": path.name, "drones": len(show.vehicle_names), "rate_hz": rate_hz, "samples": int(t.size),
-            "warnings": show_limits(result)}
+            z.writestr(info, drone_csv(t_ms, pos[:, n], tuple(show.colours.get(name, DEFAULT_COLOUR))))
+    return buf.getvalue(), t, pos
 
 
 # ------------------------------------------------------------------------------------- reader

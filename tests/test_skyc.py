@@ -1,0 +1,107 @@
+"""The .skyc export read back by a reader written from Skybrush's format (skybrush.js show-format:
+types.ts, trajectory.ts, lights.ts; skybrush-server show/trajectory.py and show/yaw.py), not by
+vrbopt's own code: Bézier keypoints, linear yaw setpoints, the light bytecode."""
+
+import base64
+import io
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import yaml
+from conftest import PROBLEMS
+
+from vrbopt import parse_show, solve_show
+from vrbopt.outputs.skyc import export_skybrush
+from vrbopt.sampling import evaluate
+
+
+def read_skyc(data: bytes) -> dict:
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        show = json.loads(z.read("show.json"))
+    assert show["version"] == 1 and show["environment"]["type"] in ("indoor", "outdoor")
+    return show
+
+
+def de_casteljau(points, tau):
+    points = [np.asarray(p, float) for p in points]
+    while len(points) > 1:
+        points = [(1 - tau) * a + tau * b for a, b in zip(points[:-1], points[1:])]
+    return points[0]
+
+
+def trajectory_at(trajectory: dict, t: float) -> np.ndarray:
+    """The player of trajectory.ts: segments between keypoints, Bézier through the previous
+    keypoint, the control points and this keypoint; times relative to takeoffTime."""
+    assert trajectory["version"] == 1
+    t = t - trajectory.get("takeoffTime", 0.0)
+    pts = trajectory["points"]
+    assert pts[0][2] == []  # the first keypoint has no control points
+    if t <= pts[0][0]:
+        return np.asarray(pts[0][1], float)
+    for (t0, p0, _), (t1, p1, ctrl) in zip(pts[:-1], pts[1:]):
+        assert 0 <= len(ctrl) <= 2  # Live plays linear, quadratic and cubic segments only
+        if t <= t1:
+            return de_casteljau([p0, *ctrl, p1], (t - t0) / (t1 - t0))
+    return np.asarray(pts[-1][1], float)
+
+
+def yaw_at(yaw_control: dict, t: float) -> float:
+    assert yaw_control["version"] == 1 and not yaw_control["autoYaw"]
+    sp = np.array(yaw_control["setpoints"], float)
+    return float(np.radians(np.interp(t, sp[:, 0], sp[:, 1])))
+
+
+def light_colour(lights: dict) -> tuple[tuple[int, int, int], float]:
+    """Decode SET COLOR (4) r g b varuint-frames; END (0) (lights.ts)."""
+    assert lights["version"] == 1
+    code = base64.b64decode(lights["data"])
+    assert code[0] == 4
+    colour = tuple(code[1:4])
+    frames, shift, i = 0, 0, 4
+    while True:
+        frames |= (code[i] & 0x7F) << shift
+        shift += 7
+        i += 1
+        if code[i - 1] < 128:
+            break
+    assert code[i] == 0
+    return colour, frames * 0.02
+
+
+@pytest.mark.parametrize("name", ["paper_airshow", "grid_25"])
+def test_skyc_round_trips_within_the_tolerance_with_yaw(name):
+    data = yaml.safe_load((PROBLEMS / f"{name}.yaml").read_text())
+    result = solve_show(parse_show(data))
+    tol = 0.01
+    x = export_skybrush(result, tol, 1.0)
+    show = read_skyc(x.skyc)
+    drones = show["swarm"]["drones"]
+    assert [d["settings"]["name"] for d in drones] == list(result.show.vehicle_names)
+    t = np.linspace(result.vrb.start, result.vrb.end, 2001)
+    s = evaluate(result.vrb, result.local, t)
+    for n, d in enumerate(drones):
+        st = d["settings"]
+        for ms in [p[0] * 1000 for p in st["trajectory"]["points"]]:
+            assert abs(ms - round(ms)) < 1e-6  # whole milliseconds
+        for p in st["trajectory"]["points"]:
+            for c in [p[1], *p[2]]:
+                assert np.allclose(np.round(np.array(c) * 1000), np.array(c) * 1000, atol=1e-6)  # whole millimetres
+        pos = np.array([trajectory_at(st["trajectory"], tk - result.vrb.start) for tk in t])
+        assert np.linalg.norm(pos - s.position[0][:, n], axis=1).max() <= tol + 1e-9
+        yaw = np.array([yaw_at(st["yawControl"], tk - result.vrb.start) for tk in t])
+        assert np.degrees(np.abs(yaw - s.yaw[0][:, n]).max()) <= 1.0 + 2e-3  # setpoints rounded to 0.001 deg
+        colour, duration = light_colour(st["lights"])
+        assert colour == (255, 255, 255) and duration >= result.vrb.end - result.vrb.start
+        assert np.allclose(st["home"], s.position[0][0, n], atol=5e-4)
+    assert show["settings"]["validation"]["minDistance"] == pytest.approx(float(2 * result.show.clearance_m.min()))
+    assert x.passed  # the segments as written keep the clearance and the ground
+
+
+def test_paper_show_skyc_turns_through_its_yaw():
+    result = solve_show(parse_show(yaml.safe_load((PROBLEMS / "paper_airshow.yaml").read_text())))
+    x = export_skybrush(result, 0.0015, 1.0)
+    sp = np.array(read_skyc(x.skyc)["swarm"]["drones"][0]["settings"]["yawControl"]["setpoints"])
+    assert sp[:, 1].max() - sp[:, 1].min() > 1000.0  # the show turns through more than 1000 degrees
+    assert x.report["skyc"]["flown_separation_m"] >= 0.6
