@@ -104,7 +104,7 @@ def test_solve_writes_the_four_outputs(tmp_path, capsys):
     assert code == 0
     stdout = capsys.readouterr().out
     assert stdout.startswith("OK: two_vehicle: every check passed")
-    assert sorted(p.name for p in out.iterdir()) == ["diagnostics.json", "plan.json", "setpoints.csv", "vrb.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["diagnostics.json", "manifest.json", "plan.json", "setpoints.csv", "vrb.csv"]
     with open(out / "setpoints.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0] == SETPOINT_COLUMNS

@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import os
 import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from .outputs import crazyflie, write_atomic, write_outputs
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
+from .outputs.files import OutputFolder, check_output_path
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv
@@ -162,7 +163,8 @@ def _validate(args, show, t0: float) -> int:
 
 def _solve(args, show, t0: float) -> int:
     result = solve_show(show)
-    write_outputs(result, Path(args.out), timings=not args.no_timings)
+    with OutputFolder(args.out) as out:
+        write_outputs(result, out.path, timings=not args.no_timings)
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
     return _verdict(result.diagnostics.passed)
 
@@ -172,12 +174,12 @@ def _simulate(args, show, t0: float) -> int:
     result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz)
     sim = simulate(result, settings)
     report = summary(sim, show)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "tracking.csv", tracking_csv(sim, show.vehicle_names, show.rate_hz))
-    write_atomic(out / "simulation.json", json_text(report))
-    if args.command == "report":
-        show_report(result, sim, report, out)
+    with OutputFolder(args.out) as folder:
+        out = folder.path
+        write_atomic(out / "tracking.csv", tracking_csv(sim, show.vehicle_names, show.rate_hz))
+        write_atomic(out / "simulation.json", json_text(report))
+        if args.command == "report":
+            show_report(result, sim, report, out)
     print("\n".join(simulation_summary(show.name, settings, report)))
     return _verdict(report["clearance_held"])
 
@@ -189,17 +191,16 @@ def _export(args, show, t0: float) -> int:
     if problems:
         raise UsageError(problems)
     result = solve_show(show)
-    out = Path(args.out)
     lines = []
     if not result.diagnostics.passed:
         lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
     if args.format == "crazyflie":
         x = export_crazyflie(result, args.tolerance_m, args.yaw_tolerance_deg)
         files = crazyflie_bundle(result, x, show.uris)
-        out.mkdir(parents=True, exist_ok=True)
-        for name, text in files.items():
-            write_atomic(out / name, text)
-        write_atomic(out / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
+        with OutputFolder(args.out) as folder:
+            for name, text in files.items():
+                write_atomic(folder.path / name, text)
+            write_atomic(folder.path / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
         flown = crazyflie_flown_lines(result, x)
         if not x.certificate.passed:
             lines.insert(0, f"CHECKS FAILED: {show.name}: the flown Crazyflie pieces break the plan's checks: "
@@ -209,10 +210,10 @@ def _export(args, show, t0: float) -> int:
         return _verdict(result.diagnostics.passed and x.certificate.passed)
     tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
     x = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "show.skyc", x.skyc)
-    write_atomic(out / "skybrush.zip", x.csv_zip)
-    write_atomic(out / "skybrush_report.json", json_text({"show": show.name, **x.report}))
+    with OutputFolder(args.out) as folder:
+        write_atomic(folder.path / "show.skyc", x.skyc)
+        write_atomic(folder.path / "skybrush.zip", x.csv_zip)
+        write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **x.report}))
     if not x.passed:
         lines.insert(0, f"CHECKS FAILED: {show.name}: the .skyc trajectories break the plan's checks: "
                         + ", ".join(sorted({v.quantity for v in x.violations})))
@@ -237,20 +238,20 @@ def _compare(args, show, t0: float) -> int:
                          ["--methods: name at least one method"])
     comparisons = compare_show(show, methods)
     rows = [r.as_dict() for c in comparisons for r in c.rows]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    if rows:
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-        write_atomic(out / "comparison.csv", buf.getvalue())
-    write_atomic(out / "comparison.json", json_text({"show": show.name, "rows": rows}))
-    if not args.no_figures:
-        for c in comparisons:
-            transition_figures(show, c, out)
     lines = table(comparisons)
-    write_atomic(out / "comparison.txt", "\n".join(lines) + "\n")
+    with OutputFolder(args.out) as folder:
+        out = folder.path
+        if rows:
+            buf = io.StringIO()
+            writer = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+            writer.writeheader()
+            writer.writerows(rows)
+            write_atomic(out / "comparison.csv", buf.getvalue())
+        write_atomic(out / "comparison.json", json_text({"show": show.name, "rows": rows}))
+        if not args.no_figures:
+            for c in comparisons:
+                transition_figures(show, c, out)
+        write_atomic(out / "comparison.txt", "\n".join(lines) + "\n")
     # the verdict is the flown method's: the one the spec names for each transition
     flown = [r for c in comparisons for r in c.rows if r.method == show.phases[c.index].method]
     broken = [r for r in flown if not r.feasible or r.outcome in ("failed", "stalled")]
@@ -276,16 +277,34 @@ def _bad_input(exc: InputError) -> int:
     return EXIT_BAD_INPUT
 
 
+#: Exit code after SIGINT (128 + 2, as shells report it).
+EXIT_INTERRUPTED = 130
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # argparse reports unknown or malformed flags itself (exit 2)
     t0 = time.perf_counter()
     try:
+        if hasattr(args, "out"):
+            args.out = check_output_path("--out", args.out)
         return COMMANDS[args.command](args, _load(args), t0)
     except InputError as exc:
         return _bad_input(exc)
     except SolverError as exc:
         print(f"SOLVER FAILED: {exc}", file=sys.stderr)
         return EXIT_SOLVER
+    except KeyboardInterrupt:
+        print("interrupted: nothing was published", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader went away (e.g. `| head`): end quietly, and keep Python from complaining at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    except OSError as exc:
+        if getattr(args, "out", None) is None:
+            raise
+        return _bad_input(UsageError(f"--out: {args.out}: cannot write the result ({exc.strerror or exc}); "
+                                     "the folder keeps its previous content"))
 
 
 if __name__ == "__main__":

@@ -1,13 +1,39 @@
-"""The one atomic file writer: every file vrbopt writes goes through :func:`write_atomic`."""
+"""Writing results: one atomic file writer, and output folders published whole or not at all.
+
+:func:`write_atomic` writes one file through a unique temporary file and a rename.
+
+:class:`OutputFolder` builds a whole result aside and publishes it in one step. The new files are
+written into a fresh hidden sibling of the target (same file system), with ``manifest.json``
+(every file's size and SHA-256) and fsynced; then the sibling takes the target's place by one
+``rename`` (no previous result) or one ``renameat2(RENAME_EXCHANGE)`` (Linux: the two directory
+entries are swapped atomically), and the previous result is deleted. POSIX renames within one file
+system are atomic, so whatever kills the process (kill -9, SIGINT, a full disk), the target holds
+either the complete previous result or the complete new one, never a mix and never stale files of
+an older run; what a killed run leaves is a hidden ``.NAME.tmp-*`` sibling, removed by the next run.
+A lock (``flock`` on a hidden ``.NAME.lock`` sibling) refuses a second run into the same folder
+while one is writing.
+"""
 
 from __future__ import annotations
 
+import ctypes
+import errno
+import fcntl
+import hashlib
+import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
+from ..errors import UsageError
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+
+#: Folders no result may be written into.
+_FORBIDDEN = (Path("/proc"), Path("/sys"), Path("/dev"))
+MANIFEST = "manifest.json"
 
 
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
@@ -27,3 +53,129 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def check_output_path(flag: str, text: str) -> Path:
+    """The output folder named by a flag, or a UsageError naming the flag, the path and why."""
+    if not text or not text.strip():
+        raise UsageError(f"{flag}: an output folder is needed (got an empty path)")
+    path = Path(text).expanduser().absolute()
+    if any(path == f or f in path.parents for f in _FORBIDDEN):
+        raise UsageError(f"{flag}: {text}: results cannot be written under /{path.parts[1]}")
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag}: {text}: exists and is not a folder")
+    ancestor = path
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise UsageError(f"{flag}: {text}: {ancestor} is a file, not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag}: {text}: {ancestor} is not writable")
+    return path
+
+
+def manifest(folder: Path) -> dict:
+    """Size and SHA-256 of every file of a folder (the manifest itself excluded)."""
+    files = {}
+    for p in sorted(folder.iterdir()):
+        if p.name != MANIFEST and p.is_file():
+            data = p.read_bytes()
+            files[p.name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    return {"files": files}
+
+
+def verify_folder(folder: str | Path) -> list[str]:
+    """Problems of a published folder against its manifest (empty: complete and intact)."""
+    folder = Path(folder)
+    try:
+        listed = json.loads((folder / MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError) as exc:
+        return [f"{folder}: no readable manifest ({exc})"]
+    actual = manifest(folder)["files"]
+    problems = [f"{name}: missing" for name in listed if name not in actual]
+    problems += [f"{name}: not in the manifest" for name in actual if name not in listed]
+    problems += [f"{name}: size or checksum differs" for name in listed if name in actual and actual[name] != listed[name]]
+    return problems
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Atomically swap two directory entries (Linux renameat2 RENAME_EXCHANGE); False where the
+    system cannot."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class OutputFolder:
+    """A result folder built aside and published whole (see the module docstring).
+
+    Use as ``with OutputFolder(path) as out: write_atomic(out.path / "a.csv", text)``; the folder
+    is published when the block ends normally and discarded when it raises.
+    """
+
+    def __init__(self, target: Path):
+        self.target = Path(target)
+        self.path: Path | None = None
+        self._lock = None
+
+    def __enter__(self) -> OutputFolder:
+        parent = self.target.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self._lock = open(parent / f".{self.target.name}.lock", "a")  # noqa: SIM115 (held until __exit__)
+        except OSError as exc:
+            raise UsageError(f"--out: {self.target}: cannot write there ({exc.strerror})") from None
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            raise UsageError(f"--out: {self.target}: another vrbopt run is writing this folder") from None
+        for stale in parent.glob(f".{self.target.name}.tmp-*"):  # left by a killed run
+            shutil.rmtree(stale, ignore_errors=True)
+        self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.tmp-", dir=parent))
+        os.chmod(self.path, 0o777 & ~_UMASK)
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        try:
+            if kind is None:
+                self._publish()
+        finally:
+            if self.path is not None and self.path.exists():
+                shutil.rmtree(self.path, ignore_errors=True)
+            if self._lock is not None:
+                fcntl.flock(self._lock, fcntl.LOCK_UN)
+                self._lock.close()
+
+    def _publish(self) -> None:
+        write_atomic(self.path / MANIFEST, json.dumps(manifest(self.path), indent=2) + "\n")
+        for p in self.path.iterdir():
+            with open(p, "rb") as f:
+                os.fsync(f.fileno())
+        _fsync_dir(self.path)
+        if not self.target.exists():
+            os.rename(self.path, self.target)
+        elif not _exchange(self.path, self.target):
+            # no atomic exchange here: move the old result aside first (a short window without it)
+            old = self.target.with_name(f".{self.target.name}.tmp-old-{os.getpid()}")
+            os.rename(self.target, old)
+            os.rename(self.path, self.target)
+            self.path = old
+        _fsync_dir(self.target.parent)
