@@ -29,7 +29,7 @@ from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_
 from .outputs.tables import json_text, tracking_csv
 from .pipeline import solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
-from .spec import load_show
+from .spec import MAX_OUTPUT_ROWS, load_show, output_rows
 from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
@@ -90,13 +90,27 @@ def _simulation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--control-rate", type=float, default=500.0, metavar="HZ")
 
 
+#: Documented ranges of the closed loop's disturbance options: (flag, field, argument, low, high).
+SIMULATION_RANGES = (
+    ("--gust", "gust_std_mps", "gust", 0.0, 10.0),
+    ("--mass-error", "mass_error", "mass_error", -0.5, 1.0),
+    ("--inertia-error", "inertia_error", "inertia_error", -0.5, 1.0),
+    ("--offset", "initial_offset_m", "offset", 0.0, 1.0),
+    ("--position-noise", "position_noise_m", "position_noise", 0.0, 0.5),
+    ("--attitude-noise", "attitude_noise_deg", "attitude_noise", 0.0, 10.0),
+)
+#: Largest wind speed component accepted (m/s).
+MAX_WIND_MPS = 30.0
+
+
 def _wind(text: str) -> tuple[float, float, float] | None:
     """Three finite numbers X,Y,Z, or None."""
     try:
         wind = tuple(float(x) for x in text.split(","))
     except ValueError:
         return None
-    return wind if len(wind) == 3 and all(np.isfinite(wind)) else None  # type: ignore[return-value]
+    ok = len(wind) == 3 and all(np.isfinite(wind)) and max(abs(w) for w in wind) <= MAX_WIND_MPS
+    return wind if ok else None  # type: ignore[return-value]
 
 
 def _simulation_settings(args):
@@ -106,22 +120,21 @@ def _simulation_settings(args):
     if args.wind is not None:
         wind = _wind(args.wind)
         if wind is None:
-            problems.append(f"--wind: {args.wind!r} is not three finite numbers X,Y,Z")
+            problems.append(f"--wind: {args.wind!r} is not three numbers X,Y,Z of at most {MAX_WIND_MPS:g} m/s")
         else:
             changes["wind_mps"] = wind
-    for flag, key, value, lo in (("--gust", "gust_std_mps", args.gust, 0.0), ("--mass-error", "mass_error", args.mass_error, -0.9),
-                                 ("--inertia-error", "inertia_error", args.inertia_error, -0.9),
-                                 ("--offset", "initial_offset_m", args.offset, 0.0),
-                                 ("--position-noise", "position_noise_m", args.position_noise, 0.0),
-                                 ("--attitude-noise", "attitude_noise_deg", args.attitude_noise, 0.0)):
+    for flag, key, value, lo, hi in SIMULATION_RANGES:
+        value = getattr(args, value)
         if value is None:
             continue
-        if not (np.isfinite(value) and value >= lo):
-            problems.append(f"{flag}: {value:g} must be a finite number >= {lo:g}")
+        if not (np.isfinite(value) and lo <= value <= hi):
+            problems.append(f"{flag}: {value:g} must be in {lo:g}..{hi:g}")
         changes[key] = value
     if (args.wind is not None or args.gust) and d.drag_nspm == 0.0:
         changes["drag_nspm"] = None  # wind acts through the vehicle's drag
     if args.seed is not None:
+        if not 0 <= args.seed < 2**32:
+            problems.append(f"--seed: {args.seed} must be in 0..{2**32 - 1}")
         changes["seed"] = args.seed
     if not (10.0 <= args.control_rate <= 100000.0):
         problems.append(f"--control-rate: {args.control_rate:g} Hz must be between 10 and 100000")
@@ -136,8 +149,9 @@ def _load(args):
     show = load_show(args.spec)
     rate = getattr(args, "rate", None) if args.command == "solve" else None
     check_rate = getattr(args, "check_rate", None)
-    problems = [f"{flag}: {value:g} Hz must be positive" for flag, value in (("--rate", rate), ("--check-rate", check_rate))
-                if value is not None and not (0 < value < 1e6)]
+    problems = [f"{flag}: {value:g} Hz must be in (0, {cap:g}]" for flag, value, cap in
+                (("--rate", rate, 10_000.0), ("--check-rate", check_rate, 100_000.0))
+                if value is not None and not (0 < value <= cap)]
     if problems:
         raise UsageError(problems)
     if rate is not None:
@@ -146,6 +160,9 @@ def _load(args):
         if check_rate < show.rate_hz:
             raise UsageError([f"--check-rate: {check_rate:g} Hz is below the setpoint rate {show.rate_hz:g} Hz"])
         show = replace(show, check_rate_hz=check_rate)
+    if (rows := output_rows(show)) > MAX_OUTPUT_ROWS:
+        raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
+                          f"{MAX_OUTPUT_ROWS:g} held in memory: lower the rate"])
     return show
 
 
@@ -181,7 +198,7 @@ def _simulate(args, show, t0: float) -> int:
         if args.command == "report":
             show_report(result, sim, report, out)
     print("\n".join(simulation_summary(show.name, settings, report)))
-    return _verdict(report["clearance_held"])
+    return _verdict(report["passed"])
 
 
 def _export(args, show, t0: float) -> int:

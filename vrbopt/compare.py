@@ -57,7 +57,9 @@ class ComparisonRow:
                 and self.peak_body_rate_radps <= self.max_body_rate_radps and self.peak_tilt_rad <= self.max_tilt_rad)
 
     def as_dict(self) -> dict:
-        return {**asdict(self), "feasible": self.feasible}
+        """JSON-ready (a lone vehicle has no pair: its separation is null)."""
+        out = {**asdict(self), "feasible": self.feasible}
+        return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in out.items()}
 
 
 @dataclass(frozen=True, eq=False)

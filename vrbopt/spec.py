@@ -26,9 +26,27 @@ FORMAT = "vrbopt-show/1"
 COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
 DERIVATIVE_NAMES = ("velocity", "acceleration", "jerk", "snap")
 #: Vehicle and formation names: letters, digits, '_', '.', '-' (safe as file names and CSV cells).
-NAME_PATTERN = r"^[A-Za-z0-9_.-]+$"
+NAME_PATTERN = r"^[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*$"  # not only dots ("." or ".."): names become file names
 #: Keyframe pitch within this of +-90 degrees draws a warning (Euler angles are singular there).
 PITCH_WARNING_DEG = 80.0
+
+# Caps on what a spec may ask for, checked before anything is allocated (README, "Limits").
+#: Largest spec file read (bytes), and the most values it may expand to (YAML aliases share nodes,
+#: which validation copies: a short file can otherwise describe millions of vehicles).
+MAX_SPEC_BYTES, MAX_SPEC_VALUES = 20_000_000, 2_000_000
+MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 10_000, 100_000, 100_000
+#: Keyframe times beyond this (s) lose resolution as float64 seconds at the check rates: refused.
+MAX_ABS_TIME_S = 1e6
+#: Longest show (s).
+MAX_SHOW_S = 86_400.0
+#: Setpoint rows (samples x vehicles) kept in memory for the tables: about 4 kB each today.
+MAX_OUTPUT_ROWS = 2_000_000
+#: Problems listed; the rest are counted.
+MAX_PROBLEMS = 50
+#: Mixers worse conditioned than this cannot be inverted reliably: bad input.
+MAX_MIXER_CONDITION = 1e8
+#: A show farther than this from the origin draws a warning with the float32 resolution there.
+FAR_FROM_ORIGIN_M = 1000.0
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -248,6 +266,8 @@ def _pydantic_problems(exc: ValidationError) -> list[str]:
             msg = err["msg"]
             if "input" in err and err["type"] != "value_error" and not isinstance(err["input"], (dict, list)):
                 msg += f" (got {err['input']!r})"
+                if isinstance(err["input"], str) and _reads_as_number(err["input"]):
+                    msg += f"; YAML 1.1 reads {err['input']} as a string: write it with a decimal point, e.g. 1.0e3"
         line = f"{place}: {msg}"
         if line not in seen:  # unions report each branch; one line per place and message
             seen.add(line)
@@ -255,15 +275,45 @@ def _pydantic_problems(exc: ValidationError) -> list[str]:
     return lines
 
 
+def _reads_as_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _count_values(data, limit: int) -> int:
+    """Values the data expands to (aliases counted every time they are used), up to ``limit + 1``."""
+    count, stack = 0, [data]
+    while stack and count <= limit:
+        item = stack.pop()
+        count += 1
+        if isinstance(item, dict):
+            stack.extend(item.keys())
+            stack.extend(item.values())
+        elif isinstance(item, list):
+            stack.extend(item)
+    return count
+
+
 def load_yaml(path: str | Path) -> dict:
-    """Read a spec file as plain data; duplicate keys and syntax errors are SpecErrors."""
+    """Read a spec file as plain data; every problem (missing, unreadable, too large, syntax,
+    duplicate or unhashable keys, nesting, alias expansion) is a SpecError naming the file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(MAX_SPEC_BYTES + 1)  # at most the cap, whatever the file is (/dev/zero)
     except FileNotFoundError:
         raise SpecError([f"{path}: no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError([f"{path}: cannot read: {exc}"]) from None
+    except OSError as exc:
+        raise SpecError([f"{path}: cannot read: {exc.strerror or exc}"]) from None
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError([f"{path}: larger than {MAX_SPEC_BYTES // 1_000_000} MB, the largest spec read"])
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError([f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as exc:
@@ -271,8 +321,13 @@ def load_yaml(path: str | Path) -> dict:
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
         problem = getattr(exc, "problem", None) or str(exc)
         raise SpecError([f"{path}: {where}: {problem}"]) from None
+    except RecursionError:
+        raise SpecError([f"{path}: nested too deeply"]) from None
     if not isinstance(data, dict):
         raise SpecError([f"{path}: the spec must be a mapping at the top level"])
+    if _count_values(data, MAX_SPEC_VALUES) > MAX_SPEC_VALUES:
+        raise SpecError([f"{path}: expands to more than {MAX_SPEC_VALUES} values (YAML aliases?); "
+                         "write the show out or split it"])
     return data
 
 
@@ -281,12 +336,31 @@ def load_show(path: str | Path) -> Show:
     return parse_show(load_yaml(path))
 
 
+def _capped(problems: list[str]) -> list[str]:
+    if len(problems) <= MAX_PROBLEMS:
+        return problems
+    return problems[:MAX_PROBLEMS] + [f"... and {len(problems) - MAX_PROBLEMS} more problems"]
+
+
+def _sizes(data: dict) -> list[str]:
+    """Problems with the spec's size, checked before validation copies anything."""
+    problems = []
+    for key, cap in (("team", MAX_VEHICLES), ("keyframes", MAX_KEYFRAMES), ("sequence", MAX_STEPS)):
+        if isinstance(data.get(key), list) and len(data[key]) > cap:
+            problems.append(f"{key}: {len(data[key])} entries, more than the {cap} supported")
+    return problems
+
+
 def parse_show(data: dict) -> Show:
     """Validate plain spec data into a :class:`Show`. Raises :class:`SpecError` listing every problem."""
+    if problems := _sizes(data):
+        raise SpecError(problems)
     try:
         spec = ShowSpec.model_validate(data)
     except ValidationError as exc:
-        raise SpecError(_pydantic_problems(exc)) from None
+        raise SpecError(_capped(_pydantic_problems(exc))) from None
+    except RecursionError:
+        raise SpecError(["(top level): nested too deeply"]) from None
     problems: list[str] = []
     vehicle = _resolve_vehicle(spec.vehicle, problems)
     names, radii, slots = _resolve_team(spec.team, problems)
@@ -298,8 +372,9 @@ def parse_show(data: dict) -> Show:
         problems.append(
             f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz is below output.rate_hz = {spec.output.rate_hz:g} Hz"
         )
+    problems += _resources(spec, times)
     if problems:
-        raise SpecError(problems)
+        raise SpecError(_capped(problems))
     return Show(
         name=spec.name,
         vehicle=vehicle,
@@ -314,7 +389,7 @@ def parse_show(data: dict) -> Show:
         ground_z_m=spec.ground_z_m,
         rate_hz=spec.output.rate_hz,
         check_rate_hz=spec.output.check_rate_hz,
-        warnings=tuple(_keyframe_warnings(spec.keyframes)),
+        warnings=tuple(_keyframe_warnings(spec.keyframes) + _far_from_origin(spec, formations)),
         colours={m.name: tuple(m.color) for m in spec.team if m.color is not None},
         uris={m.name: m.uri for m in spec.team if m.uri is not None},
         method_options={
@@ -405,6 +480,40 @@ def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinS
         return None
 
 
+def output_rows(show: Show) -> float:
+    """Setpoint rows (samples x vehicles) the tables of a show hold in memory."""
+    span = float(show.keyframe_times_s[-1] - show.keyframe_times_s[0])
+    return (span * show.rate_hz + 1) * show.n_vehicles
+
+
+def _resources(spec: ShowSpec, times: np.ndarray) -> list[str]:
+    """Problems with the time range and the memory the outputs would need (estimated up front)."""
+    problems = []
+    for j, t in enumerate(times):
+        if abs(t) > MAX_ABS_TIME_S:
+            problems.append(f"keyframes[{j}].t_s: {t:g} s is beyond +-{MAX_ABS_TIME_S:g} s (count time from the show's start)")
+            break
+    span = float(times[-1] - times[0]) if times.size > 1 else 0.0
+    if span > MAX_SHOW_S:
+        problems.append(f"keyframes: the show lasts {span:g} s, more than the {MAX_SHOW_S:g} s supported")
+    rows = (span * spec.output.rate_hz + 1) * len(spec.team)
+    if rows > MAX_OUTPUT_ROWS:
+        problems.append(f"output.rate_hz: {spec.output.rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles is "
+                        f"{rows:.3g} setpoint rows, more than the {MAX_OUTPUT_ROWS:g} held in memory (about 4 kB "
+                        "each): lower the rate or split the show")
+    return problems
+
+
+def _far_from_origin(spec: ShowSpec, formations: dict) -> list[str]:
+    reach = max((float(np.abs(f).max()) for f in formations.values() if f.size), default=0.0)
+    far = max(float(np.abs(np.array(k.position_m)).max()) for k in spec.keyframes) + reach
+    if far <= FAR_FROM_ORIGIN_M:
+        return []
+    resolution = float(np.spacing(np.float32(far)))
+    return [f"keyframes: the show reaches {far:.4g} m from the origin, where float32 exports (Crazyflie) resolve "
+            f"{resolution * 1e3:.3g} mm: consider a local origin"]
+
+
 def _keyframe_warnings(keyframes: list[Keyframe]) -> list[str]:
     warnings = []
     for j, k in enumerate(keyframes):
@@ -458,9 +567,16 @@ def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | Non
     gains = base.gains if base else ControllerGains()
     if vs.gains is not None:
         fields["gains"] = replace(gains, **vs.gains.model_dump(exclude_none=True))
-    if base is not None:
-        return replace(base, **fields)
-    return VehicleModel(name="custom", **fields)
+    try:
+        vehicle = replace(base, **fields) if base is not None else VehicleModel(name="custom", **fields)
+    except np.linalg.LinAlgError:
+        vehicle = None
+    cond = np.inf if vehicle is None else float(np.linalg.cond(vehicle.mixer))
+    if cond > MAX_MIXER_CONDITION:
+        problems.append(f"vehicle: the rotor layout (arm_length_m, layout, spins, torque_to_thrust_m) makes the mixer "
+                        f"singular (condition number {cond:.3g}): the rotors cannot produce every torque")
+        return None
+    return vehicle
 
 
 def _inertia(value, problems: list[str]) -> np.ndarray | None:

@@ -55,7 +55,8 @@ def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Pa
             ax.scatter(*comparison.start_local[i], color=c, marker="o", s=18)
             ax.scatter(*comparison.goal_local[i], color=c, marker="x", s=28)
         row = rows[name]
-        ax.set_title(f"{name}\nmin sep {row.min_separation_m:.3f} m, snap {row.snap_integral_m2ps7:.3g}", fontsize=9)
+        sep = f"min sep {row.min_separation_m:.3f} m, " if n > 1 else ""
+        ax.set_title(f"{name}\n{sep}snap {row.snap_integral_m2ps7:.3g}", fontsize=9)
         ax.set_xlabel("x_v (m)", fontsize=8)
         ax.set_ylabel("y_v (m)", fontsize=8)
         ax.set_zlabel("z_v (m)", fontsize=8)
@@ -70,6 +71,8 @@ def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Pa
     paths.append(_save(fig, out_dir / f"transition_{comparison.index:02d}_paths.png"))
     plt.close(fig)
 
+    if n < 2:  # a lone vehicle has no pair to plot
+        return paths
     fig, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 3.4), sharey=True, squeeze=False)
     limits = show.clearance_m[:, None] + show.clearance_m[None, :]
     iu, ju = np.triu_indices(n, 1)
@@ -219,17 +222,23 @@ def _report_page(result, sim_summary: dict, out_dir: Path) -> Path:
     diag = result.diagnostics
     c = diag.clearance
     sep = sim_summary["closed_loop_min_separation"]
-    worst_err = max(v["max_position_error_m"] for v in sim_summary["vehicles"].values())
+    errors = [v["max_position_error_m"] for v in sim_summary["vehicles"].values()]
+    worst = "diverged" if None in errors else f"worst position error {max(errors) * 1e3:.2f} mm"
+    if n > 1:
+        plan = (f"smallest clearance margin {c.margin_m:.4f} m ({c.pair[0]}-{c.pair[1]} {c.certified_m:.4f} m apart at "
+                f"{c.time_s:.2f} s, limit {c.limit_m:.3f} m)")
+        flown = (f"minimum separation {sep['distance_m']:.4f} m ({sep['pair'][0]}-{sep['pair'][1]} at "
+                 f"{sep['time_s']:.2f} s), clearance {'held' if sim_summary['clearance_held'] else 'BROKEN'}; "
+                 if sep["distance_m"] is not None else "")
+    else:
+        plan, flown = "a single vehicle", ""
     lines = [
         f"# {show.name}",
         "",
         f"{n} vehicles ({veh.name}), {result.vrb.end - result.vrb.start:g} s, {len(result.phases)} phases. "
-        f"Plan: {'every check passed' if diag.passed else 'CHECKS FAILED'}; certified minimum separation "
-        f"{c.certified_m:.4f} m ({c.pair[0]}-{c.pair[1]} at {c.time_s:.2f} s, limit {c.limit_m:.3f} m).",
+        f"Plan: {'every check passed' if diag.passed else 'CHECKS FAILED'}; {plan}.",
         "",
-        f"Closed loop: minimum separation {sep['distance_m']:.4f} m ({sep['pair'][0]}-{sep['pair'][1]} at "
-        f"{sep['time_s']:.2f} s), clearance {'held' if sim_summary['clearance_held'] else 'BROKEN'}; worst position "
-        f"error {worst_err * 1e3:.2f} mm.",
+        f"Closed loop: {'OK' if sim_summary['passed'] else 'FAILED'}; {flown}{worst}.",
         "",
         "| figure | shows |",
         "| --- | --- |",

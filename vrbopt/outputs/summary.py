@@ -73,12 +73,16 @@ def verdict_line(result: ShowResult) -> str:
 def simulation_summary(name: str, settings: SimulationSettings, report: dict) -> list[str]:
     """The summary of ``vrbopt simulate``: verdict, flown separation, per-vehicle tracking."""
     sep = report["closed_loop_min_separation"]
-    lines = [("OK" if report["clearance_held"] else "CLEARANCE BROKEN") + f": {name}: closed loop at "
-             f"{settings.control_rate_hz:g} Hz, feed-forward {'on' if settings.feedforward else 'off'}, "
-             f"simulated in {report['wall_time_s']:.2f} s"]
-    lines.append(f"closed-loop min separation {sep['distance_m']:.4f} m between {sep['pair'][0]} and {sep['pair'][1]} "
-                 f"at t = {sep['time_s']:.3f} s (limit {sep['limit_m']:.3f} m)")
+    verdict = "OK" if report["passed"] else "CLOSED LOOP FAILED (" + "; ".join(report["failures"]) + ")"
+    lines = [f"{verdict}: {name}: closed loop at {settings.control_rate_hz:g} Hz, feed-forward "
+             f"{'on' if settings.feedforward else 'off'}, simulated in {report['wall_time_s']:.2f} s"]
+    if sep["distance_m"] is not None:
+        lines.append(f"closed-loop min separation {sep['distance_m']:.4f} m between {sep['pair'][0]} and {sep['pair'][1]} "
+                     f"at t = {sep['time_s']:.3f} s (limit {sep['limit_m']:.3f} m)")
     for vname, v in report["vehicles"].items():
+        if v["max_position_error_m"] is None:
+            lines.append(f"{vname}: diverged")
+            continue
         lines.append(f"{vname}: position error rms {v['rms_position_error_m'] * 1e3:.3f} mm, max "
                      f"{v['max_position_error_m'] * 1e3:.3f} mm at {v['max_position_error_time_s']:.2f} s; "
                      f"attitude error max {v['max_attitude_error_deg']:.3f} deg; saturated {v['saturated_s']:.3f} s")

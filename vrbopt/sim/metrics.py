@@ -11,6 +11,13 @@ from .closed_loop import SimulationResult
 
 #: Teams up to this size measure every pair densely; larger ones through a k-d tree per step.
 DENSE_TEAM = 40
+#: A flight whose vehicles leave their plan by more than this (m) failed (a diverging loop).
+MAX_TRACKING_ERROR_M = 0.5
+
+
+def _finite(x: float) -> float | None:
+    """JSON has no infinities or NaN: a number that is not finite is reported as null."""
+    return float(x) if np.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,19 @@ def summary(sim: SimulationResult, show) -> dict:
     dt = 1.0 / sim.settings.control_rate_hz
     sep = closed_loop_separation(sim, show.clearance_m, names)
     s = sim.settings
+    finite = bool(np.all(np.isfinite(sim.position)) and np.all(np.isfinite(sim.rotor_force_n)))
+    worst = float(np.nanmax(err)) if np.isfinite(err).any() else float("inf")
+    failures = []
+    if not finite:
+        failures.append("the flight diverged (non-finite states)")
+    elif worst > MAX_TRACKING_ERROR_M:
+        failures.append(f"a vehicle left its plan by {worst:.3g} m (more than {MAX_TRACKING_ERROR_M:g} m)")
+    if sep.breaches:
+        failures.append(f"{len(sep.breaches)} pair(s) broke their clearance")
     return {
+        "passed": not failures,
+        "failures": failures,
+        "max_tracking_error_m": MAX_TRACKING_ERROR_M,
         "show": show.name,
         "control_rate_hz": s.control_rate_hz,
         "feedforward": s.feedforward,
@@ -78,15 +97,15 @@ def summary(sim: SimulationResult, show) -> dict:
         "drag_nspm": show.vehicle.drag_nspm,
         "vehicles": {
             name: {
-                "rms_position_error_m": float(np.sqrt(np.mean(err[:, n] ** 2))),
-                "max_position_error_m": float(err[:, n].max()),
-                "max_position_error_time_s": float(sim.t[int(np.argmax(err[:, n]))]),
-                "max_attitude_error_deg": float(np.degrees(sim.attitude_error_rad[:, n].max())),
+                "rms_position_error_m": _finite(np.sqrt(np.mean(err[:, n] ** 2))),
+                "max_position_error_m": _finite(err[:, n].max()),
+                "max_position_error_time_s": float(sim.t[int(np.nanargmax(err[:, n]))]) if np.isfinite(err[:, n]).any() else None,
+                "max_attitude_error_deg": _finite(np.degrees(sim.attitude_error_rad[:, n].max())),
                 "saturated_s": float(sim.saturated[:, n].sum() * dt),
             }
             for n, name in enumerate(names)
         },
-        "closed_loop_min_separation": {"distance_m": sep.min_m, "pair": list(sep.pair), "time_s": sep.time_s,
+        "closed_loop_min_separation": {"distance_m": _finite(sep.min_m), "pair": list(sep.pair), "time_s": sep.time_s,
                                        "limit_m": sep.limit_m, "breaches": sep.breaches},
         "clearance_held": not sep.breaches,
         "wall_time_s": sim.wall_time_s,
