@@ -41,6 +41,8 @@ MAX_ABS_TIME_S = 1e6
 MAX_SHOW_S = 86_400.0
 #: Setpoint rows (samples x vehicles) kept in memory for the tables: about 4 kB each today.
 MAX_OUTPUT_ROWS = 2_000_000
+#: Check-grid samples x vehicles (the work of the checks, not their memory, which is chunked).
+MAX_CHECK_SAMPLES = 200_000_000
 #: Problems listed; the rest are counted.
 MAX_PROBLEMS = 50
 #: Mixers worse conditioned than this cannot be inverted reliably: bad input.
@@ -133,9 +135,9 @@ class VectorFieldSpec(_Strict):
 
 class OptimizedSpec(_Strict):
     basis_degree: Annotated[int, Field(ge=1, le=12)] = 6
-    samples: Annotated[int, Field(ge=4, le=2000)] = 16
-    max_iterations: Annotated[int, Field(ge=1, le=100000)] = 300
-    max_time_s: Positive = 60.0
+    samples: Annotated[int, Field(ge=4, le=200)] = 16
+    max_iterations: Annotated[int, Field(ge=1, le=10000)] = 300
+    max_time_s: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 60.0
     limits: bool = True
     clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
 
@@ -227,6 +229,10 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
     seen: dict = {}
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=deep)
+        try:
+            hash(key)
+        except TypeError:
+            raise yaml.constructor.ConstructorError(None, None, f"found unhashable key {key!r}", key_node.start_mark) from None
         if key in seen:
             raise yaml.constructor.ConstructorError(
                 None, None, f"duplicate key {key!r} (first at line {seen[key] + 1})", key_node.start_mark
@@ -496,6 +502,10 @@ def _resources(spec: ShowSpec, times: np.ndarray) -> list[str]:
     span = float(times[-1] - times[0]) if times.size > 1 else 0.0
     if span > MAX_SHOW_S:
         problems.append(f"keyframes: the show lasts {span:g} s, more than the {MAX_SHOW_S:g} s supported")
+    checks = (span * spec.output.check_rate_hz + 1) * len(spec.team)
+    if checks > MAX_CHECK_SAMPLES:
+        problems.append(f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles "
+                        f"is {checks:.3g} checked samples, more than the {MAX_CHECK_SAMPLES:g} supported")
     rows = (span * spec.output.rate_hz + 1) * len(spec.team)
     if rows > MAX_OUTPUT_ROWS:
         problems.append(f"output.rate_hz: {spec.output.rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles is "

@@ -1,0 +1,110 @@
+"""Hostile and careless input: every case ends in exit 2 with one message per problem naming its
+place, no traceback, nothing written, in bounded time (each case is timed)."""
+
+import copy
+import time
+
+import pytest
+import yaml
+from conftest import PROBLEMS
+
+from vrbopt.cli import main
+
+BASE = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
+
+
+def changed(fn):
+    data = copy.deepcopy(BASE)
+    fn(data)
+    return data
+
+
+def anchors(levels: int, width: int) -> str:
+    """A short YAML whose aliases expand to width**levels values (a "billion laughs")."""
+    lines = ["a0: &a0 [1.0, 2.0, 3.0]"]
+    for k in range(1, levels + 1):
+        lines.append(f"a{k}: &a{k} [" + ", ".join([f"*a{k - 1}"] * width) + "]")
+    return "\n".join(lines) + "\nformat: vrbopt-show/1\n"
+
+
+def spins(d):
+    d["vehicle"] = {"preset": "crazyflie", "spins": [1, 1, -1, -1]}  # yaw torque aligned with pitch: singular
+
+
+CASES = {
+    # (spec data or text, extra CLI arguments, expected text on stderr)
+    "rate far too high": (BASE, ["--rate", "20000"], "--rate"),
+    "rate absurd": (BASE, ["--rate", "999999"], "--rate"),
+    "check rate work": (changed(lambda d: d["output"].update(check_rate_hz=100000.0, rate_hz=100.0)
+                                or d["keyframes"][-1].update(t_s=3000.0) or d["sequence"][-1].update(duration_s=2993)),
+                        [], "output.check_rate_hz"),
+    "show of 1e6 s": (changed(lambda d: d["keyframes"][-1].update(t_s=1e6) or d["sequence"][-1].update(duration_s=1e6 - 7)),
+                      [], "keyframes"),
+    "20000 vehicles": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": 0.1, "slot": i}
+                                                         for i in range(20000)])), [], "team: 20000 entries"),
+    "alias bomb": (anchors(8, 10), [], "expands to more than"),
+    "deep nesting": ("a: " + "[" * 20000 + "]" * 20000 + "\n", [], "nested too deeply"),
+    "one bad value 3000 times": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": "x", "slot": i}
+                                                                 for i in range(3000)])), [], "more problems"),
+    "optimized samples 2000": (changed(lambda d: d.update(transitions={"optimized": {"samples": 2000}})), [],
+                               "transitions.optimized.samples"),
+    "unhashable key": ("format: vrbopt-show/1\n? [a, b]\n: 1\n", [], "unhashable"),
+    "tiny arm": (changed(lambda d: d["vehicle"].update(arm_length_m=1e-12)), [], "mixer singular"),
+    "spins making the mixer singular": (changed(spins), [], "mixer singular"),
+    "degree too low": (changed(lambda d: d["spline"].update(degree=3)), [], "spline: degree 3 is too low"),
+    "epoch times": (changed(lambda d: [k.update(t_s=k["t_s"] + 1.7e9) for k in d["keyframes"]]), [], "keyframes[0].t_s"),
+    "name dot": (changed(lambda d: d["team"][0].update(name=".")), [], "team[0].name"),
+    "name dot dot": (changed(lambda d: d["team"][0].update(name="..")), [], "team[0].name"),
+    "1e3 read as a string": ("", [], "write it with a decimal point"),
+}
+
+
+def write(tmp_path, data):
+    spec = tmp_path / "spec.yaml"
+    if data == "":  # YAML 1.1: 1e3 without a decimal point is a string
+        spec.write_text((PROBLEMS / "two_vehicle.yaml").read_text().replace("rate_hz: 100", "rate_hz: 1e3"))
+    else:
+        spec.write_text(data if isinstance(data, str) else yaml.safe_dump(data))
+    return spec
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_is_named_and_writes_nothing(case, tmp_path, capsys):
+    data, extra, expected = CASES[case]
+    spec = write(tmp_path, data)
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    code = main(["solve", str(spec), "--out", str(out), *extra])
+    elapsed = time.perf_counter() - t0
+    err = capsys.readouterr().err
+    assert code == 2, (case, err[:500])
+    assert expected in err, (case, err[:500])
+    assert "Traceback" not in err and len(err) < 20_000  # capped, one line per problem
+    assert not out.exists()
+    assert elapsed < 20.0, (case, elapsed)
+    if not extra:  # validate rejects what solve rejects
+        assert main(["validate", str(spec)]) == 2
+        capsys.readouterr()
+
+
+def test_a_spec_read_from_dev_zero_is_refused_quickly(capsys):
+    t0 = time.perf_counter()
+    assert main(["validate", "/dev/zero"]) == 2
+    assert time.perf_counter() - t0 < 10.0 and "larger than" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flags", [["--offset", "1e300"], ["--mass-error", "100"], ["--wind", "1e6,0,0"],
+                                   ["--seed", "-1"], ["--gust", "nan"]])
+def test_closed_loop_options_have_ranges(flags, tmp_path, capsys):
+    code = main(["simulate", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "o"), *flags])
+    err = capsys.readouterr().err
+    assert code == 2 and flags[0] in err and not (tmp_path / "o").exists()
+
+
+def test_a_show_far_from_the_origin_draws_a_warning(tmp_path, capsys):
+    data = changed(lambda d: [k.update(position_m=[40000.0 + k["position_m"][0]] + k["position_m"][1:])
+                              for k in d["keyframes"]])
+    spec = write(tmp_path, data)
+    assert main(["validate", str(spec)]) == 0
+    out = capsys.readouterr().out
+    assert "float32" in out and "mm" in out
