@@ -108,3 +108,42 @@ def test_a_show_far_from_the_origin_draws_a_warning(tmp_path, capsys):
     assert main(["validate", str(spec)]) == 0
     out = capsys.readouterr().out
     assert "float32" in out and "mm" in out
+
+
+def strict_json(path):
+    import json
+
+    def refuse(name):
+        raise ValueError(f"{path}: {name} is not JSON")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+def test_one_vehicle_works_everywhere_with_valid_json(tmp_path):
+    one = changed(lambda d: d.update(team=d["team"][:1], formations={k: v[:1] for k, v in d["formations"].items()}))
+    spec = write(tmp_path, one)
+    for command, extra in (("solve", []), ("compare", []), ("simulate", ["--control-rate", "100"]),
+                           ("report", ["--control-rate", "100"]), ("export", ["--format", "crazyflie"]),
+                           ("export", ["--format", "skybrush"])):
+        out = tmp_path / f"{command}{len(extra)}{extra[-1] if extra else ''}"
+        assert main([command, str(spec), "--out", str(out), *extra]) == 0, command
+        for path in out.glob("*.json"):
+            strict_json(path)
+
+
+def test_memory_does_not_grow_with_the_check_rate(tmp_path):
+    """The check grid is evaluated in chunks that are not kept alive: peak memory at 25 kHz is
+    within 60 MB of that at 500 Hz (two vehicles, 12 s)."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    code = ("import resource, sys; from vrbopt import load_show, solve_show; from dataclasses import replace; "
+            "s = load_show(sys.argv[1]); solve_show(replace(s, check_rate_hz=float(sys.argv[2]))); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+    peak = [int(subprocess.run([sys.executable, "-c", code, str(PROBLEMS / "two_vehicle.yaml"), rate], env=env,
+                               capture_output=True, text=True, check=True).stdout) for rate in ("500", "25000")]
+    assert peak[1] - peak[0] < 60_000, peak  # kB

@@ -1,6 +1,7 @@
 """Closed loop: perfect tracking, what the feed-forward buys, disturbances, physics, seeds."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -128,3 +129,16 @@ def test_flown_separation_against_brute_force(n):
     for b in rep.breaches:
         a, c = names.index(b["pair"][0]), names.index(b["pair"][1])
         assert b["distance_m"] == pytest.approx(d[:, a, c].min(), rel=1e-12)
+
+
+def test_a_flight_that_diverges_or_leaves_its_plan_fails(paper_result):
+    sim = simulate(paper_result, SimulationSettings(control_rate_hz=100.0))
+    assert summary(sim, paper_result.show)["passed"]
+    far = replace(sim, position=sim.position + np.array([0.0, 0.0, 0.8]))  # every vehicle 0.8 m off its plan
+    rep = summary(far, paper_result.show)
+    assert not rep["passed"] and "left its plan by 0.8 m" in rep["failures"][0]
+    bad = sim.position.copy()
+    bad[-1, 0] = np.nan
+    rep = summary(replace(sim, position=bad), paper_result.show)
+    assert not rep["passed"] and "diverged" in rep["failures"][0]
+    assert rep["vehicles"]["uav1"]["max_position_error_m"] is None  # never NaN in the JSON
