@@ -157,3 +157,18 @@ def test_optimised_transitions_for_a_team_beyond_their_cap_are_refused(tmp_path,
     data["sequence"][1]["method"] = "optimized"
     code = main(["validate", str(write(tmp_path, data))])
     assert code == 2 and "sequence[1].method: optimized transitions take at most 300" in capsys.readouterr().err
+
+
+def test_a_far_show_exports_in_a_local_frame_when_asked(tmp_path, capsys):
+    import json
+
+    far = changed(lambda d: [k.update(position_m=[40000.0 + k["position_m"][0], 30000.0 + k["position_m"][1],
+                                                  k["position_m"][2]]) for k in d["keyframes"]])
+    spec = write(tmp_path, far)
+    assert main(["export", str(spec), "--format", "crazyflie", "--out", str(tmp_path / "cf"), "--local-origin"]) == 0
+    out = capsys.readouterr().out
+    assert "relative to (40000.000, 30000.000, 0) m" in out
+    rows = (tmp_path / "cf" / "cf1.csv").read_text().splitlines()[1:]
+    assert abs(float(rows[0].split(",")[1])) < 10.0  # x^0 of the first piece: near the local origin
+    report = json.loads((tmp_path / "cf" / "crazyflie_report.json").read_text())
+    assert report["passed"] and report["flown_separation"]["certified_m"] >= 0.2

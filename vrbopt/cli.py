@@ -27,7 +27,7 @@ from .outputs.files import OutputFolder, check_output_path
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv
-from .pipeline import solve_show
+from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, load_show, output_rows
 from .transitions import METHOD_NAMES
@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
                         "at most 0.01 m)")
     e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
+    e.add_argument("--local-origin", action="store_true",
+                   help="export relative to the VRB's start (x, y): float32 keeps its resolution far from the origin")
     e.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="Skybrush Studio CSV: sample rate (default: the lowest of 1..100 Hz whose linear "
                         "interpolation stays within the tolerance)")
@@ -211,6 +213,10 @@ def _export(args, show, t0: float) -> int:
     lines = []
     if not result.diagnostics.passed:
         lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
+    if args.local_origin:
+        result, offset = in_local_frame(result)
+        lines.append(f"local frame: every exported position is relative to ({offset[0]:.3f}, {offset[1]:.3f}, 0) m "
+                     "(the VRB's start); add it back to place the show")
     if args.format == "crazyflie":
         x = export_crazyflie(result, args.tolerance_m, args.yaw_tolerance_deg)
         files = crazyflie_bundle(result, x, show.uris)

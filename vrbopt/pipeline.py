@@ -317,3 +317,17 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     diagnostics = Diagnostics(clearance, margins, violations, limits, jump, spline_status, transitions, timings,
                               warnings, excursion)
     return ShowResult(show, vrb, phases, local, samples, diagnostics, check_samples)
+
+
+def in_local_frame(result: ShowResult) -> tuple[ShowResult, np.ndarray]:
+    """The result moved so that the VRB starts above the origin (x and y; heights unchanged), and
+    the offset (3,) m that was subtracted: for exports far from the origin, where float32 loses
+    resolution. Distances, the floor and every limit are unchanged by the shift."""
+    offset = np.array([*result.vrb.coordinates(result.vrb.start)[:2], 0.0])
+    coeffs = result.vrb.coordinates.coefficients.copy()
+    coeffs[:, 0, :3] -= offset  # the constant term of every piece (ascending powers of local time)
+    vrb = VrbTrajectory(PiecewisePolynomial(result.vrb.coordinates.breaks, coeffs), result.vrb.solution)
+    position = result.samples.position.copy()
+    position[0] -= offset
+    samples = replace(result.samples, position=position)
+    return replace(result, vrb=vrb, samples=samples), offset
