@@ -84,26 +84,12 @@ def _eval(coeffs: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
-def fit_vehicle(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, tol_m: float, tol_yaw_rad: float) -> list[tuple[int, int]]:
-    """Greedy piece boundaries (grid indices) for one vehicle.
-
-    t (T,) the fitting grid; pos (4, T, 3) derivatives 0..3; yaw (3, T).
-    """
-    n = t.size
-    bounds = []
-    a = 0
-
-    def ok(a: int, b: int) -> bool:
-        h = t[b] - t[a]
-        c = hermite_coefficients(pos[:, a], pos[:, b], h, 4)
-        cy = hermite_coefficients(yaw[:, a], yaw[:, b], h, 3)
-        s = t[a : b + 1] - t[a]
-        err = np.linalg.norm(_eval(c, s) - pos[0, a : b + 1], axis=1).max()
-        err_yaw = np.abs(_eval(cy, s) - yaw[0, a : b + 1]).max()
-        return err <= tol_m and err_yaw <= tol_yaw_rad
-
+def greedy_breaks(n: int, ok) -> list[int]:
+    """Break indices 0 = k_0 < k_1 < ... = n - 1 on a grid of n points, each piece as long as
+    ``ok(a, b)`` allows: exponential search for an end that fails, then bisection between the
+    last good end and it (``ok`` is assumed to hold for a one-step piece)."""
+    keys, a = [0], 0
     while a < n - 1:
-        # exponential search for an end that fails, then bisection between the last good and it
         good, step, bad = a + 1, 1, None
         while good < n - 1:
             cand = min(a + 2 * step, n - 1)
@@ -114,13 +100,28 @@ def fit_vehicle(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, tol_m: float, t
         if bad is not None:
             while bad - good > 1:
                 mid = (good + bad) // 2
-                if ok(a, mid):
-                    good = mid
-                else:
-                    bad = mid
-        bounds.append((a, good))
+                good, bad = (mid, bad) if ok(a, mid) else (good, mid)
+        keys.append(good)
         a = good
-    return bounds
+    return keys
+
+
+def fit_vehicle(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, tol_m: float, tol_yaw_rad: float) -> list[tuple[int, int]]:
+    """Greedy piece boundaries (grid indices) for one vehicle.
+
+    t (T,) the fitting grid; pos (4, T, 3) derivatives 0..3; yaw (3, T).
+    """
+    def ok(a: int, b: int) -> bool:
+        h = t[b] - t[a]
+        c = hermite_coefficients(pos[:, a], pos[:, b], h, 4)
+        cy = hermite_coefficients(yaw[:, a], yaw[:, b], h, 3)
+        s = t[a : b + 1] - t[a]
+        err = np.linalg.norm(_eval(c, s) - pos[0, a : b + 1], axis=1).max()
+        err_yaw = np.abs(_eval(cy, s) - yaw[0, a : b + 1]).max()
+        return err <= tol_m and err_yaw <= tol_yaw_rad
+
+    keys = greedy_breaks(t.size, ok)
+    return list(zip(keys[:-1], keys[1:]))
 
 
 @dataclass(frozen=True, eq=False)

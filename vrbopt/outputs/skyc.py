@@ -36,6 +36,7 @@ from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate, sample_times
+from .crazyflie import greedy_breaks
 from .skybrush import _interpolation_error, choose_rate, csv_zip, studio_warnings
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -62,27 +63,6 @@ def _mm(x: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(x) * 1000.0) / 1000.0 + 0.0
 
 
-def _greedy(n: int, ok) -> list[int]:
-    """Keypoints (grid indices 0..n-1), each segment as long as ``ok(a, b)`` allows: exponential
-    search for an end that fails, then bisection between the last good one and it."""
-    keys, a = [0], 0
-    while a < n - 1:
-        good, step, bad = a + 1, 1, None
-        while good < n - 1:
-            cand = min(a + 2 * step, n - 1)
-            if not ok(a, cand):
-                bad = cand
-                break
-            good, step = cand, 2 * step
-        if bad is not None:
-            while bad - good > 1:
-                mid = (good + bad) // 2
-                good, bad = (mid, bad) if ok(a, mid) else (good, mid)
-        keys.append(good)
-        a = good
-    return keys
-
-
 def _fit_drone(t, pos, vel, fine, fine_pos, tol_m, ground_z_m):
     """Keypoints so that every rounded cubic stays within tol_m of the plan on the fine grid and
     its control points (whose hull holds the curve) above the floor."""
@@ -94,7 +74,7 @@ def _fit_drone(t, pos, vel, fine, fine_pos, tol_m, ground_z_m):
         sel = (fine >= t[a] - 1e-12) & (fine <= t[b] + 1e-12)
         return np.linalg.norm(_bezier(ctrl, (fine[sel] - t[a]) / h) - fine_pos[sel], axis=1).max() <= tol_m
 
-    return _greedy(t.size, ok)
+    return greedy_breaks(t.size, ok)
 
 
 def _yaw_setpoints(t, yaw, fine, fine_yaw, tol_rad):
@@ -103,7 +83,7 @@ def _yaw_setpoints(t, yaw, fine, fine_yaw, tol_rad):
         sel = (fine >= t[a]) & (fine <= t[b])
         return np.abs(np.interp(fine[sel], [t[a], t[b]], [yaw[a], yaw[b]]) - fine_yaw[sel]).max() <= tol_rad
 
-    return _greedy(t.size, ok)
+    return greedy_breaks(t.size, ok)
 
 
 def _varuint(value: int) -> bytes:
