@@ -31,9 +31,6 @@ CERTIFY_STRIDE = 20
 MAX_REFINEMENTS = 20
 #: Attained violations refined further to find their worst point, when at most this many per level.
 LOCALIZE_MAX = 64
-#: Quantities bounded between samples (the actuator ones of :func:`~vrbopt.checks.check_actuators`
-#: and the height above the floor).
-QUANTITIES = ("rotor_force_n", "thrust_n", "tilt_rad", "body_rate_radps", "free_fall", "heading_singular", "height_m")
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,4 +1,4 @@
-"""Crazyflie piecewise-polynomial trajectories: fit, budget, write and read back.
+"""Crazyflie piecewise-polynomial trajectories: the pieces, their fit, the CSV and its reader.
 
 The Crazyflie firmware's high-level commander plays piecewise polynomials of degree 7 in x, y, z
 and yaw. Crazyswarm's CSV has one header line
@@ -12,8 +12,8 @@ degree-7 Hermite interpolant of the exact trajectory: position, velocity, accele
 match the exact ones at both ends, so consecutive pieces are continuous through jerk. Yaw is the
 quintic Hermite interpolant of yaw, yaw rate and yaw acceleration (flatness needs yaw C^2 only).
 Pieces are chosen greedily, each as long as the fit stays within the position and yaw tolerances
-on the fitting grid (200 Hz), and the result is verified on a grid three times finer (pieces that
-fail there are split).
+on the fitting grid (200 Hz); :mod:`.crazyflie_export` verifies them on a finer grid, cuts the
+show into upload parts and certifies what the firmware will fly.
 """
 
 from __future__ import annotations

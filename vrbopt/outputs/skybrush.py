@@ -26,7 +26,6 @@ import numpy as np
 from ..sampling import evaluate, sample_times
 
 HEADER = ["Time [msec]", "x [m]", "y [m]", "z [m]", "Red", "Green", "Blue"]
-DEFAULT_RATE_HZ = 4.0
 DEFAULT_COLOUR = (255, 255, 255)
 SKYBRUSH_LIMITS = {
     "min_distance_m": 3.0,
