@@ -31,6 +31,9 @@ CERTIFY_STRIDE = 20
 MAX_REFINEMENTS = 20
 #: Attained violations refined further to find their worst point, when at most this many per level.
 LOCALIZE_MAX = 64
+#: Most intervals refined per level: past it, what is still inconclusive is reported as a bound
+#: (the work stays bounded whatever the show).
+MAX_REFINED = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +187,7 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
         points = _points(source, vehicle, floor_z_m, mid)
         unresolved = np.zeros(rows.size, dtype=bool)
         attained = np.zeros(rows.size, dtype=bool)
+        final = depth == MAX_REFINEMENTS or rows.size > MAX_REFINED
         for q, (margin, bound, limit) in checks.items():
             p_margin, value, p_limit = points[q]
             for m, n in zip(*np.nonzero(margin[rows] < -TOLERANCE)):
@@ -192,7 +196,7 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
                     attained[m] = True
                     violations.append(Violation(names[n], q, float(mid[m]), float(value[m, n]), float(p_limit[m, n]),
                                                 float(lo[i]), float(hi[i])))
-                elif depth == MAX_REFINEMENTS:  # only the bound is known to break the limit
+                elif final:  # only the bound is known to break the limit
                     violations.append(Violation(names[n], q, float(mid[m]), float(bound[i, n]), float(limit[i, n]),
                                                 float(lo[i]), float(hi[i]), bound=True))
                 else:
