@@ -172,3 +172,9 @@ def test_a_far_show_exports_in_a_local_frame_when_asked(tmp_path, capsys):
     assert abs(float(rows[0].split(",")[1])) < 10.0  # x^0 of the first piece: near the local origin
     report = json.loads((tmp_path / "cf" / "crazyflie_report.json").read_text())
     assert report["passed"] and report["flown_separation"]["certified_m"] >= 0.2
+
+
+def test_a_closed_loop_beyond_its_budget_is_refused_before_it_starts(tmp_path, capsys):
+    t0 = time.perf_counter()
+    code = main(["simulate", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "o"), "--control-rate", "100000"])
+    assert code == 2 and "control steps" in capsys.readouterr().err and time.perf_counter() - t0 < 5.0

@@ -188,8 +188,26 @@ def _solve(args, show, t0: float) -> int:
     return _verdict(result.diagnostics.passed)
 
 
+#: Bytes the closed loop holds per control step and vehicle (plan feed-forward and flown states;
+#: 1.2 kB measured on the paper show at 1 kHz).
+SIMULATION_BYTES_PER_STEP = 1500
+#: Most memory a closed-loop run may take (bytes), and most control steps (each a few hundred
+#: microseconds of Python: a million is minutes).
+MAX_SIMULATION_BYTES, MAX_SIMULATION_STEPS = 8e9, 1_000_000
+
+
 def _simulate(args, show, t0: float) -> int:
     settings = _simulation_settings(args)
+    span = float(show.keyframe_times_s[-1] - show.keyframe_times_s[0])
+    steps = span * settings.control_rate_hz + 1
+    need = steps * show.n_vehicles * SIMULATION_BYTES_PER_STEP
+    if steps > MAX_SIMULATION_STEPS:
+        raise UsageError([f"--control-rate: {settings.control_rate_hz:g} Hz x {span:g} s is {steps:.3g} control steps, "
+                          f"more than the {MAX_SIMULATION_STEPS:g} allowed: lower the control rate"])
+    if need > MAX_SIMULATION_BYTES:
+        raise UsageError([f"--control-rate: {settings.control_rate_hz:g} Hz x {span:g} s x {show.n_vehicles} vehicles "
+                          f"needs about {need / 1e9:.3g} GB, more than the {MAX_SIMULATION_BYTES / 1e9:g} GB allowed: "
+                          "lower the control rate or simulate a part of the show"])
     result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz)
     sim = simulate(result, settings)
     report = summary(sim, show)
