@@ -208,3 +208,29 @@ def test_compare_on_the_fig8_problem(tmp_path, capsys):
 def test_compare_rejects_unknown_methods(tmp_path, capsys):
     code = main(["compare", str(SMALL), "--out", str(tmp_path / "c"), "--methods", "straight,teleport"])
     assert code == 2 and "teleport" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_progress_shows_on_a_terminal_only_and_never_with_quiet(tmp_path, capsys, monkeypatch):
+    import io
+
+    from vrbopt import progress
+
+    code, _ = run(tmp_path, small_spec())  # not a terminal here: nothing on stderr
+    assert code == 0 and capsys.readouterr().err == ""
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr("sys.stderr", term)
+    list(progress.progress(range(3), desc="stage"))
+    assert "stage" in term.getvalue()
+    term.truncate(0)
+    progress.QUIET = True
+    try:
+        list(progress.progress(range(3), desc="stage"))
+        assert term.getvalue().strip("\x00") == ""
+    finally:
+        progress.QUIET = False
+    assert main(["validate", str(SMALL), "--quiet"]) == 0

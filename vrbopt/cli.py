@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from . import progress as progress_settings
 from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
 from .outputs import crazyflie, write_atomic, write_outputs
@@ -38,29 +39,31 @@ EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="vrbopt", description="Virtual-rigid-body formation flight design for quadrotor teams.")
     sub = p.add_subparsers(dest="command", required=True)
-    v = sub.add_parser("validate", help="check a show spec and report every problem")
+    quiet = argparse.ArgumentParser(add_help=False)
+    quiet.add_argument("--quiet", action="store_true", help="no progress on stderr (shown only on a terminal anyway)")
+    v = sub.add_parser("validate", parents=[quiet], help="check a show spec and report every problem")
     v.add_argument("spec", help="show spec (YAML)")
-    s = sub.add_parser("solve", help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s = sub.add_parser("solve", parents=[quiet], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
     s.add_argument("spec", help="show spec (YAML)")
     s.add_argument("--out", required=True, help="output folder (created if missing)")
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
     s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
-    c = sub.add_parser("compare", help="plan every transition with each method and compare them")
+    c = sub.add_parser("compare", parents=[quiet], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
     c.add_argument("--out", required=True, help="output folder (created if missing)")
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
-    m = sub.add_parser("simulate", help="fly the planned show in closed loop (SE(3) controller, disturbances)")
+    m = sub.add_parser("simulate", parents=[quiet], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
     m.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(m)
-    r = sub.add_parser("report", help="figures and a summary page for a show (plan and closed-loop flight)")
+    r = sub.add_parser("report", parents=[quiet], help="figures and a summary page for a show (plan and closed-loop flight)")
     r.add_argument("spec", help="show spec (YAML)")
     r.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(r)
-    e = sub.add_parser("export", help="export a solved show for real vehicles (Crazyflie or Skybrush)")
+    e = sub.add_parser("export", parents=[quiet], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
     e.add_argument("--out", required=True, help="output folder (created if missing)")
@@ -325,6 +328,7 @@ EXIT_INTERRUPTED = 130
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # argparse reports unknown or malformed flags itself (exit 2)
     t0 = time.perf_counter()
+    progress_settings.QUIET = args.quiet
     try:
         if hasattr(args, "out"):
             args.out = check_output_path("--out", args.out)

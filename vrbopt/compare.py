@@ -14,6 +14,7 @@ import numpy as np
 
 from .checks import certify_clearance
 from .pipeline import PhaseStep, phase_walk, plan_transition, solve_vrb
+from .progress import progress
 from .sampling import evaluate, sample_times
 from .spec import Show
 from .transitions import METHOD_NAMES, TransitionPlan
@@ -95,7 +96,7 @@ def compare_show(show: Show, methods: tuple[str, ...] = METHOD_NAMES) -> list[Tr
     every method starts from the slots the show flies) and measure each."""
     vrb, _ = solve_vrb(show)
     out = []
-    for step in phase_walk(show):
+    for step in progress(list(phase_walk(show)), desc="transitions x methods"):
         if step.phase.kind == "hold":
             continue
         plans = {name: plan_transition(show, vrb, step, name) for name in methods}

@@ -32,6 +32,7 @@ from .checks import (
 from .errors import SolverError
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
+from .progress import progress
 from .sampling import Samples, evaluate_chunks, sample_times
 from .spec import Phase, Show
 from .spline import solve
@@ -192,7 +193,8 @@ def phase_walk(show: Show) -> Iterator[PhaseStep]:
 def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
     """Plan every phase with the spec's methods; returns the phases and the local plan r(t)."""
     planned, pieces = [], []
-    for step in phase_walk(show):
+    steps = list(phase_walk(show))
+    for step in progress(steps, desc="transitions"):
         if step.phase.kind == "hold":
             pieces.append(hold(step.start_local, step.phase.start_s, step.phase.end_s))
             planned.append(PlannedPhase(step, None, None, 0.0))
@@ -256,7 +258,9 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
         t_check[::stride].size == t_out.size)
     chunk = max(1, CHECK_CHUNK_SAMPLES // (show.n_vehicles * stride)) * stride
     margins, violations, kept, kept_check = None, [], [], []
-    for samples in evaluate_chunks(vrb, local, t_check, show.vehicle, chunk):
+    chunks = progress(evaluate_chunks(vrb, local, t_check, show.vehicle, chunk), total=-(-t_check.size // chunk),
+                      desc="sampling, flatness, checks")
+    for samples in chunks:
         m, v = check_actuators(samples.t, samples.state, show.vehicle, names)
         margins = m if margins is None else merge_margins(margins, m)
         violations += v

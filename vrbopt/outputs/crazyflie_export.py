@@ -34,6 +34,7 @@ from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
 from ..errors import SpecError
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial
+from ..progress import progress
 from ..sampling import evaluate, sample_times
 from ..vehicle import PRESETS, VehicleModel
 from .crazyflie import (
@@ -162,7 +163,7 @@ def fit_show(result: ShowResult, tol_m: float, tol_yaw_rad: float, rate_hz: floa
     while True:  # cuts common to all vehicles; verification may split pieces, so cut again until stable
         cuts = _common_parts(bounds, t.size)
         worst = []
-        for n in range(n_veh):
+        for n in progress(range(n_veh), desc="Crazyflie pieces"):
             bounds[n], errors = _verified(t, fine, fit, ver, n, _at_least_two_per_part(_split_at(bounds[n], cuts), cuts),
                                           tol_m, tol_yaw_rad, ground_z_m)
             worst.append(errors)

@@ -35,6 +35,7 @@ from ..certificate import FlownSource
 from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial
+from ..progress import progress
 from ..sampling import evaluate, sample_times
 from .crazyflie import greedy_breaks
 from .skybrush import _interpolation_error, choose_rate, csv_zip, studio_warnings
@@ -111,7 +112,7 @@ def _build(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0):
     fit, ver = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, fine)
     t_ms = np.round((t - start) * 1000.0).astype(np.int64)  # whole milliseconds on the 200 Hz grid
     drones, pieces, report = [], [], {"drones": {}}
-    for n, name in enumerate(show.vehicle_names):
+    for n, name in progress(list(enumerate(show.vehicle_names)), desc=".skyc segments"):
         keys = _fit_drone(t, fit.position[0, :, n], fit.position[1, :, n], fine, ver.position[0, :, n], tol_m,
                           show.ground_z_m)
         p, v = fit.position[0, keys, n], fit.position[1, keys, n]

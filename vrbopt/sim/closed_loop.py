@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..pipeline import ShowResult
+from ..progress import progress
 from ..sampling import Samples, evaluate, sample_times
 from .controller import GeometricController
 from .disturbances import Disturbances, Wind
@@ -91,7 +92,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     out_r = np.empty((k_steps, n, 3, 3))
     out_u = np.empty((k_steps, n, 4))
     out_sat = np.zeros((k_steps, n), dtype=bool)
-    for k in range(k_steps):
+    for k in progress(range(k_steps), desc="closed loop"):
         p, v, w = y[:, 0:3], y[:, 3:6], y[:, 15:18]
         r = y[:, 6:15].reshape(n, 3, 3)
         out_p[k], out_r[k], out_u[k] = p, r, y[:, 18:22]
