@@ -178,3 +178,42 @@ def test_a_closed_loop_beyond_its_budget_is_refused_before_it_starts(tmp_path, c
     t0 = time.perf_counter()
     code = main(["simulate", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "o"), "--control-rate", "100000"])
     assert code == 2 and "control steps" in capsys.readouterr().err and time.perf_counter() - t0 < 5.0
+
+
+def test_random_mutations_of_a_spec_never_end_in_a_traceback(tmp_path):
+    """200 specs with 1-3 entries replaced by extreme or wrong values (1e300, NaN, strings, lists)
+    or removed: validate and solve end in 0, 2 or 3 (1 only for a solver that reports failure)."""
+    import contextlib
+    import io
+    import random
+
+    rng = random.Random(5)
+    values = [0, -1, 1e300, -1e300, float("nan"), float("inf"), "x", None, [], {}, [1, 2], True, 1e-300, 10**12, "1e3"]
+
+    def paths(d, prefix=()):
+        items = d.items() if isinstance(d, dict) else enumerate(d) if isinstance(d, list) else []
+        for k, v in items:
+            yield prefix + (k,)
+            yield from paths(v, prefix + (k,))
+
+    every = list(paths(BASE))
+    for trial in range(200):
+        data = copy.deepcopy(BASE)
+        for _ in range(rng.randint(1, 3)):
+            place = rng.choice(every)
+            obj = data
+            try:
+                for k in place[:-1]:
+                    obj = obj[k]
+                if rng.random() < 0.2 and isinstance(obj, dict):
+                    obj.pop(place[-1], None)
+                else:
+                    obj[place[-1]] = copy.deepcopy(rng.choice(values))
+            except (KeyError, IndexError, TypeError):
+                pass
+        spec = write(tmp_path, data)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            code = main(["validate", str(spec)])
+            if code == 0:
+                code = main(["solve", str(spec), "--out", str(tmp_path / "out"), "--quiet"])
+        assert code in (0, 1, 2, 3), (trial, data)

@@ -53,9 +53,12 @@ MAX_MIXER_CONDITION = 1e8
 #: A show farther than this from the origin draws a warning with the float32 resolution there.
 FAR_FROM_ORIGIN_M = 1000.0
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+#: Every number of a spec lies within +-MAX_MAGNITUDE in its SI (or degree) unit: beyond it nothing
+#: physical is described, and squares of coordinates would start to lose the certificates' tolerance.
+MAX_MAGNITUDE = 1e6
+Finite = Annotated[float, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 
 

@@ -9,6 +9,8 @@ time, not only at samples (to Clarabel's feasibility tolerance, ~1e-8).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -54,7 +56,9 @@ def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
             constraints.append(hull_all @ x <= problem.upper[a])
         qp = cp.Problem(cp.Minimize(cp.sum_squares(g @ x)), constraints)
         try:
-            qp.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():  # the status is read below; cvxpy's own warning adds nothing
+                warnings.simplefilter("ignore", UserWarning)
+                qp.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
             raise SolverError(f"min-snap (clarabel), axis {a}: {exc}") from None
         if qp.status not in (cp.OPTIMAL,):
