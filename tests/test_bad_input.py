@@ -119,7 +119,7 @@ def strict_json(path):
     return json.loads(path.read_text(), parse_constant=refuse)
 
 
-def test_one_vehicle_works_everywhere_with_valid_json(tmp_path):
+def test_one_vehicle_works_everywhere_with_valid_json(tmp_path, capsys):
     one = changed(lambda d: d.update(team=d["team"][:1], formations={k: v[:1] for k, v in d["formations"].items()}))
     spec = write(tmp_path, one)
     for command, extra in (("solve", []), ("compare", []), ("simulate", ["--control-rate", "100"]),
@@ -129,6 +129,8 @@ def test_one_vehicle_works_everywhere_with_valid_json(tmp_path):
         assert main([command, str(spec), "--out", str(out), *extra]) == 0, command
         for path in out.glob("*.json"):
             strict_json(path)
+        printed = capsys.readouterr().out
+        assert "inf" not in printed and "nan" not in printed, (command, printed)  # a lone vehicle has no pair
 
 
 def test_memory_does_not_grow_with_the_check_rate(tmp_path):

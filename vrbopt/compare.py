@@ -113,9 +113,10 @@ def table(comparisons: list[TransitionComparison]) -> list[str]:
     for c in comparisons:
         for r in c.rows:
             flag = "" if r.feasible else " *"
+            sep = f"{r.min_separation_m:9.4f}" if np.isfinite(r.min_separation_m) else f"{'-':>9}"  # lone vehicle
             lines.append(
                 f"{r.transition:>3} {r.formation_from + ' -> ' + r.formation_to:24.24} {r.method:13} "
-                f"{r.min_separation_m:9.4f} {r.clearance_limit_m:6.3f} {r.snap_integral_m2ps7:11.4g} "
+                f"{sep} {r.clearance_limit_m:6.3f} {r.snap_integral_m2ps7:11.4g} "
                 f"{r.peak_thrust_n:9.4g} {r.peak_rotor_force_n:8.4g} {r.peak_body_rate_radps:8.3f} "
                 f"{np.degrees(r.peak_tilt_rad):8.2f} {r.solve_time_s:7.3f}  {r.status}{flag}"
             )
