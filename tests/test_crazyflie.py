@@ -119,7 +119,7 @@ def plan_position(result, t):
 def test_default_export_of_the_paper_show_flies_certified(paper, tmp_path, capsys):
     code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path)])
     out = capsys.readouterr().out
-    assert code == 0, out
+    assert code == 0 and out.startswith("OK: paper_airshow: the plan and the exported Crazyflie pieces pass"), out
     report = json.loads((tmp_path / "crazyflie_report.json").read_text())
     assert report["passed"] and report["flown_separation"]["certified_m"] >= 0.6
     assert any("planned for the vehicle model 'hummingbird'" in w for w in report["warnings"])

@@ -118,7 +118,7 @@ def test_skybrush_csv_round_trip_within_the_tolerance(paper_result, tmp_path):
     assert rate == 10.0 and err <= 0.0015
 
 
-def test_skybrush_same_bytes_and_colours_from_spec(tmp_path):
+def test_skybrush_same_bytes_and_colours_from_spec(tmp_path, capsys):
     import yaml
 
     data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
@@ -126,6 +126,7 @@ def test_skybrush_same_bytes_and_colours_from_spec(tmp_path):
     spec = tmp_path / "s.yaml"
     spec.write_text(yaml.safe_dump(data))
     assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "a")]) == 0
+    assert capsys.readouterr().out.startswith("OK: two_vehicle: the plan and the exported Skybrush files pass")
     assert main(["export", str(spec), "--format", "skybrush", "--out", str(tmp_path / "b")]) == 0
     for f in ("skybrush.zip", "show.skyc"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f

@@ -231,9 +231,7 @@ def _export(args, show, t0: float) -> int:
     if problems:
         raise UsageError(problems)
     result = solve_show(show)
-    lines = []
-    if not result.diagnostics.passed:
-        lines.append(f"CHECKS FAILED: {show.name}: the show breaks its own checks (see vrbopt solve); exported anyway")
+    lines, broken = [], []  # broken: why the export fails, joined into its first line
     if args.local_origin:
         result, offset = in_local_frame(result)
         lines.append(f"local frame: every exported position is relative to ({offset[0]:.3f}, {offset[1]:.3f}, 0) m "
@@ -245,13 +243,12 @@ def _export(args, show, t0: float) -> int:
             for name, text in files.items():
                 write_atomic(folder.path / name, text)
             write_atomic(folder.path / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
-        flown = crazyflie_flown_lines(result, x)
         if not x.certificate.passed:
-            lines.insert(0, f"CHECKS FAILED: {show.name}: the flown Crazyflie pieces break the plan's checks: "
-                            + ", ".join(sorted({v.quantity for v in x.certificate.violations})))
-        lines += flown + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES) + ["warning: " + w for w in x.warnings]
-        print("\n".join(lines))
-        return _verdict(result.diagnostics.passed and x.certificate.passed)
+            broken.append("the flown Crazyflie pieces break the plan's checks: "
+                          + ", ".join(sorted({v.quantity for v in x.certificate.violations})))
+        lines += (crazyflie_flown_lines(result, x) + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES)
+                  + ["warning: " + w for w in x.warnings])
+        return _export_verdict(show.name, "Crazyflie pieces", result, broken, lines)
     tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
     x = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
     with OutputFolder(args.out) as folder:
@@ -259,8 +256,8 @@ def _export(args, show, t0: float) -> int:
         write_atomic(folder.path / "skybrush.zip", x.csv_zip)
         write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **x.report}))
     if not x.passed:
-        lines.insert(0, f"CHECKS FAILED: {show.name}: the .skyc trajectories break the plan's checks: "
-                        + ", ".join(sorted({v.quantity for v in x.violations})))
+        broken.append("the .skyc trajectories break the plan's checks: "
+                      + ", ".join(sorted({v.quantity for v in x.violations})))
     sky, csv_ = x.report["skyc"], x.report["csv"]
     if show.n_vehicles > 1:
         lines.append(f"show.skyc (Skybrush Live): cubic Bezier segments, mm and ms; flown separation "
@@ -270,8 +267,17 @@ def _export(args, show, t0: float) -> int:
                  f"interpolation within {csv_['interpolation_error_m'] * 1e3:.2f} mm of the plan; colours "
                  f"{csv_['colour_space']}")
     lines += ["violation: " + v.message() for v in x.violations[:20]] + ["warning: " + w for w in x.report["warnings"]]
-    print("\n".join(lines))
-    return _verdict(result.diagnostics.passed and x.passed)
+    return _export_verdict(show.name, "Skybrush files", result, broken, lines)
+
+
+def _export_verdict(name: str, what: str, result, broken: list[str], lines: list[str]) -> int:
+    """Print the export's verdict line, then ``lines``; the exit code of the plan and the flown export."""
+    if not result.diagnostics.passed:
+        broken.append("the show breaks its own checks (see vrbopt solve)")
+    head = (f"CHECKS FAILED: {name}: " + "; ".join(broken) + "; exported anyway" if broken
+            else f"OK: {name}: the plan and the exported {what} pass every check")
+    print("\n".join([head, *lines]))
+    return _verdict(not broken)
 
 
 def _compare(args, show, t0: float) -> int:
