@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import enclosure as enc
-from .checks import TOLERANCE, Margin, Violation, actuator_quantities, merge_episodes
+from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes
 from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
 from .sampling import evaluate
@@ -114,33 +114,16 @@ def _bounds(source, vehicle: VehicleModel, lo: np.ndarray, hi: np.ndarray):
     return flat_bounds(pos, yaw, vehicle), pos.lo[0][..., 2]
 
 
-def _two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
-    """(margin, bound, limit) of an interval [lo, hi] against [low, high]: the nearer side."""
-    below, above = lo - low, high - hi
-    lower = below < above
-    return np.minimum(below, above), np.where(lower, lo, hi), np.where(lower, low, high)
-
-
 def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float | None) -> dict:
     """quantity -> (margin, bound, limit), each (M, N): the margin is how far the bound stays inside
     the limit (negative: broken), the bound and limit those of the nearer side."""
-    u_lo, u_hi = fb.rotor_force_n
-    rotor = _two_sided(u_lo, u_hi, vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)  # (M, N, 4) each
-    worst_rotor = np.argmin(rotor[0], axis=-1)[..., None]
-    out = {"rotor_force_n": tuple(np.take_along_axis(x, worst_rotor, axis=-1)[..., 0] for x in rotor),
-           "thrust_n": _two_sided(*fb.thrust_n, vehicle.thrust_min_n, vehicle.thrust_max_n),
-           "tilt_rad": (vehicle.max_tilt_rad - fb.tilt_rad, fb.tilt_rad, np.full_like(fb.tilt_rad, vehicle.max_tilt_rad)),
-           "body_rate_radps": (vehicle.max_body_rate_radps - fb.body_rate_radps, fb.body_rate_radps,
-                               np.full_like(fb.body_rate_radps, vehicle.max_body_rate_radps))}
+    out = limit_margins(vehicle, fb.rotor_force_n, fb.thrust_n, fb.tilt_rad, fb.body_rate_radps)
     # where the attitude may be undefined the flag carries the violation; what depends on the
     # attitude is judged on the refined intervals that are clear of it
     undefined = fb.free_fall | fb.heading_singular
     for q in ("rotor_force_n", "tilt_rad", "body_rate_radps"):
         out[q] = (np.where(undefined, np.inf, out[q][0]),) + out[q][1:]
-    for q, flag in (("free_fall", fb.free_fall), ("heading_singular", fb.heading_singular)):
-        out[q] = (np.where(flag, -1.0, np.inf), np.ones_like(fb.tilt_rad), np.zeros_like(fb.tilt_rad))
-    if floor_z_m is not None:
-        out["height_m"] = (height_lo - floor_z_m, height_lo, np.broadcast_to(floor_z_m, height_lo.shape) + 0.0)
+    _flags_and_floor(out, fb.free_fall, fb.heading_singular, height_lo, floor_z_m)
     # a bound that could not be computed is not a pass
     return {q: (np.where(np.isnan(m), -np.inf, m), b, lim) for q, (m, b, lim) in out.items()}
 
@@ -148,13 +131,19 @@ def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float |
 def _points(source, vehicle, floor_z_m, t: np.ndarray) -> dict:
     """quantity -> (margin, value, limit), each (T, N), at the times t (T,): the attained values."""
     position, state = source.points(t, vehicle)
-    out = {q: (margin, value, limit) for q, (value, margin, limit) in actuator_quantities(state, vehicle).items()}
-    ones = np.ones_like(state.thrust_n)
-    for q, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
+    return _flags_and_floor(actuator_quantities(state, vehicle), state.free_fall, state.heading_singular,
+                            position[0][..., 2], floor_z_m)
+
+
+def _flags_and_floor(out: dict, free_fall: np.ndarray, heading_singular: np.ndarray, z_m: np.ndarray,
+                     floor_z_m) -> dict:
+    """Add to ``out`` the free fall and heading flags (margin -1 where set) and the floor against the
+    (lowest) heights ``z_m``; every array of the shape of ``z_m`` ((M, N) or (T, N))."""
+    ones = np.ones_like(z_m)
+    for q, flag in (("free_fall", free_fall), ("heading_singular", heading_singular)):
         out[q] = (np.where(flag, -1.0, np.inf), ones, 0.0 * ones)
     if floor_z_m is not None:
-        z = position[0][..., 2]
-        out["height_m"] = (z - floor_z_m, z, np.broadcast_to(floor_z_m, z.shape) + 0.0)
+        out["height_m"] = (z_m - floor_z_m, z_m, np.broadcast_to(floor_z_m, z_m.shape) + 0.0)
     return out
 
 

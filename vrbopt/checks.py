@@ -225,25 +225,38 @@ def _episodes(bad: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per quantity: (value, margin, limit) arrays of shape (T, N).
+def two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
+    """(margin, value, limit) of values within [lo, hi] against the limits [low, high], judged on the
+    nearer side (a point is lo == hi). The margin is how far inside the limit (negative: broken)."""
+    below, above = lo - low, high - hi
+    lower = below < above
+    return np.minimum(below, above), np.where(lower, lo, hi), np.where(lower, low, high)
 
-    The margin is how far the value is inside its limit; the rotor entry is the worst rotor.
+
+def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_rad: np.ndarray,
+                  body_rate_radps: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per quantity: (margin, value, limit), each of the leading shape (..., N).
+
+    ``rotor_n`` (low, high) bounds of the rotor forces (..., N, 4), ``thrust_n`` (low, high) of the
+    thrust (..., N), ``tilt_rad`` and ``body_rate_radps`` (the norm) upper bounds (..., N). Values at a
+    time pass equal low and high; bounds over an interval give the margin of the worst value in it.
+    The rotor entry is the worst rotor.
     """
-    u = state.rotor_force_n
-    low, high = u - vehicle.rotor_force_min_n, vehicle.rotor_force_max_n - u
-    rotor_margin = np.minimum(low, high)
-    worst_rotor = np.take_along_axis(u, np.argmin(rotor_margin, axis=-1)[..., None], axis=-1)[..., 0]
-    rotor_limit = np.where(np.min(low, axis=-1) < np.min(high, axis=-1), vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)
-    f = state.thrust_n
-    thrust_limit = np.where(f - vehicle.thrust_min_n < vehicle.thrust_max_n - f, vehicle.thrust_min_n, vehicle.thrust_max_n)
-    rate = np.linalg.norm(state.body_rate_radps, axis=-1)
+    rotor = two_sided(*rotor_n, vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)  # (..., N, 4) each
+    worst_rotor = np.argmin(rotor[0], axis=-1)[..., None]
     return {
-        "rotor_force_n": (worst_rotor, rotor_margin.min(axis=-1), rotor_limit),
-        "thrust_n": (f, np.minimum(f - vehicle.thrust_min_n, vehicle.thrust_max_n - f), thrust_limit),
-        "tilt_rad": (state.tilt_rad, vehicle.max_tilt_rad - state.tilt_rad, np.full_like(f, vehicle.max_tilt_rad)),
-        "body_rate_radps": (rate, vehicle.max_body_rate_radps - rate, np.full_like(f, vehicle.max_body_rate_radps)),
+        "rotor_force_n": tuple(np.take_along_axis(x, worst_rotor, axis=-1)[..., 0] for x in rotor),
+        "thrust_n": two_sided(*thrust_n, vehicle.thrust_min_n, vehicle.thrust_max_n),
+        "tilt_rad": (vehicle.max_tilt_rad - tilt_rad, tilt_rad, np.full_like(tilt_rad, vehicle.max_tilt_rad)),
+        "body_rate_radps": (vehicle.max_body_rate_radps - body_rate_radps, body_rate_radps,
+                            np.full_like(body_rate_radps, vehicle.max_body_rate_radps)),
     }
+
+
+def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per quantity: (margin, value, limit) arrays of shape (T, N) at the sampled states."""
+    u, f = state.rotor_force_n, state.thrust_n
+    return limit_margins(vehicle, (u, u), (f, f), state.tilt_rad, np.linalg.norm(state.body_rate_radps, axis=-1))
 
 
 def check_actuators(
@@ -257,7 +270,7 @@ def check_actuators(
     margins: dict[str, dict[str, Margin]] = {name: {} for name in names}
     violations: list[Violation] = []
     cols = np.arange(len(names))
-    for quantity, (value, margin, limit) in actuator_quantities(state, vehicle).items():
+    for quantity, (margin, value, limit) in actuator_quantities(state, vehicle).items():
         k = np.argmin(margin, axis=0)  # worst sample of every vehicle at once
         worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
         for n, name in enumerate(names):
