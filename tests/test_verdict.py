@@ -246,3 +246,21 @@ def test_pinned_hover_keyframes_leave_the_spline_freedom_and_a_swing_is_named():
     assert not d.passed and {v.quantity for v in d.violations} >= {"height_m"}
     bounded = solve_show(parse_show(spec(lambda x: (pinned(x), x.update(spline={"floor_z_m": 0.0})))))
     assert bounded.diagnostics.passed, bounded.diagnostics.all_violations[:2]
+
+
+@pytest.mark.parametrize("excess, broken", [(0.2 * TOLERANCE, False), (10 * TOLERANCE, True)])
+def test_sampled_limits_use_the_one_tolerance(excess, broken):
+    """A hovering vehicle whose rotors are each asked ``excess`` N beyond their maximum (the thrust 4x that): within the
+    tolerance it passes, beyond it the rotor force and the thrust are named."""
+    from dataclasses import replace
+
+    from vrbopt.checks import check_actuators
+    from vrbopt.flatness import flat_to_state
+
+    veh = preset("hummingbird")
+    veh = replace(veh, rotor_force_max_n=veh.mass_kg * 9.81 / 4 - excess)
+    position = np.zeros((5, 1, 1, 3))
+    state = flat_to_state(position, np.zeros((3, 1, 1)), veh)
+    assert np.allclose(state.rotor_force_n, veh.mass_kg * 9.81 / 4, rtol=0, atol=1e-12)
+    _, violations = check_actuators(np.zeros(1), state, veh, ["a"])
+    assert sorted(v.quantity for v in violations) == (["rotor_force_n", "thrust_n"] if broken else [])

@@ -275,8 +275,8 @@ def check_actuators(
         worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
         for n, name in enumerate(names):
             margins[name][quantity] = Margin(float(worst_m[n]), float(worst_v[n]), float(worst_l[n]), float(t[k[n]]))
-        for n in np.flatnonzero(worst_m < 0.0):
-            for a, b in _episodes(margin[:, n] < 0.0):
+        for n in np.flatnonzero(worst_m < -TOLERANCE):
+            for a, b in _episodes(margin[:, n] < -TOLERANCE):
                 w = a + int(np.argmin(margin[a : b + 1, n]))
                 violations.append(Violation(names[n], quantity, float(t[w]), float(value[w, n]), float(limit[w, n]), float(t[a]), float(t[b])))
     for quantity, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
