@@ -56,6 +56,7 @@ def test_the_wheel_contains_every_subpackage(tmp_path):
 
 def test_no_import_circle():
     graph = {module_name(p): top_level_imports(p) for p in PACKAGE.rglob("*.py")}
+    assert len(graph) >= 30 and "vrbopt.checks" in graph["vrbopt.certificate"]  # the walk sees the package
     # a package's __init__ re-exports its children; a child importing its parent package is the
     # only edge allowed back up, so collapse each package onto its __init__ for children only
     state: dict[str, int] = {}
