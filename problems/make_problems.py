@@ -255,6 +255,52 @@ def grid_show(n_side: int) -> None:
     )
 
 
+def scale_formations(n_x: int = 40, n_y: int = 25, spacing: float = 0.8, radius: float = 40.0) -> dict:
+    """A grid of n_x x n_y vehicles (``spacing`` m) and a horizontal circle of as many (``radius`` m)."""
+    n = n_x * n_y
+    grid = [[(i - (n_x - 1) / 2) * spacing, (j - (n_y - 1) / 2) * spacing, 0.0] for j in range(n_y) for i in range(n_x)]
+    circle = [[radius * math.cos(2 * math.pi * k / n), radius * math.sin(2 * math.pi * k / n), 0.0] for k in range(n)]
+    return {"grid": grid, "circle": circle}
+
+
+def scale_keyframes(duration_s: float, alt: float = 3.0) -> list[dict]:
+    """Take off (5 s), drift along a slow 10 m loop while turning once, land (5 s)."""
+    keyframes = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
+                 {"t_s": 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0]}]
+    cruise = duration_s - 10.0
+    n_mid = max(1, int(cruise // 10))
+    for k in range(1, n_mid):
+        a = 2 * math.pi * k / n_mid
+        keyframes.append({"t_s": 5 + cruise * k / n_mid, "position_m": [5 * math.sin(a), 5 - 5 * math.cos(a), alt],
+                          "euler_deg": [0, 0, 360 * k / n_mid]})
+    keyframes += [{"t_s": duration_s - 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, 360 if n_mid > 1 else 0]},
+                  {"t_s": duration_s, "position_m": [0, 0, 0], "euler_deg": [0, 0, 360 if n_mid > 1 else 0]}]
+    return keyframes
+
+
+def scale_show(path: Path, duration_s: float, transitions: bool, name: str) -> None:
+    """1000 Crazyflies: a 40 x 25 grid (0.8 m) that flies a slow loop; with ``transitions``, grid ->
+    circle (40 m) -> grid with optimized transitions of 25 s each, holds filling the rest."""
+    formations = scale_formations()
+    if transitions:
+        hold = (duration_s - 50.0) / 3
+        sequence = [{"hold": "grid", "duration_s": hold}, {"transition": "circle", "duration_s": 25, "method": "optimized"},
+                    {"hold": "circle", "duration_s": hold}, {"transition": "grid", "duration_s": 25, "method": "optimized"},
+                    {"hold": "grid", "duration_s": hold}]
+        what = "grid, circle and back with optimized transitions"
+    else:
+        sequence = [{"hold": "grid", "duration_s": duration_s}]
+        what = "a grid holding its shape"
+    write_show(
+        path, name=name,
+        description=f"1000 Crazyflies: {what} while the formation loops ({duration_s:g} s)",
+        vehicle={"preset": "crazyflie"},
+        team=[{"name": f"cf{i + 1:04d}", "clearance_m": 0.1, "slot": i} for i in range(1000)],
+        formations=formations, keyframes=scale_keyframes(duration_s), sequence=sequence,
+        spline={"floor_z_m": 0.0},
+    )
+
+
 if __name__ == "__main__":
     paper_airshow()
     fig8_transition()

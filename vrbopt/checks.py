@@ -259,22 +259,47 @@ def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tu
     return limit_margins(vehicle, (u, u), (f, f), state.tilt_rad, np.linalg.norm(state.body_rate_radps, axis=-1))
 
 
+@dataclass(frozen=True, eq=False)
+class MarginTable:
+    """Worst margin of every quantity for every vehicle, as arrays (Q, N): margin (limit minus
+    value, negative = violated), the value, the limit and the time (s) where it is attained."""
+
+    quantities: tuple[str, ...]
+    margin: np.ndarray
+    value: np.ndarray
+    limit: np.ndarray
+    time_s: np.ndarray
+
+    def merge(self, other: MarginTable) -> MarginTable:
+        """The worse of two tables entry by entry; on a tie this one (the earlier chunk) is kept."""
+        take = ~(self.margin <= other.margin)
+        return MarginTable(self.quantities, *(np.where(take, b, a) for a, b in (
+            (self.margin, other.margin), (self.value, other.value), (self.limit, other.limit),
+            (self.time_s, other.time_s))))
+
+    def as_dict(self, names: list[str]) -> dict[str, dict[str, Margin]]:
+        """vehicle name -> quantity -> :class:`Margin`."""
+        cols = [a.tolist() for a in (self.margin, self.value, self.limit, self.time_s)]
+        return {name: {q: Margin(cols[0][i][n], cols[1][i][n], cols[2][i][n], cols[3][i][n])
+                       for i, q in enumerate(self.quantities)} for n, name in enumerate(names)}
+
+
 def check_actuators(
     t: np.ndarray, state: FlatState, vehicle: VehicleModel, names: list[str]
-) -> tuple[dict[str, dict[str, Margin]], list[Violation]]:
+) -> tuple[MarginTable, list[Violation]]:
     """Worst margins per vehicle and quantity, and every violation as an episode.
 
     ``t`` (T,) and ``state`` with leading shape (T, N). Free fall and heading singularities are
     violations too (quantities ``free_fall`` and ``heading_singular``).
     """
-    margins: dict[str, dict[str, Margin]] = {name: {} for name in names}
     violations: list[Violation] = []
     cols = np.arange(len(names))
+    quantities, table = [], []
     for quantity, (margin, value, limit) in actuator_quantities(state, vehicle).items():
         k = np.argmin(margin, axis=0)  # worst sample of every vehicle at once
         worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
-        for n, name in enumerate(names):
-            margins[name][quantity] = Margin(float(worst_m[n]), float(worst_v[n]), float(worst_l[n]), float(t[k[n]]))
+        quantities.append(quantity)
+        table.append((worst_m, worst_v, worst_l, t[k]))
         for n in np.flatnonzero(worst_m < -TOLERANCE):
             for a, b in _episodes(margin[:, n] < -TOLERANCE):
                 w = a + int(np.argmin(margin[a : b + 1, n]))
@@ -283,12 +308,5 @@ def check_actuators(
         for n in np.flatnonzero(np.any(flag, axis=0)):
             for a, b in _episodes(flag[:, n]):
                 violations.append(Violation(names[n], quantity, float(t[a]), 1.0, 0.0, float(t[a]), float(t[b])))
+    margins = MarginTable(tuple(quantities), *(np.array([row[i] for row in table], dtype=float) for i in range(4)))
     return margins, violations
-
-
-def merge_margins(a: dict[str, dict[str, Margin]], b: dict[str, dict[str, Margin]]) -> dict[str, dict[str, Margin]]:
-    """Worst of two margin tables (used when the check grid is processed in chunks)."""
-    out = {}
-    for name in a:
-        out[name] = {q: (a[name][q] if a[name][q].margin <= b[name][q].margin else b[name][q]) for q in a[name]}
-    return out

@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -23,24 +24,24 @@ from .checks import (
     TOLERANCE,
     ClearanceReport,
     Margin,
+    MarginTable,
     Violation,
     certify_clearance,
     check_actuators,
     merge_episodes,
-    merge_margins,
 )
 from .errors import SolverError
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .progress import progress
-from .sampling import Samples, evaluate_chunks, sample_times
+from .sampling import Grid, Samples, evaluate_chunks
 from .spec import Phase, Show
 from .spline import solve
 from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
 from .vrb import VrbTrajectory
 
-#: Check-grid samples x vehicles evaluated at once (bounds memory for large teams).
-CHECK_CHUNK_SAMPLES = 16_000
+#: Samples x vehicles evaluated at once (bounds memory whatever the show's length and team).
+CHUNK_SAMPLES = 16_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,16 +117,47 @@ class Diagnostics:
 
 @dataclass(frozen=True, eq=False)
 class ShowResult:
-    """A solved show. ``samples`` is the output grid (``show.rate_hz``); ``check_samples`` the
-    check grid, kept only when asked for (the closed loop reuses it at the check rate)."""
+    """A solved show: the plan and its diagnostics. The samples of the output grid
+    (``show.rate_hz``) are evaluated when asked for, part by part (:meth:`output_chunks`, memory
+    bounded by the chunk) or whole (:attr:`samples`, held once evaluated); ``check_samples`` is
+    the check grid, kept only when asked for (the closed loop reuses it at the check rate)."""
 
     show: Show
     vrb: VrbTrajectory
     phases: list[PlannedPhase]
     local: PiecewisePolynomial  # value shape (N, 3) over the whole show
-    samples: Samples
     diagnostics: Diagnostics
     check_samples: Samples | None = None
+
+    @property
+    def output_grid(self) -> Grid:
+        return output_grid(self.show, self.vrb)
+
+    def output_chunks(self, samples: int | None = None, desc: str = "") -> Iterator[Samples]:
+        """The output grid's samples in consecutive parts of about ``samples`` vehicle-samples
+        (:data:`CHUNK_SAMPLES` by default; with a progress bar named ``desc`` when given)."""
+        size = max(1, (samples or CHUNK_SAMPLES) // self.show.n_vehicles)
+        grid = self.output_grid
+        chunks = evaluate_chunks(self.vrb, self.local, grid, self.show.vehicle, size)
+        return progress(chunks, total=-(-grid.count // size), desc=desc) if desc else chunks
+
+    @cached_property
+    def samples(self) -> Samples:
+        """Every sample of the output grid (memory grows with the show's length)."""
+        return Samples.concatenate(list(self.output_chunks()))
+
+
+def output_grid(show: Show, vrb: VrbTrajectory) -> Grid:
+    """The output grid at ``show.rate_hz``. When the check rate is a whole multiple of it, its
+    times are those of the check grid's every ``stride``-th sample (the same numbers, so the
+    output samples are check samples)."""
+    out = Grid.uniform(vrb.start, vrb.end, show.rate_hz)
+    check = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
+    stride = int(round(show.check_rate_hz / show.rate_hz))
+    if abs(stride * show.rate_hz - show.check_rate_hz) <= 1e-9 * show.check_rate_hz and (
+            -(-check.count // stride) == out.count):
+        return Grid(vrb.start, show.check_rate_hz, out.count, stride)
+    return out
 
 
 #: Degrees tried above the spec's when the VRB floor makes the bounded QP infeasible.
@@ -157,13 +189,16 @@ def solve_vrb(show: Show) -> tuple[VrbTrajectory, list[str]]:
 EXCURSION_SHARE, EXCURSION_MIN_M = 0.25, 0.5
 
 
-def vrb_excursion(show: Show, samples: Samples) -> float:
-    """How far (m) the VRB origin leaves the bounding box of its keyframe positions."""
+def vrb_excursion(show: Show, vrb: VrbTrajectory, grid: Grid) -> float:
+    """How far (m) the VRB origin leaves the bounding box of its keyframe positions on a grid."""
     keyframes = show.vrb_problem.values[:, :3]
     lo, hi = keyframes.min(axis=0), keyframes.max(axis=0)
-    p = samples.vrb.position[0]
-    outside = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
-    return float(np.max(np.linalg.norm(outside, axis=1)))
+    worst = 0.0
+    for _, t in grid.chunks(CHUNK_SAMPLES):
+        p = vrb.state(t).position[0]
+        outside = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
+        worst = max(worst, float(np.max(np.linalg.norm(outside, axis=1))))
+    return worst
 
 
 def phase_walk(show: Show) -> Iterator[PhaseStep]:
@@ -244,37 +279,24 @@ def _switch_continuity(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: l
 
 
 def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool):
-    """Evaluate the plan on the check grid in chunks (bounded memory), check every sample, and
-    keep the output-grid samples. When the check rate is a whole multiple of the output rate the
-    output grid is a subset of the check grid and is not evaluated twice.
-
-    Returns the output samples, the check samples (or None), the margins and the violations.
-    """
+    """Evaluate the plan on the check grid in chunks (memory bounded by the chunk) and check
+    every sample. Returns the worst margins, the violations and the check samples (or None)."""
     names = list(show.vehicle_names)
-    t_out = sample_times(vrb.start, vrb.end, show.rate_hz)
-    t_check = sample_times(vrb.start, vrb.end, show.check_rate_hz)
-    stride = int(round(show.check_rate_hz / show.rate_hz))
-    shared = abs(stride * show.rate_hz - show.check_rate_hz) <= 1e-9 * show.check_rate_hz and (
-        t_check[::stride].size == t_out.size)
-    chunk = max(1, CHECK_CHUNK_SAMPLES // (show.n_vehicles * stride)) * stride
-    margins, violations, kept, kept_check = None, [], [], []
-    chunks = progress(evaluate_chunks(vrb, local, t_check, show.vehicle, chunk), total=-(-t_check.size // chunk),
+    grid = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
+    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    margins: MarginTable | None = None
+    violations, kept_check = [], []
+    chunks = progress(evaluate_chunks(vrb, local, grid, show.vehicle, chunk), total=-(-grid.count // chunk),
                       desc="sampling, flatness, checks")
     for samples in chunks:
         m, v = check_actuators(samples.t, samples.state, show.vehicle, names)
-        margins = m if margins is None else merge_margins(margins, m)
+        margins = m if margins is None else margins.merge(m)
         violations += v
-        if shared:  # an index array copies: the chunk itself is not kept alive
-            kept.append(samples.take(np.arange(0, samples.t.size, stride)))
         if keep_check_samples:
             kept_check.append(samples)
     violations = merge_episodes(violations, 1.5 / show.check_rate_hz)  # split by the chunks
-    if shared:
-        out = Samples.concatenate(kept)
-    else:
-        out = Samples.concatenate(list(evaluate_chunks(vrb, local, t_out, show.vehicle, chunk)))
     check = Samples.concatenate(kept_check) if keep_check_samples else None
-    return out, check, margins, violations
+    return margins.as_dict(names), violations, check
 
 
 def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
@@ -293,7 +315,7 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     timings["transitions"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    samples, check_samples, margins, violations = _sample_and_check(show, vrb, local, keep_check_samples)
+    margins, violations, check_samples = _sample_and_check(show, vrb, local, keep_check_samples)
     timings["sampling_flatness_and_checks"] = time.perf_counter() - t0
 
     names = list(show.vehicle_names)
@@ -308,7 +330,7 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     violations = merge_episodes(violations + limits.violations + jumps)
 
     warnings = list(show.warnings) + warnings
-    excursion = vrb_excursion(show, samples)
+    excursion = vrb_excursion(show, vrb, output_grid(show, vrb))
     box = np.ptp(show.vrb_problem.values[:, :3], axis=0).max()
     if excursion > max(EXCURSION_MIN_M, EXCURSION_SHARE * box):
         warnings.append(f"the VRB leaves its keyframes' bounding box by {excursion:.3g} m (more than "
@@ -320,7 +342,7 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     spline_status = f"{vrb.solution.backend}: {vrb.solution.status}"
     diagnostics = Diagnostics(clearance, margins, violations, limits, jump, spline_status, transitions, timings,
                               warnings, excursion)
-    return ShowResult(show, vrb, phases, local, samples, diagnostics, check_samples)
+    return ShowResult(show, vrb, phases, local, diagnostics, check_samples)
 
 
 def in_local_frame(result: ShowResult) -> tuple[ShowResult, np.ndarray]:
@@ -331,7 +353,4 @@ def in_local_frame(result: ShowResult) -> tuple[ShowResult, np.ndarray]:
     coeffs = result.vrb.coordinates.coefficients.copy()
     coeffs[:, 0, :3] -= offset  # the constant term of every piece (ascending powers of local time)
     vrb = VrbTrajectory(PiecewisePolynomial(result.vrb.coordinates.breaks, coeffs), result.vrb.solution)
-    position = result.samples.position.copy()
-    position[0] -= offset
-    samples = replace(result.samples, position=position)
-    return replace(result, vrb=vrb, samples=samples), offset
+    return replace(result, vrb=vrb, check_samples=None), offset

@@ -148,7 +148,11 @@ class PiecewisePolynomial:
                 vander = np.cumprod(np.concatenate([np.ones((tau.size, 1)), np.repeat(tau[:, None], deg, axis=1)], axis=1), axis=1)
                 scale = h_all[s] ** -np.array(ks, dtype=float)
                 mats = (shift @ coeffs[s]) * scale[:, None, None]  # (k, i, V)
-                vals = vander @ mats.transpose(1, 0, 2).reshape(deg + 1, -1)  # (T_s, k*V)
+                # a single row would go to BLAS's matrix-vector kernel, which rounds differently
+                # from the matrix-matrix one: pad it, so a sample's numbers never depend on which
+                # other samples share its call (chunked evaluation is bit-identical)
+                rows = vander if tau.size > 1 else np.vstack([vander, vander])
+                vals = (rows @ mats.transpose(1, 0, 2).reshape(deg + 1, -1))[: tau.size]  # (T_s, k*V)
                 out[ks[0] - k_min : ks[-1] - k_min + 1, sel] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
         return out.reshape((n_k,) + shape + self.value_shape)
 

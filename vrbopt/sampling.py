@@ -58,8 +58,37 @@ class Samples:
 
 def sample_times(start: float, end: float, rate_hz: float) -> np.ndarray:
     """Uniform grid ``start + k / rate`` up to ``end`` (the end itself when it lies on the grid), s."""
-    n = int(np.floor((end - start) * rate_hz + 1e-9)) + 1
-    return start + np.arange(n) / rate_hz
+    return Grid.uniform(start, end, rate_hz).times()
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A uniform time grid of ``count`` samples: ``start + (k * stride) / rate_hz``, k = 0, 1, ...
+
+    The times are computed exactly as :func:`sample_times` at ``rate_hz`` computes the ones it
+    keeps (every ``stride``-th), so a part of the grid is the same numbers as the whole grid's
+    part, and the grid is never held in memory whole.
+    """
+
+    start: float
+    rate_hz: float
+    count: int
+    stride: int = 1
+
+    @staticmethod
+    def uniform(start: float, end: float, rate_hz: float) -> Grid:
+        """The grid of :func:`sample_times` (start, end, rate_hz)."""
+        return Grid(start, rate_hz, int(np.floor((end - start) * rate_hz + 1e-9)) + 1)
+
+    def times(self, a: int = 0, b: int | None = None) -> np.ndarray:
+        """Times of the samples a..b-1 (all by default), s."""
+        b = self.count if b is None else min(b, self.count)
+        return self.start + (np.arange(a, b) * self.stride) / self.rate_hz
+
+    def chunks(self, size: int) -> Iterator[tuple[int, np.ndarray]]:
+        """(first index, times) of consecutive parts of at most ``size`` samples."""
+        for a in range(0, self.count, size):
+            yield a, self.times(a, a + size)
 
 
 def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
@@ -75,8 +104,10 @@ def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
     return Samples(t, state, position, yaw, flat)
 
 
-def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray, vehicle: VehicleModel | None,
+def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, vehicle: VehicleModel | None,
                     chunk: int) -> Iterator[Samples]:
-    """:func:`evaluate` over ``t`` in consecutive chunks of at most ``chunk`` samples (bounded memory)."""
-    for a in range(0, t.size, chunk):
-        yield evaluate(vrb, local, t[a : a + chunk], vehicle)
+    """:func:`evaluate` over a grid in consecutive chunks of at most ``chunk`` samples (memory
+    bounded by the chunk, whatever the grid's length). A sample's numbers do not depend on the
+    chunk it is evaluated in."""
+    for _, t in grid.chunks(chunk):
+        yield evaluate(vrb, local, t, vehicle)

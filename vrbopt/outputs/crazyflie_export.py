@@ -326,7 +326,7 @@ def bundle(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> dict
 def _crazyflies_yaml(result: ShowResult, uris: dict[str, str]) -> str:
     """A fragment for Crazyswarm2's crazyflie/config/crazyflies.yaml: every vehicle, enabled, at
     the show's first position (the trajectory starts there, relative=False)."""
-    first = result.samples.position[0, 0]  # (N, 3) at the show's start
+    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]  # (N, 3) at the start
     lines = ["# vrbopt: merge under `robots:` of crazyflie/config/crazyflies.yaml (Crazyswarm2).",
              "# initial_position: where each vehicle stands when the show starts (m, world frame).", "robots:"]
     for n, name in enumerate(result.show.vehicle_names):

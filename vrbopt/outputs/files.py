@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import UsageError
@@ -36,16 +37,18 @@ _FORBIDDEN = (Path("/proc"), Path("/sys"), Path("/dev"))
 MANIFEST = "manifest.json"
 
 
-def write_atomic(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` (text as UTF-8 with ``\\n`` line ends, or bytes) to ``path`` through a
+def write_atomic(path: str | Path, data: str | bytes | Iterable[str | bytes]) -> Path:
+    """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
+    written part by part so a file larger than memory never is in memory) to ``path`` through a
     unique temporary file in the same folder and a rename, so a reader never sees half a file;
     the temporary file is removed on any failure. Returns the path."""
     path = Path(path)
-    payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    parts = [data] if isinstance(data, (str, bytes, bytearray)) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(payload)
+            for part in parts:
+                f.write(part.encode("utf-8") if isinstance(part, str) else part)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:

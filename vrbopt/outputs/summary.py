@@ -22,7 +22,7 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
     lines = [verdict_line(result)]
     lines.append(
         f"{show.n_vehicles} vehicles, {len(result.phases)} phases, {result.vrb.end - result.vrb.start:g} s, "
-        f"{result.samples.t.size} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
+        f"{result.output_grid.count} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
     )
     if show.n_vehicles > 1:
         lines.append(

@@ -8,13 +8,16 @@ bytes. Files are written through :func:`vrbopt.outputs.files.write_atomic`.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from ..checks import TOLERANCE
-from ..pipeline import ShowResult
+from ..pipeline import CHUNK_SAMPLES, ShowResult
+from ..sampling import Samples
 from ..sim.closed_loop import SimulationResult
+from ..vrb import VrbState
 from .files import write_atomic
 
 SETPOINT_COLUMNS = (
@@ -42,8 +45,9 @@ def _fmt(values: np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=float) + 0.0  # -0.0 -> 0.0
 
 
-def rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> str:
-    """CSV text from column arrays of equal length (strings or floats)."""
+def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str]]) -> str:
+    """CSV text from column arrays of equal length (strings or floats); the header line first
+    unless ``header`` is None."""
     n = len(columns[0])
     fmt_parts, data = [], []
     for col in columns:
@@ -57,17 +61,17 @@ def rows_to_text(header: list[str], columns: list[np.ndarray | list[str]]) -> st
     rows = [line % row for row in zip(*data)]
     if len(rows) != n:
         raise ValueError("columns of unequal length")
-    return ",".join(header) + "\n" + "\n".join(rows) + "\n"
+    body = "\n".join(rows) + "\n" if rows else ""
+    return body if header is None else ",".join(header) + "\n" + body
 
 
-def setpoints_csv(result: ShowResult) -> str:
-    """Long-format setpoint table: one row per sample time and vehicle, time then vehicle order."""
-    s = result.samples
-    n_t, n_v = s.t.size, len(result.show.vehicle_names)
+def setpoint_rows(s: Samples, names: tuple[str, ...]) -> str:
+    """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
+    n_t, n_v = s.t.size, len(names)
     flat = lambda a: a.reshape(n_t * n_v, *a.shape[2:])  # noqa: E731  (T, N, ...) -> rows
     p = s.position
     st = s.state
-    cols: list = [np.repeat(s.t, n_v), list(result.show.vehicle_names) * n_t]
+    cols: list = [np.repeat(s.t, n_v), list(names) * n_t]
     for k in range(5):
         for a in range(3):
             cols.append(flat(p[k])[:, a])
@@ -83,17 +87,31 @@ def setpoints_csv(result: ShowResult) -> str:
         cols.append(flat(st.torque_nm)[:, a])
     for a in range(4):
         cols.append(flat(st.rotor_force_n)[:, a])
-    return rows_to_text(SETPOINT_COLUMNS, cols)
+    return rows_to_text(None, cols)
 
 
-def vrb_csv(result: ShowResult) -> str:
-    s = result.samples
-    cols = [s.t]
-    coords = np.concatenate([s.vrb.position, s.vrb.angles], axis=-1)  # (5, T, 6)
+def vrb_rows(t: np.ndarray, state: VrbState) -> str:
+    """Rows of the VRB table (no header) at the times t (T,)."""
+    cols = [t]
+    coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
     for k in range(5):
         for c in range(6):
             cols.append(coords[k, :, c])
-    return rows_to_text(vrb_columns(), cols)
+    return rows_to_text(None, cols)
+
+
+def setpoints_csv(result: ShowResult) -> Iterator[str]:
+    """``setpoints.csv`` part by part (header, then the rows of each output chunk)."""
+    yield ",".join(SETPOINT_COLUMNS) + "\n"
+    for chunk in result.output_chunks(desc="setpoints.csv"):
+        yield setpoint_rows(chunk, result.show.vehicle_names)
+
+
+def vrb_csv(result: ShowResult) -> Iterator[str]:
+    """``vrb.csv`` part by part: the VRB state on the output grid."""
+    yield ",".join(vrb_columns()) + "\n"
+    for _, t in result.output_grid.chunks(CHUNK_SAMPLES):
+        yield vrb_rows(t, result.vrb.state(t))
 
 
 def _vec(a: np.ndarray) -> list[float]:
@@ -131,7 +149,7 @@ def plan_dict(result: ShowResult) -> dict:
             for i, p in enumerate(result.phases)
         ],
         "sample_rate_hz": show.rate_hz,
-        "samples": int(result.samples.t.size),
+        "samples": result.output_grid.count,
     }
 
 
@@ -186,20 +204,17 @@ def json_text(obj: dict) -> str:
 
 
 def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True) -> list[Path]:
-    """Render every output first, then write them all; returns the paths written."""
-    texts = {
+    """Write the tables (streamed: memory bounded whatever the show's length) and the JSON files;
+    returns the paths written."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    parts = {
         "setpoints.csv": setpoints_csv(result),
         "vrb.csv": vrb_csv(result),
         "plan.json": json_text(plan_dict(result)),
         "diagnostics.json": json_text(diagnostics_dict(result, timings)),
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, text in texts.items():
-        write_atomic(out / name, text)
-        paths.append(out / name)
-    return paths
+    return [write_atomic(out / name, data) for name, data in parts.items()]
 
 
 TRACKING_COLUMNS = ["t_s", "vehicle", "x_plan_m", "y_plan_m", "z_plan_m", "x_m", "y_m", "z_m", "position_error_m",

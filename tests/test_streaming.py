@@ -1,0 +1,62 @@
+"""Streaming evaluation: the show is sampled, checked and written in chunks, and the result does
+not depend on the chunk size (a sample's numbers never depend on the samples evaluated with it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import PROBLEMS
+
+from vrbopt import load_show, pipeline, solve_show
+from vrbopt.outputs.tables import write_outputs
+from vrbopt.sampling import Grid, evaluate, evaluate_chunks, sample_times
+
+
+@pytest.fixture(scope="module")
+def paper(paper_result):
+    return paper_result
+
+
+def test_grid_parts_are_the_whole_grids_numbers():
+    whole = sample_times(1.25, 71.0, 500.0)
+    grid = Grid.uniform(1.25, 71.0, 500.0)
+    assert grid.count == whole.size
+    assert np.array_equal(np.concatenate([t for _, t in grid.chunks(333)]), whole)
+    every_fifth = Grid(1.25, 500.0, -(-whole.size // 5), 5)
+    assert np.array_equal(every_fifth.times(), whole[::5])
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 7, 640])
+def test_chunked_evaluation_is_bit_identical(paper, chunk):
+    """Every chunk size, down to one sample per call (a piece with a single sample in its call went
+    to BLAS's matrix-vector kernel, which rounds differently), gives the same bits."""
+    grid = Grid(paper.vrb.start, 500.0, 3000, 7)  # crosses the first two transitions
+    whole = evaluate(paper.vrb, paper.local, grid.times(), paper.show.vehicle)
+    parts = list(evaluate_chunks(paper.vrb, paper.local, grid, paper.show.vehicle, chunk))
+    assert sum(p.t.size for p in parts) == grid.count
+    for name in ("position", "yaw"):
+        assert np.array_equal(np.concatenate([getattr(p, name) for p in parts], axis=1), getattr(whole, name))
+    for name in ("rotation", "body_rate_radps", "thrust_n", "torque_nm", "rotor_force_n", "tilt_rad"):
+        got = np.concatenate([getattr(p.state, name) for p in parts])
+        assert np.array_equal(got, getattr(whole.state, name)), name
+
+
+def _files(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+@pytest.mark.parametrize("problem", ["paper_airshow", "grid_25"])
+def test_outputs_do_not_depend_on_the_chunk(tmp_path, monkeypatch, problem):
+    """Solving and writing in chunks of 60 vehicle-samples gives the bytes of one chunk per stage."""
+    show = load_show(PROBLEMS / f"{problem}.yaml")
+    outputs = {}
+    for chunk in (60, 10**9):
+        monkeypatch.setattr(pipeline, "CHUNK_SAMPLES", chunk)
+        result = solve_show(show)
+        write_outputs(result, tmp_path / str(chunk), timings=False)
+        outputs[chunk] = _files(tmp_path / str(chunk))
+    assert outputs[60].keys() == outputs[10**9].keys()
+    for name in outputs[60]:
+        assert outputs[60][name] == outputs[10**9][name], name
+    rows = outputs[60]["setpoints.csv"].count(b"\n") - 1
+    assert rows == result.output_grid.count * show.n_vehicles
