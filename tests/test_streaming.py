@@ -60,3 +60,23 @@ def test_outputs_do_not_depend_on_the_chunk(tmp_path, monkeypatch, problem):
         assert outputs[60][name] == outputs[10**9][name], name
     rows = outputs[60]["setpoints.csv"].count(b"\n") - 1
     assert rows == result.output_grid.count * show.n_vehicles
+
+
+def test_certificate_does_not_depend_on_its_parts(tmp_path, monkeypatch):
+    """A failing show (a 0.3 s transition) certified in parts of 30 interval-vehicles (10
+    intervals) and in one part: the same violations, worst bounds and work."""
+    from vrbopt import certificate
+    from vrbopt.outputs.tables import diagnostics_dict, json_text
+
+    text = (PROBLEMS / "paper_airshow.yaml").read_text()
+    text = text.replace("{transition: tri_xy, duration_s: 3}", "{transition: tri_xy, duration_s: 0.3}")
+    text = text.replace("{hold: line_y, duration_s: 8}", "{hold: line_y, duration_s: 10.7}")
+    (tmp_path / "fail.yaml").write_text(text)
+    show = load_show(tmp_path / "fail.yaml")
+    got = []
+    for chunk in (30, 10**9):
+        monkeypatch.setattr(certificate, "CERTIFY_CHUNK", chunk)
+        result = solve_show(show)
+        got.append((json_text(diagnostics_dict(result, timings=False)), result.diagnostics.limits.intervals))
+    assert not result.diagnostics.passed and result.diagnostics.limits.violations
+    assert got[0] == got[1]

@@ -8,7 +8,12 @@ check periods long at most. On each, the flatness map runs on interval jets
 bound breaks a limit is looked at closer: if the quantity breaks the limit at the interval's
 midpoint (evaluated through :mod:`vrbopt.sampling`), that is a violation, attained; otherwise the
 interval is halved, up to ``MAX_REFINEMENTS`` times, after which the bound itself is reported as
-the violation (the certificate never passes what it cannot bound).
+the violation (the certificate never passes what it cannot bound). An attained violation is halved
+on down to a check period, to find its worst point.
+
+The intervals are certified in consecutive parts (``CERTIFY_CHUNK`` interval-vehicles), so memory
+does not grow with the show's length; every rule is one interval's own, so the result does not
+depend on the parts.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from . import enclosure as enc
 from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes
 from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
+from .progress import progress
 from .sampling import evaluate
 from .vehicle import VehicleModel
 from .vrb import VrbTrajectory
@@ -29,11 +35,11 @@ from .vrb import VrbTrajectory
 CERTIFY_STRIDE = 20
 #: Halvings of an inconclusive interval before its bound is reported as the violation.
 MAX_REFINEMENTS = 20
-#: Attained violations refined further to find their worst point, when at most this many per level.
-LOCALIZE_MAX = 64
 #: Most intervals refined per level: past it, what is still inconclusive is reported as a bound
 #: (the work stays bounded whatever the show).
 MAX_REFINED = 100_000
+#: Intervals x vehicles certified at once (bounds memory whatever the show's length and team).
+CERTIFY_CHUNK = 50_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,11 +162,25 @@ def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: Vehi
 def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: float,
             floor_z_m: float | np.ndarray | None) -> LimitCertificate:
     """Certify every actuator limit of ``vehicle`` and the floor between samples over a flight
-    (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,)."""
+    (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,).
+    The intervals are taken in consecutive parts of about :data:`CERTIFY_CHUNK` interval-vehicles,
+    each refined to the end before the next (memory bounded whatever the show's length)."""
     start, end = source.span
     lo, hi = intervals(start, end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
+    size = max(1, CERTIFY_CHUNK // len(names))
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
+    evaluated = 0
+    for a in progress(range(0, lo.size, size), desc="certificate between samples") if lo.size > size else [0]:
+        evaluated += _certify_part(source, vehicle, names, floor_z_m, lo[a : a + size], hi[a : a + size],
+                                   1.0 / check_rate_hz, violations, worst)
+    return LimitCertificate(merge_episodes(violations), worst, evaluated)
+
+
+def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo: np.ndarray, hi: np.ndarray,
+                  localize_s: float, violations: list[Violation], worst: dict[str, Margin]) -> int:
+    """Certify the intervals [lo, hi] (refining where inconclusive, and where attained down to
+    ``localize_s`` long); adds to ``violations`` and ``worst``, returns the intervals evaluated."""
     evaluated = 0
     for depth in range(MAX_REFINEMENTS + 1):
         if lo.size == 0:
@@ -190,12 +210,13 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
                                                 float(lo[i]), float(hi[i]), bound=True))
                 else:
                     unresolved[m] = True
-        if attained.sum() <= LOCALIZE_MAX:  # few: look closer for the worst point
-            unresolved |= attained
+        # look closer for the worst point, down to a check period (a rule of each interval's own,
+        # so the result does not depend on how the intervals are grouped)
+        unresolved |= attained & (hi[rows] - lo[rows] > localize_s)
         split = rows[unresolved]
         centre = 0.5 * (lo[split] + hi[split])
         lo, hi = np.concatenate([lo[split], centre]), np.concatenate([centre, hi[split]])
-    return LimitCertificate(merge_episodes(violations), worst, evaluated)
+    return evaluated
 
 
 def _update_worst(worst: dict[str, Margin], checks: dict, lo: np.ndarray, hi: np.ndarray) -> None:
