@@ -133,6 +133,23 @@ def test_a_full_disk_keeps_the_previous_result(two_results, tmp_path, monkeypatc
     assert no_leftovers(out) == []
 
 
+def test_too_little_free_space_is_refused_before_solving(tmp_path, monkeypatch, capsys):
+    """The setpoint table's size is estimated up front against the free space where it goes."""
+    import shutil
+
+    import vrbopt.outputs.files as files
+
+    real = shutil.disk_usage
+    monkeypatch.setattr(files.shutil, "disk_usage", lambda p: real(p)._replace(free=100_000))
+    out = tmp_path / "out"
+    code = main(["solve", str(SPEC), "--out", str(out)])
+    err = capsys.readouterr().err
+    rows = 2 * 1201  # two_vehicle: 12 s at 100 Hz
+    assert code == 2 and "--out" in err and "GB are free there" in err, err
+    assert f"about {rows * 500 / 1e9:.3g} GB" in err
+    assert not out.exists() and no_leftovers(out) == []
+
+
 def test_a_closed_pipe_ends_quietly(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
     cmd = f"{sys.executable} -m vrbopt solve {SPEC} --out {tmp_path / 'out'} | head -c 1"

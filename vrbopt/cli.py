@@ -24,13 +24,13 @@ from .outputs import crazyflie, write_atomic, write_outputs
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
-from .outputs.files import OutputFolder, check_output_path
+from .outputs.files import OutputFolder, check_free_space, check_output_path
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
-from .spec import MAX_OUTPUT_ROWS, load_show, output_rows
+from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
 from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
@@ -167,7 +167,9 @@ def _load(args):
         show = replace(show, check_rate_hz=check_rate)
     if (rows := output_rows(show)) > MAX_OUTPUT_ROWS:
         raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
-                          f"{MAX_OUTPUT_ROWS:g} held in memory: lower the rate"])
+                          f"{MAX_OUTPUT_ROWS:g} supported: lower the rate"])
+    if args.command == "solve":
+        check_free_space("--out", args.out, rows * SETPOINT_ROW_BYTES)
     return show
 
 

@@ -39,8 +39,12 @@ MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 10_000, 100_000, 100_000
 MAX_ABS_TIME_S = 1e6
 #: Longest show (s).
 MAX_SHOW_S = 86_400.0
-#: Setpoint rows (samples x vehicles) kept in memory for the tables: about 4 kB each today.
-MAX_OUTPUT_ROWS = 2_000_000
+#: Setpoint rows (samples x vehicles): the tables are streamed (memory does not grow with them);
+#: this bounds the file, about 500 bytes a row (``SETPOINT_ROW_BYTES``), so 50 GB.
+MAX_OUTPUT_ROWS = 100_000_000
+#: Bytes of a setpoint row as written (470-480 on the shipped shows, 520 at most seen), for the
+#: free-space check before solving.
+SETPOINT_ROW_BYTES = 500
 #: Check-grid samples x vehicles (the work of the checks, not their memory, which is chunked).
 MAX_CHECK_SAMPLES = 200_000_000
 #: Largest team the optimised transitions take (their NLP grows with the team; the vector field
@@ -493,7 +497,7 @@ def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinS
 
 
 def output_rows(show: Show) -> float:
-    """Setpoint rows (samples x vehicles) the tables of a show hold in memory."""
+    """Setpoint rows (samples x vehicles) of a show's tables."""
     span = float(show.keyframe_times_s[-1] - show.keyframe_times_s[0])
     return (span * show.rate_hz + 1) * show.n_vehicles
 
@@ -521,8 +525,8 @@ def _resources(spec: ShowSpec, times: np.ndarray) -> list[str]:
     rows = (span * spec.output.rate_hz + 1) * len(spec.team)
     if rows > MAX_OUTPUT_ROWS:
         problems.append(f"output.rate_hz: {spec.output.rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles is "
-                        f"{rows:.3g} setpoint rows, more than the {MAX_OUTPUT_ROWS:g} held in memory (about 4 kB "
-                        "each): lower the rate or split the show")
+                        f"{rows:.3g} setpoint rows, more than the {MAX_OUTPUT_ROWS:g} supported (about "
+                        f"{SETPOINT_ROW_BYTES} bytes each on disk): lower the rate or split the show")
     return problems
 
 

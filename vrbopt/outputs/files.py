@@ -77,6 +77,18 @@ def check_output_path(flag: str, text: str) -> Path:
     return path
 
 
+def check_free_space(flag: str, path: Path, need_bytes: float) -> None:
+    """A UsageError naming the flag when the file system that will hold ``path`` has less than
+    ``need_bytes`` free (checked before the work starts, not discovered half-way)."""
+    ancestor = path
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    free = shutil.disk_usage(ancestor).free
+    if need_bytes > free:
+        raise UsageError(f"{flag}: {path}: the result needs about {need_bytes / 1e9:.3g} GB, "
+                         f"{free / 1e9:.3g} GB are free there")
+
+
 def manifest(folder: Path) -> dict:
     """Size and SHA-256 of every file of a folder (the manifest itself excluded)."""
     files = {}
