@@ -24,6 +24,7 @@ import numpy as np
 
 from . import enclosure as enc
 from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes
+from .executor import Serial
 from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
 from .progress import progress
@@ -85,6 +86,10 @@ class PlanSource:
         yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
         return pos, yaw
 
+    def restrict(self, t0: float, t1: float) -> PlanSource:
+        """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
+        return PlanSource(self.vrb.restrict(t0, t1), self.local.restrict(t0, t1))
+
     def points(self, t: np.ndarray, vehicle: VehicleModel):
         """Positions (5, T, N, 3) and the flatness map at the times t."""
         s = evaluate(self.vrb, self.local, t, vehicle)
@@ -108,6 +113,10 @@ class FlownSource:
 
     def enclosures(self, lo: np.ndarray, hi: np.ndarray) -> tuple[enc.IJet, enc.IJet]:
         return enc.enclose(self.position, lo, hi, 4), enc.enclose(self.yaw, lo, hi, 2)
+
+    def restrict(self, t0: float, t1: float) -> FlownSource:
+        """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
+        return FlownSource(self.position.restrict(t0, t1), self.yaw.restrict(t0, t1))
 
     def points(self, t: np.ndarray, vehicle: VehicleModel):
         position = self.position.derivatives(t, 4)
@@ -154,27 +163,46 @@ def _flags_and_floor(out: dict, free_fall: np.ndarray, heading_singular: np.ndar
 
 
 def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
-                   check_rate_hz: float, floor_z_m: float | None) -> LimitCertificate:
+                   check_rate_hz: float, floor_z_m: float | None, executor: Serial | None = None) -> LimitCertificate:
     """Certify every actuator limit and the floor between samples over the whole plan."""
-    return certify(PlanSource(vrb, local), vehicle, names, check_rate_hz, floor_z_m)
+    return certify(PlanSource(vrb, local), vehicle, names, check_rate_hz, floor_z_m, executor)
 
 
 def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: float,
-            floor_z_m: float | np.ndarray | None) -> LimitCertificate:
+            floor_z_m: float | np.ndarray | None, executor: Serial | None = None) -> LimitCertificate:
     """Certify every actuator limit of ``vehicle`` and the floor between samples over a flight
     (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,).
     The intervals are taken in consecutive parts of about :data:`CERTIFY_CHUNK` interval-vehicles,
-    each refined to the end before the next (memory bounded whatever the show's length)."""
+    each refined to the end on its own (memory bounded whatever the show's length), as tasks of
+    ``executor`` (the result does not depend on what runs them)."""
     start, end = source.span
     lo, hi = intervals(start, end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
     size = max(1, CERTIFY_CHUNK // len(names))
+    tasks = ((source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, floor_z_m, lo[a : a + size],
+              hi[a : a + size], 1.0 / check_rate_hz) for a in range(0, lo.size, size))
+    parts = (executor or Serial()).map(_certify_task, tasks)
+    if lo.size > size:
+        parts = progress(parts, total=-(-lo.size // size), desc="certificate between samples")
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
     evaluated = 0
-    for a in progress(range(0, lo.size, size), desc="certificate between samples") if lo.size > size else [0]:
-        evaluated += _certify_part(source, vehicle, names, floor_z_m, lo[a : a + size], hi[a : a + size],
-                                   1.0 / check_rate_hz, violations, worst)
+    for n, v, w in parts:
+        evaluated += n
+        violations += v
+        for q, m in w.items():  # the earlier part wins a tie, as one pass in order would
+            if q not in worst or m.margin < worst[q].margin:
+                worst[q] = m
     return LimitCertificate(merge_episodes(violations), worst, evaluated)
+
+
+def _certify_task(task) -> tuple[int, list[Violation], dict[str, Margin]]:
+    """One part of the certificate (a task of the executor): intervals evaluated, violations and
+    the worst passing bounds."""
+    source, vehicle, names, floor_z_m, lo, hi, localize_s = task
+    violations: list[Violation] = []
+    worst: dict[str, Margin] = {}
+    evaluated = _certify_part(source, vehicle, names, floor_z_m, lo, hi, localize_s, violations, worst)
+    return evaluated, violations, worst
 
 
 def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo: np.ndarray, hi: np.ndarray,

@@ -31,10 +31,11 @@ from .checks import (
     merge_episodes,
 )
 from .errors import SolverError
+from .executor import Serial
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .progress import progress
-from .sampling import Grid, Samples, evaluate_chunks
+from .sampling import Grid, Samples, evaluate, evaluate_chunks
 from .spec import Phase, Show
 from .spline import solve
 from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
@@ -225,20 +226,33 @@ def phase_walk(show: Show) -> Iterator[PhaseStep]:
         current = phase.formation
 
 
-def plan_phases(show: Show, vrb: VrbTrajectory) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
-    """Plan every phase with the spec's methods; returns the phases and the local plan r(t)."""
-    planned, pieces = [], []
+def plan_phases(show: Show, vrb: VrbTrajectory, executor: Serial | None = None
+                ) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
+    """Plan every phase with the spec's methods (the transitions, independent once the slots are
+    assigned, through ``executor``); returns the phases and the local plan r(t)."""
     steps = list(phase_walk(show))
-    for step in progress(steps, desc="transitions"):
+    moves = [step for step in steps if step.phase.kind != "hold"]
+    tasks = [(show, vrb, step) for step in moves]
+    plans = dict(zip((step.index for step in moves), progress(
+        (executor or Serial()).map(_plan_task, tasks, window=len(tasks) or None), total=len(tasks), desc="transitions")))
+    planned, pieces = [], []
+    for step in steps:
         if step.phase.kind == "hold":
             pieces.append(hold(step.start_local, step.phase.start_s, step.phase.end_s))
             planned.append(PlannedPhase(step, None, None, 0.0))
-            continue
-        t0 = time.perf_counter()
-        plan = plan_transition(show, vrb, step, step.phase.method)
-        pieces.append(plan.local)
-        planned.append(PlannedPhase(step, plan.method, plan.outcome, time.perf_counter() - t0))
+        else:
+            plan, elapsed = plans[step.index]
+            pieces.append(plan.local)
+            planned.append(PlannedPhase(step, plan.method, plan.outcome, elapsed))
     return planned, PiecewisePolynomial.concatenate(pieces)
+
+
+def _plan_task(task) -> tuple[TransitionPlan, float]:
+    """One transition with its spec's method, and the seconds it took (a task of the executor)."""
+    show, vrb, step = task
+    t0 = time.perf_counter()
+    plan = plan_transition(show, vrb, step, step.phase.method)
+    return plan, time.perf_counter() - t0
 
 
 def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name: str) -> TransitionPlan:
@@ -278,32 +292,63 @@ def _switch_continuity(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: l
     return float(jump.max()), violations
 
 
-def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool):
+#: Check-grid chunks per task of the executor (tasks are cut the same way whatever runs them).
+CHUNKS_PER_TASK = 32
+
+
+def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool,
+                      executor: Serial | None = None):
     """Evaluate the plan on the check grid in chunks (memory bounded by the chunk) and check
-    every sample. Returns the worst margins, the violations and the check samples (or None)."""
+    every sample, in tasks of :data:`CHUNKS_PER_TASK` chunks through ``executor``. Returns the
+    worst margins, the violations and the check samples (or None)."""
     names = list(show.vehicle_names)
     grid = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    span = chunk * CHUNKS_PER_TASK
+    tasks = (_check_part(vrb, local, show.vehicle, names, grid, a, min(a + span, grid.count), chunk, keep_check_samples)
+             for a in range(0, grid.count, span))
     margins: MarginTable | None = None
     violations, kept_check = [], []
-    chunks = progress(evaluate_chunks(vrb, local, grid, show.vehicle, chunk), total=-(-grid.count // chunk),
-                      desc="sampling, flatness, checks")
-    for samples in chunks:
-        m, v = check_actuators(samples.t, samples.state, show.vehicle, names)
+    for m, v, kept in progress((executor or Serial()).map(_check_task, tasks), total=-(-grid.count // span),
+                               desc="sampling, flatness, checks"):
         margins = m if margins is None else margins.merge(m)
         violations += v
-        if keep_check_samples:
-            kept_check.append(samples)
+        kept_check += kept
     violations = merge_episodes(violations, 1.5 / show.check_rate_hz)  # split by the chunks
     check = Samples.concatenate(kept_check) if keep_check_samples else None
     return margins.as_dict(names), violations, check
 
 
-def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
+def _check_part(vrb, local, vehicle, names, grid: Grid, a: int, b: int, chunk: int, keep: bool) -> tuple:
+    """The task that checks the grid's samples a..b-1, with only the pieces owning their span
+    (the same bits as the whole plan there, and less to send to a worker)."""
+    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
+    return vrb.restrict(t0, t1), local.restrict(t0, t1), vehicle, names, grid, a, b, chunk, keep
+
+
+def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
+    """Check the grid's samples a..b-1 in chunks (a task of the executor): the worst margins, the
+    violations, and the samples when asked to keep them."""
+    vrb, local, vehicle, names, grid, a, b, chunk, keep = task
+    margins: MarginTable | None = None
+    violations, kept = [], []
+    for c in range(a, b, chunk):
+        samples = evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle)
+        m, v = check_actuators(samples.t, samples.state, vehicle, names)
+        margins = m if margins is None else margins.merge(m)
+        violations += v
+        if keep:
+            kept.append(samples)
+    return margins, violations, kept
+
+
+def solve_show(show: Show, keep_check_samples: bool = False, executor: Serial | None = None) -> ShowResult:
     """Solve a show: VRB spline, transitions, vehicle trajectories, flatness, checks.
 
     ``keep_check_samples`` keeps the check grid's samples in the result (memory grows with the
-    show's length; the closed loop asks for it when it flies at the check rate).
+    show's length; the closed loop asks for it when it flies at the check rate). ``executor``
+    runs the independent work (transitions, parts of the checks and of the certificate); the
+    result is bit-identical whatever it is (one process by default).
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -311,11 +356,11 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     timings["vrb_spline"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    phases, local = plan_phases(show, vrb)
+    phases, local = plan_phases(show, vrb, executor)
     timings["transitions"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    margins, violations, check_samples = _sample_and_check(show, vrb, local, keep_check_samples)
+    margins, violations, check_samples = _sample_and_check(show, vrb, local, keep_check_samples, executor)
     timings["sampling_flatness_and_checks"] = time.perf_counter() - t0
 
     names = list(show.vehicle_names)
@@ -324,7 +369,7 @@ def solve_show(show: Show, keep_check_samples: bool = False) -> ShowResult:
     timings["clearance_certificate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    limits = certify_limits(vrb, local, show.vehicle, names, show.check_rate_hz, show.ground_z_m)
+    limits = certify_limits(vrb, local, show.vehicle, names, show.check_rate_hz, show.ground_z_m, executor)
     timings["limit_certificate"] = time.perf_counter() - t0
     jump, jumps = _switch_continuity(vrb, local, phases, names)
     violations = merge_episodes(violations + limits.violations + jumps)

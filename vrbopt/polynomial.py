@@ -86,6 +86,14 @@ class PiecewisePolynomial:
     def end(self) -> float:
         return float(self.breaks[-1])
 
+    def restrict(self, t0: float, t1: float) -> PiecewisePolynomial:
+        """The pieces that own some time in [t0, t1] (a piece that merely ends at t0 or starts at
+        t1 included), unchanged: evaluated anywhere in [t0, t1] they give the same bits as the
+        whole. For work on a part of a long trajectory (less to send to a worker)."""
+        first = max(0, int(np.searchsorted(self.breaks, t0, side="right")) - 2)
+        last = min(self.n_pieces, int(np.searchsorted(self.breaks, t1, side="left")) + 1)
+        return PiecewisePolynomial(self.breaks[first : last + 1], self.coefficients[first:last])
+
     # ------------------------------------------------------------------ evaluation
     def piece_index(self, t: np.ndarray, side: str = "right") -> np.ndarray:
         """Index of the piece that owns each time: right-continuous (last piece closed) or, with

@@ -92,6 +92,10 @@ class VrbTrajectory:
     def end(self) -> float:
         return self.coordinates.end
 
+    def restrict(self, t0: float, t1: float) -> VrbTrajectory:
+        """The trajectory's pieces owning some time in [t0, t1] (same bits there), no solution."""
+        return VrbTrajectory(self.coordinates.restrict(t0, t1))
+
     def state(self, t: np.ndarray) -> VrbState:
         """Sample positions, angles and the rotation with derivatives 0..4 at times t (T,)."""
         t = np.asarray(t, dtype=float)

@@ -1,0 +1,132 @@
+"""One seam for the independent work of a solve: transitions, parts of the check grid, parts of
+the certificate, parts of the tables.
+
+An executor maps a module-level function over tasks and yields the results in task order. The
+tasks are cut the same way whatever runs them, and each result depends on its task only, so the
+outcome is bit-identical with one process, several local processes or a Dask cluster.
+
+- :class:`Serial`: in this process (``--workers 1``).
+- :class:`LocalProcesses`: a pool of fresh worker processes on this machine (``--workers N``;
+  the default is one per core). The pool starts at the first map of more than one task.
+- :class:`DaskCluster`: a Dask distributed scheduler (``--scheduler ADDRESS``); its ``Client`` is
+  the executor (the ``cluster`` extra: ``pip install "vrbopt[cluster]"``).
+
+At most ``window`` tasks are in flight at once (two per worker by default), so results that are
+not yet consumed never pile up: memory stays bounded by the task size.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from .errors import UsageError
+
+
+def _pin_blas() -> None:
+    """Worker start-up: one BLAS thread (the workers are the parallelism)."""
+    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
+class Serial:
+    """Every task in this process, in order."""
+
+    workers = 1
+
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
+        for task in tasks:
+            yield fn(task)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __str__(self) -> str:
+        return "1 process"
+
+
+def _windowed(submit: Callable, result: Callable, fn: Callable, tasks: Iterable, window: int) -> Iterator[Any]:
+    """Results of fn over tasks in order, with at most ``window`` submitted and not yet taken."""
+    pending: deque = deque()
+    for task in tasks:
+        pending.append(submit(fn, task))
+        if len(pending) >= window:
+            yield result(pending.popleft())
+    while pending:
+        yield result(pending.popleft())
+
+
+class LocalProcesses(Serial):
+    """A pool of ``workers`` fresh processes (spawned: no state inherited from this one)."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
+        tasks = list(tasks)
+        if len(tasks) <= 1 or self.workers <= 1:
+            yield from Serial.map(self, fn, tasks)
+            return
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_pin_blas)
+        yield from _windowed(self._pool.submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __str__(self) -> str:
+        return f"{self.workers} local processes"
+
+
+class DaskCluster(Serial):
+    """The workers of a Dask distributed scheduler at ``address`` (or a ``Client`` given)."""
+
+    def __init__(self, address: str | None = None, client=None):
+        if client is None:
+            try:
+                from distributed import Client
+            except ImportError:
+                raise UsageError("--scheduler: Dask is not installed (pip install \"vrbopt[cluster]\")") from None
+            try:
+                client = Client(address, timeout="10s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise UsageError(f"--scheduler: {address}: cannot reach the scheduler ({exc})") from None
+            self._own = True
+        else:
+            self._own = False
+        self.client = client
+        self.workers = max(1, sum(client.nthreads().values()))
+
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
+        submit = lambda f, t: self.client.submit(f, t, pure=False)  # noqa: E731
+        yield from _windowed(submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+
+    def close(self) -> None:
+        if self._own:
+            self.client.close()
+
+    def __str__(self) -> str:
+        return f"Dask at {self.client.scheduler.address} ({self.workers} worker threads)"
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None) -> Serial:
+    """The executor the command line asks for: a Dask scheduler's address, else ``workers`` local
+    processes (default: one per core), one meaning this process alone."""
+    if scheduler:
+        return DaskCluster(scheduler)
+    n = workers if workers is not None else (os.cpu_count() or 1)
+    return Serial() if n <= 1 else LocalProcesses(n)
