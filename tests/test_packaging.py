@@ -8,8 +8,9 @@ import zipfile
 from conftest import ROOT
 
 PACKAGE = ROOT / "vrbopt"
-#: The only libraries that may be imported inside a function (heavy, optional on the hot path).
-LAZY = {"casadi", "cvxpy", "matplotlib"}
+#: The only libraries that may be imported inside a function (heavy or optional extras: Dask
+#: and pyarrow are installed only for a cluster and for Parquet tables).
+LAZY = {"casadi", "cvxpy", "matplotlib", "distributed", "pyarrow"}
 
 
 def module_name(path) -> str:
@@ -101,6 +102,6 @@ def test_only_heavy_libraries_are_imported_inside_functions():
 
 def test_import_vrbopt_stays_light():
     code = ("import sys, vrbopt, vrbopt.cli; "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'casadi', 'cvxpy', 'matplotlib'}))")
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'casadi', 'cvxpy', 'matplotlib', 'distributed', 'pyarrow'}))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "[]"

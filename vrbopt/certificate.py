@@ -8,12 +8,13 @@ check periods long at most. On each, the flatness map runs on interval jets
 bound breaks a limit is looked at closer: if the quantity breaks the limit at the interval's
 midpoint (evaluated through :mod:`vrbopt.sampling`), that is a violation, attained; otherwise the
 interval is halved, up to ``MAX_REFINEMENTS`` times, after which the bound itself is reported as
-the violation (the certificate never passes what it cannot bound). An attained violation is halved
-on down to a check period, to find its worst point.
+the violation (the certificate never passes what it cannot bound). The worst point of an attained
+violation episode is then searched closer on that vehicle alone (``LOCALIZE_ROUNDS`` rounds, each
+narrowing the window four times).
 
 The intervals are certified in consecutive parts (``CERTIFY_CHUNK`` interval-vehicles), so memory
-does not grow with the show's length; every rule is one interval's own, so the result does not
-depend on the parts.
+does not grow with the show's length; every rule is one interval's own and the search starts from
+the merged episodes, so the result does not depend on the parts or on what runs them.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ MAX_REFINEMENTS = 20
 #: Most intervals refined per level: past it, what is still inconclusive is reported as a bound
 #: (the work stays bounded whatever the show).
 MAX_REFINED = 100_000
+#: Attained violation episodes whose worst point is searched closer (the first ones in time), and
+#: the rounds of that search (each narrows the window four times).
+LOCALIZE_MAX, LOCALIZE_ROUNDS = 256, 10
 #: Intervals x vehicles certified at once (bounds memory whatever the show's length and team).
 CERTIFY_CHUNK = 50_000
 
@@ -86,6 +90,11 @@ class PlanSource:
         yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
         return pos, yaw
 
+    def single(self, n: int) -> PlanSource:
+        """The flight of vehicle n alone (its numbers are the same bits as in the whole)."""
+        c = self.local.coefficients
+        return PlanSource(self.vrb, PiecewisePolynomial(self.local.breaks, c[:, :, n : n + 1]))
+
     def restrict(self, t0: float, t1: float) -> PlanSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
         return PlanSource(self.vrb.restrict(t0, t1), self.local.restrict(t0, t1))
@@ -113,6 +122,12 @@ class FlownSource:
 
     def enclosures(self, lo: np.ndarray, hi: np.ndarray) -> tuple[enc.IJet, enc.IJet]:
         return enc.enclose(self.position, lo, hi, 4), enc.enclose(self.yaw, lo, hi, 2)
+
+    def single(self, n: int) -> FlownSource:
+        """The flight of vehicle n alone."""
+        p, y = self.position, self.yaw
+        return FlownSource(PiecewisePolynomial(p.breaks, p.coefficients[:, :, n : n + 1]),
+                           PiecewisePolynomial(y.breaks, y.coefficients[:, :, n : n + 1]))
 
     def restrict(self, t0: float, t1: float) -> FlownSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
@@ -179,7 +194,7 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
     lo, hi = intervals(start, end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
     size = max(1, CERTIFY_CHUNK // len(names))
     tasks = ((source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, floor_z_m, lo[a : a + size],
-              hi[a : a + size], 1.0 / check_rate_hz) for a in range(0, lo.size, size))
+              hi[a : a + size]) for a in range(0, lo.size, size))
     parts = (executor or Serial()).map(_certify_task, tasks)
     if lo.size > size:
         parts = progress(parts, total=-(-lo.size // size), desc="certificate between samples")
@@ -192,23 +207,56 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
         for q, m in w.items():  # the earlier part wins a tie, as one pass in order would
             if q not in worst or m.margin < worst[q].margin:
                 worst[q] = m
-    return LimitCertificate(merge_episodes(violations), worst, evaluated)
+    episodes = _localized(source, vehicle, names, floor_z_m, merge_episodes(violations), CERTIFY_STRIDE / check_rate_hz)
+    return LimitCertificate(merge_episodes(episodes), worst, evaluated)
+
+
+def _localized(source, vehicle: VehicleModel, names: list[str], floor_z_m, violations: list[Violation],
+               width_s: float) -> list[Violation]:
+    """The violations with the worst point of each of the first :data:`LOCALIZE_MAX` attained
+    episodes searched closer: 9 points across +-``width_s`` of its worst time (within the
+    episode), then +-1/4 of that around the worst, :data:`LOCALIZE_ROUNDS` times (a resolution of
+    width / 4^rounds), on that vehicle alone. The episodes come merged, in time order, so the
+    search depends on nothing but the flight."""
+    index = {name: n for n, name in enumerate(names)}
+    out, done = [], 0
+    for v in violations:
+        if v.bound or v.quantity in ("free_fall", "heading_singular") or done >= LOCALIZE_MAX:
+            out.append(v)
+            continue
+        done += 1
+        n = index[v.vehicle]
+        one = source.single(n)
+        floor = floor_z_m[n] if isinstance(floor_z_m, np.ndarray) else floor_z_m
+        best_t, best_m, best_v, best_l = v.time_s, None, v.value, v.limit
+        half = width_s
+        for _ in range(LOCALIZE_ROUNDS):
+            t = np.clip(best_t + half * np.linspace(-1.0, 1.0, 9), v.start_s, v.end_s)
+            margin, value, limit = (a[:, 0] for a in _points(one, vehicle, floor, t)[v.quantity])
+            k = int(np.argmin(margin))
+            if best_m is None or margin[k] < best_m:
+                best_t, best_m, best_v, best_l = float(t[k]), float(margin[k]), float(value[k]), float(limit[k])
+            half /= 4.0
+        if best_m is not None and best_m < -TOLERANCE and abs(best_v - best_l) > abs(v.value - v.limit):
+            v = Violation(v.vehicle, v.quantity, best_t, best_v, best_l, v.start_s, v.end_s, v.indices, v.bound)
+        out.append(v)
+    return out
 
 
 def _certify_task(task) -> tuple[int, list[Violation], dict[str, Margin]]:
     """One part of the certificate (a task of the executor): intervals evaluated, violations and
     the worst passing bounds."""
-    source, vehicle, names, floor_z_m, lo, hi, localize_s = task
+    source, vehicle, names, floor_z_m, lo, hi = task
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
-    evaluated = _certify_part(source, vehicle, names, floor_z_m, lo, hi, localize_s, violations, worst)
+    evaluated = _certify_part(source, vehicle, names, floor_z_m, lo, hi, violations, worst)
     return evaluated, violations, worst
 
 
 def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo: np.ndarray, hi: np.ndarray,
-                  localize_s: float, violations: list[Violation], worst: dict[str, Margin]) -> int:
-    """Certify the intervals [lo, hi] (refining where inconclusive, and where attained down to
-    ``localize_s`` long); adds to ``violations`` and ``worst``, returns the intervals evaluated."""
+                  violations: list[Violation], worst: dict[str, Margin]) -> int:
+    """Certify the intervals [lo, hi] (refining where inconclusive); adds to ``violations`` and
+    ``worst``, returns the intervals evaluated."""
     evaluated = 0
     for depth in range(MAX_REFINEMENTS + 1):
         if lo.size == 0:
@@ -238,9 +286,6 @@ def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo
                                                 float(lo[i]), float(hi[i]), bound=True))
                 else:
                     unresolved[m] = True
-        # look closer for the worst point, down to a check period (a rule of each interval's own,
-        # so the result does not depend on how the intervals are grouped)
-        unresolved |= attained & (hi[rows] - lo[rows] > localize_s)
         split = rows[unresolved]
         centre = 0.5 * (lo[split] + hi[split])
         lo, hi = np.concatenate([lo[split], centre]), np.concatenate([centre, hi[split]])

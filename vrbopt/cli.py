@@ -20,6 +20,7 @@ import numpy as np
 from . import progress as progress_settings
 from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
+from .executor import Serial, make_executor
 from .outputs import crazyflie, write_atomic, write_outputs
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
@@ -34,6 +35,8 @@ from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
 from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
+#: Most local worker processes (each holds a copy of the plan's pieces for its task).
+MAX_WORKERS = 256
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,9 +44,15 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     quiet = argparse.ArgumentParser(add_help=False)
     quiet.add_argument("--quiet", action="store_true", help="no progress on stderr (shown only on a terminal anyway)")
+    run = argparse.ArgumentParser(add_help=False)
+    run.add_argument("--workers", type=int, default=None, metavar="N",
+                     help="local worker processes for transitions, checks and tables (default: one per core; "
+                          "1: this process only); the result is the same whatever N")
+    run.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="run that work on a Dask distributed cluster (e.g. tcp://host:8786; needs vrbopt[cluster])")
     v = sub.add_parser("validate", parents=[quiet], help="check a show spec and report every problem")
     v.add_argument("spec", help="show spec (YAML)")
-    s = sub.add_parser("solve", parents=[quiet], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s = sub.add_parser("solve", parents=[quiet, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
     s.add_argument("spec", help="show spec (YAML)")
     s.add_argument("--out", required=True, help="output folder (created if missing)")
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
@@ -55,15 +64,15 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
-    m = sub.add_parser("simulate", parents=[quiet], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
+    m = sub.add_parser("simulate", parents=[quiet, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
     m.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(m)
-    r = sub.add_parser("report", parents=[quiet], help="figures and a summary page for a show (plan and closed-loop flight)")
+    r = sub.add_parser("report", parents=[quiet, run], help="figures and a summary page for a show (plan and closed-loop flight)")
     r.add_argument("spec", help="show spec (YAML)")
     r.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(r)
-    e = sub.add_parser("export", parents=[quiet], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
+    e = sub.add_parser("export", parents=[quiet, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
     e.add_argument("--out", required=True, help="output folder (created if missing)")
@@ -186,9 +195,9 @@ def _validate(args, show, t0: float) -> int:
 
 
 def _solve(args, show, t0: float) -> int:
-    result = solve_show(show)
+    result = solve_show(show, executor=args.executor)
     with OutputFolder(args.out) as out:
-        write_outputs(result, out.path, timings=not args.no_timings)
+        write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor)
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
     return _verdict(result.diagnostics.passed)
 
@@ -213,7 +222,7 @@ def _simulate(args, show, t0: float) -> int:
         raise UsageError([f"--control-rate: {settings.control_rate_hz:g} Hz x {span:g} s x {show.n_vehicles} vehicles "
                           f"needs about {need / 1e9:.3g} GB, more than the {MAX_SIMULATION_BYTES / 1e9:g} GB allowed: "
                           "lower the control rate or simulate a part of the show"])
-    result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz)
+    result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz, executor=args.executor)
     sim = simulate(result, settings)
     report = summary(sim, show)
     with OutputFolder(args.out) as folder:
@@ -232,7 +241,7 @@ def _export(args, show, t0: float) -> int:
                  ("--rate", args.rate, 0.1, 1000.0)) if value is not None and not (lo <= value <= hi)]
     if problems:
         raise UsageError(problems)
-    result = solve_show(show)
+    result = solve_show(show, executor=args.executor)
     lines, broken = [], []  # broken: why the export fails, joined into its first line
     if args.local_origin:
         result, offset = in_local_frame(result)
@@ -337,10 +346,20 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # argparse reports unknown or malformed flags itself (exit 2)
     t0 = time.perf_counter()
     progress_settings.QUIET = args.quiet
+    args.executor, failed = Serial(), True
     try:
         if hasattr(args, "out"):
             args.out = check_output_path("--out", args.out)
-        return COMMANDS[args.command](args, _load(args), t0)
+        if hasattr(args, "workers"):
+            if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+                raise UsageError([f"--workers: {args.workers} must be in 1..{MAX_WORKERS}"])
+            show = _load(args)
+            args.executor = make_executor(args.workers, args.scheduler)
+        else:
+            show = _load(args)
+        code = COMMANDS[args.command](args, show, t0)
+        failed = False
+        return code
     except InputError as exc:
         return _bad_input(exc)
     except SolverError as exc:
@@ -358,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         return _bad_input(UsageError(f"--out: {args.out}: cannot write the result ({exc.strerror or exc}); "
                                      "the folder keeps its previous content"))
+    finally:
+        args.executor.close(abort=failed)
 
 
 if __name__ == "__main__":

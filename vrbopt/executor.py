@@ -7,7 +7,8 @@ outcome is bit-identical with one process, several local processes or a Dask clu
 
 - :class:`Serial`: in this process (``--workers 1``).
 - :class:`LocalProcesses`: a pool of fresh worker processes on this machine (``--workers N``;
-  the default is one per core). The pool starts at the first map of more than one task.
+  the default is one per core). The pool starts at the first map of more than one task worth
+  sending (small work stays in this process: starting workers costs about a second).
 - :class:`DaskCluster`: a Dask distributed scheduler (``--scheduler ADDRESS``); its ``Client`` is
   the executor (the ``cluster`` extra: ``pip install "vrbopt[cluster]"``).
 
@@ -19,18 +20,22 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from itertools import chain, islice
 from typing import Any
 
 from .errors import UsageError
 
 
-def _pin_blas() -> None:
-    """Worker start-up: one BLAS thread (the workers are the parallelism)."""
+def _start_worker() -> None:
+    """Worker start-up: one BLAS thread (the workers are the parallelism), and Ctrl-C left to the
+    parent, which stops the pool (a worker prints nothing)."""
     for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(name, "1")
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class Serial:
@@ -38,18 +43,20 @@ class Serial:
 
     workers = 1
 
-    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
+        """fn over the tasks, results in order. ``worthwhile`` False: the tasks are too small to
+        pay for sending them away (a local pool runs them here; a cluster asked for runs them)."""
         for task in tasks:
             yield fn(task)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         pass
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, kind, value, traceback) -> None:
+        self.close(abort=kind is not None)
 
     def __str__(self) -> str:
         return "1 process"
@@ -73,19 +80,25 @@ class LocalProcesses(Serial):
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
-    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
-        tasks = list(tasks)
-        if len(tasks) <= 1 or self.workers <= 1:
-            yield from Serial.map(self, fn, tasks)
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
+        tasks = iter(tasks)
+        first = list(islice(tasks, 2))
+        if len(first) <= 1 or self.workers <= 1 or not worthwhile:
+            yield from Serial.map(self, fn, chain(first, tasks))
             return
+        tasks = chain(first, tasks)
         if self._pool is None:
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_pin_blas)
+                                             initializer=_start_worker)
         yield from _windowed(self._pool.submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
+        """Stop the pool: after its tasks, or (``abort``) at once, killing the workers."""
         if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
+            if abort:
+                for process in list(getattr(self._pool, "_processes", {}).values()):
+                    process.kill()
+            self._pool.shutdown(wait=not abort, cancel_futures=True)
             self._pool = None
 
     def __str__(self) -> str:
@@ -102,7 +115,7 @@ class DaskCluster(Serial):
             except ImportError:
                 raise UsageError("--scheduler: Dask is not installed (pip install \"vrbopt[cluster]\")") from None
             try:
-                client = Client(address, timeout="10s")
+                client = Client(address, timeout="5s")
             except (OSError, TimeoutError, ValueError) as exc:
                 raise UsageError(f"--scheduler: {address}: cannot reach the scheduler ({exc})") from None
             self._own = True
@@ -111,11 +124,11 @@ class DaskCluster(Serial):
         self.client = client
         self.workers = max(1, sum(client.nthreads().values()))
 
-    def map(self, fn: Callable, tasks: Iterable, window: int | None = None) -> Iterator[Any]:
+    def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         submit = lambda f, t: self.client.submit(f, t, pure=False)  # noqa: E731
         yield from _windowed(submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         if self._own:
             self.client.close()
 

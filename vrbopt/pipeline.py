@@ -134,13 +134,11 @@ class ShowResult:
     def output_grid(self) -> Grid:
         return output_grid(self.show, self.vrb)
 
-    def output_chunks(self, samples: int | None = None, desc: str = "") -> Iterator[Samples]:
+    def output_chunks(self, samples: int | None = None) -> Iterator[Samples]:
         """The output grid's samples in consecutive parts of about ``samples`` vehicle-samples
-        (:data:`CHUNK_SAMPLES` by default; with a progress bar named ``desc`` when given)."""
+        (:data:`CHUNK_SAMPLES` by default)."""
         size = max(1, (samples or CHUNK_SAMPLES) // self.show.n_vehicles)
-        grid = self.output_grid
-        chunks = evaluate_chunks(self.vrb, self.local, grid, self.show.vehicle, size)
-        return progress(chunks, total=-(-grid.count // size), desc=desc) if desc else chunks
+        return evaluate_chunks(self.vrb, self.local, self.output_grid, self.show.vehicle, size)
 
     @cached_property
     def samples(self) -> Samples:
@@ -226,6 +224,10 @@ def phase_walk(show: Show) -> Iterator[PhaseStep]:
         current = phase.formation
 
 
+#: Teams from this size plan their transitions in parallel (smaller ones take milliseconds each).
+PARALLEL_TRANSITION_VEHICLES = 20
+
+
 def plan_phases(show: Show, vrb: VrbTrajectory, executor: Serial | None = None
                 ) -> tuple[list[PlannedPhase], PiecewisePolynomial]:
     """Plan every phase with the spec's methods (the transitions, independent once the slots are
@@ -233,8 +235,10 @@ def plan_phases(show: Show, vrb: VrbTrajectory, executor: Serial | None = None
     steps = list(phase_walk(show))
     moves = [step for step in steps if step.phase.kind != "hold"]
     tasks = [(show, vrb, step) for step in moves]
+    worthwhile = show.n_vehicles >= PARALLEL_TRANSITION_VEHICLES  # else each takes milliseconds
     plans = dict(zip((step.index for step in moves), progress(
-        (executor or Serial()).map(_plan_task, tasks, window=len(tasks) or None), total=len(tasks), desc="transitions")))
+        (executor or Serial()).map(_plan_task, tasks, window=len(tasks) or None, worthwhile=worthwhile),
+        total=len(tasks), desc="transitions")))
     planned, pieces = [], []
     for step in steps:
         if step.phase.kind == "hold":

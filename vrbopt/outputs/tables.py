@@ -14,8 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from ..checks import TOLERANCE
+from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
-from ..sampling import Samples
+from ..progress import progress
+from ..sampling import Samples, evaluate
 from ..sim.closed_loop import SimulationResult
 from ..vrb import VrbState
 from .files import write_atomic
@@ -100,11 +102,35 @@ def vrb_rows(t: np.ndarray, state: VrbState) -> str:
     return rows_to_text(None, cols)
 
 
-def setpoints_csv(result: ShowResult) -> Iterator[str]:
-    """``setpoints.csv`` part by part (header, then the rows of each output chunk)."""
+#: Output chunks per task of the executor when writing (a task's text is about 30 MB).
+WRITE_CHUNKS_PER_TASK = 4
+
+
+def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str]:
+    """``setpoints.csv`` part by part: the header, then the rows of consecutive parts of the
+    output grid, evaluated and formatted as tasks of ``executor`` (the text does not depend on it)."""
     yield ",".join(SETPOINT_COLUMNS) + "\n"
-    for chunk in result.output_chunks(desc="setpoints.csv"):
-        yield setpoint_rows(chunk, result.show.vehicle_names)
+    grid, show = result.output_grid, result.show
+    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    span = chunk * WRITE_CHUNKS_PER_TASK
+    tasks = (_rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
+    yield from progress((executor or Serial()).map(_setpoint_task, tasks), total=-(-grid.count // span),
+                        desc="setpoints.csv")
+
+
+def _rows_task_args(result: ShowResult, a: int, b: int, chunk: int) -> tuple:
+    """The task that writes the output grid's samples a..b-1: only the pieces owning their span."""
+    grid = result.output_grid
+    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
+    return (result.vrb.restrict(t0, t1), result.local.restrict(t0, t1), result.show.vehicle,
+            result.show.vehicle_names, grid, a, b, chunk)
+
+
+def _setpoint_task(task) -> str:
+    """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
+    vrb, local, vehicle, names, grid, a, b, chunk = task
+    return "".join(setpoint_rows(evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle), names)
+                   for c in range(a, b, chunk))
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str]:
@@ -203,13 +229,14 @@ def json_text(obj: dict) -> str:
     return json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
 
 
-def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True) -> list[Path]:
-    """Write the tables (streamed: memory bounded whatever the show's length) and the JSON files;
-    returns the paths written."""
+def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True,
+                  executor: Serial | None = None) -> list[Path]:
+    """Write the tables (streamed: memory bounded whatever the show's length; the setpoints
+    formatted in tasks of ``executor``) and the JSON files; returns the paths written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     parts = {
-        "setpoints.csv": setpoints_csv(result),
+        "setpoints.csv": setpoints_csv(result, executor),
         "vrb.csv": vrb_csv(result),
         "plan.json": json_text(plan_dict(result)),
         "diagnostics.json": json_text(diagnostics_dict(result, timings)),
