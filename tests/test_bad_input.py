@@ -151,15 +151,6 @@ def test_memory_does_not_grow_with_the_check_rate(tmp_path):
     assert peak[1] - peak[0] < 60_000, peak  # kB
 
 
-def test_optimised_transitions_for_a_team_beyond_their_cap_are_refused(tmp_path, capsys):
-    n = 301
-    data = changed(lambda d: d.update(
-        team=[{"name": f"v{i}", "clearance_m": 0.1, "slot": i} for i in range(n)],
-        formations={"side_by_side": [[0.3 * i, 0, 0] for i in range(n)], "in_line": [[0, 0.3 * i, 0] for i in range(n)]}))
-    data["sequence"][1]["method"] = "optimized"
-    code = main(["validate", str(write(tmp_path, data))])
-    assert code == 2 and "sequence[1].method: optimized transitions take at most 300" in capsys.readouterr().err
-
 
 def test_a_far_show_exports_in_a_local_frame_when_asked(tmp_path, capsys):
     import json

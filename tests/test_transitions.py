@@ -163,3 +163,44 @@ def test_repulsion_field_against_the_pairwise_formula(n):
     want = reference_field(r, req.pair_limits(), d_inf, 1.7, 0.3)
     assert np.abs(want).max() > 0.1  # pairs do interact here
     assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_groups_are_the_components_of_the_pairs_and_lone_vehicles_in_runs():
+    from vrbopt.transitions import optimized
+
+    got = [g.tolist() for g in optimized.groups(40, {(3, 7), (7, 9), (20, 21)})]
+    lone = [i for i in range(40) if i not in (3, 7, 9, 20, 21)]
+    assert [3, 7, 9] in got and [20, 21] in got
+    runs = [g for g in got if g not in ([3, 7, 9], [20, 21])]
+    assert [v for g in runs for v in g] == lone and all(len(g) <= optimized.LONE_PER_NLP for g in runs)
+    assert sorted(v for g in got for v in g) == list(range(40))
+
+
+def test_solving_group_by_group_is_solving_the_whole_nlp(monkeypatch):
+    """Two crossings 20 m apart and two vehicles alone: the groups' NLPs give the optimum of the
+    team's NLP (to IPOPT's tolerance), and both pass the checks."""
+    from vrbopt.transitions import optimized
+
+    cross = [[-1.0, 0, 0], [1.0, 0, 0]], [[1.0, 0.1, 0], [-1.0, -0.1, 0]]
+    start = np.array(cross[0] + [[x + 20.0, y, z] for x, y, z in cross[0]] + [[0, 8.0, 0], [20.0, 8.0, 0]])
+    goal = np.array(cross[1] + [[x + 20.0, y, z] for x, y, z in cross[1]] + [[0.5, 8.5, 0], [20.5, 8.0, 0.3]])
+    req = TransitionRequest(start, goal, 1.0, 4.0, np.full(6, 0.3), tuple(f"v{i}" for i in range(6)), HOVER,
+                            preset("hummingbird"))
+    split = OptimizedTransition().plan(req)
+    assert split.outcome.ok, split.outcome
+    assert split.info["rounds"][0]["groups"] == 3 and split.info["rounds"][0]["largest_group"] == 2
+    monkeypatch.setattr(optimized, "groups", lambda n, pairs: [np.arange(n)])
+    whole = OptimizedTransition().plan(req)
+    assert whole.outcome.ok and whole.info["rounds"][0]["groups"] == 1
+    t = np.linspace(1.0, 4.0, 301)
+    assert np.max(np.abs(split.local(t) - whole.local(t))) < 1e-5  # m
+    assert split.info["rounds"][-1]["objective"] == pytest.approx(whole.info["rounds"][-1]["objective"], rel=1e-6)
+
+
+def test_a_group_too_large_for_one_nlp_falls_back_by_name(monkeypatch):
+    from vrbopt.transitions import optimized
+
+    monkeypatch.setattr(optimized, "MAX_GROUP_VEHICLES", 1)
+    plan = OptimizedTransition().plan(FIG8)
+    assert plan.outcome.kind is OutcomeKind.FALLBACK, plan.outcome
+    assert "come near each other, more than the 1 one NLP takes" in plan.outcome.reason

@@ -47,9 +47,6 @@ MAX_OUTPUT_ROWS = 100_000_000
 SETPOINT_ROW_BYTES = 500
 #: Check-grid samples x vehicles (the work of the checks, not their memory, which is chunked).
 MAX_CHECK_SAMPLES = 200_000_000
-#: Largest team the optimised transitions take (their NLP grows with the team; the vector field
-#: and straight lines take any team).
-MAX_OPTIMIZED_VEHICLES = 300
 #: Problems listed; the rest are counted.
 MAX_PROBLEMS = 50
 #: Mixers worse conditioned than this cannot be inverted reliably: bad input.
@@ -516,12 +513,6 @@ def _resources(spec: ShowSpec, times: np.ndarray) -> list[str]:
     if checks > MAX_CHECK_SAMPLES:
         problems.append(f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles "
                         f"is {checks:.3g} checked samples, more than the {MAX_CHECK_SAMPLES:g} supported")
-    if len(spec.team) > MAX_OPTIMIZED_VEHICLES:
-        for i, step in enumerate(spec.sequence):
-            if step.transition is not None and (step.method or spec.transitions.default_method) == "optimized":
-                problems.append(f"sequence[{i}].method: optimized transitions take at most {MAX_OPTIMIZED_VEHICLES} "
-                                f"vehicles (the team has {len(spec.team)}): use vector_field")
-                break
     rows = (span * spec.output.rate_hz + 1) * len(spec.team)
     if rows > MAX_OUTPUT_ROWS:
         problems.append(f"output.rate_hz: {spec.output.rate_hz:g} Hz x {span:g} s x {len(spec.team)} vehicles is "

@@ -29,8 +29,9 @@ from functools import lru_cache
 from math import comb
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from ..checks import certify_clearance, check_actuators
+from ..checks import certify_clearance, check_actuators, merge_episodes
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -46,8 +47,48 @@ PIECES = 8
 #: Options of the vector-field seeds tried, in order, when the configured seed stalls (a swirl
 #: about the VRB z axis and a stronger push turn head-on encounters aside).
 SWIRL_SEEDS = ({"swirl": 0.5, "repulsion_gain_mps": 3.0}, {"swirl": 1.0, "repulsion_gain_mps": 3.0})
+#: Vehicle-samples evaluated at once by the re-check (bounded memory for large teams).
+CHECK_CHUNK_SAMPLES = 16_000
 #: Rounds of "solve, certify, add what was missed".
 MAX_ROUNDS = 4
+#: Vehicles with no constrained pair are solved in NLPs of this many (one build serves them all).
+LONE_PER_NLP = 16
+#: Most vehicles one NLP takes: a larger group of vehicles that come near each other falls back
+#: to the vector field (the build grows with the group).
+MAX_GROUP_VEHICLES = 300
+
+
+def groups(n: int, pairs) -> list[np.ndarray]:
+    """The vehicles 0..n-1 split into groups that share no constrained pair: the connected
+    components of the pairs, and the vehicles without a pair in runs of :data:`LONE_PER_NLP`.
+    The objective is a sum over vehicles and every constraint is a vehicle's or a pair's, so the
+    NLP of the whole team is the union of the groups' NLPs (each solved on its own, exactly)."""
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in sorted(pairs):
+        a, b = root(i), root(j)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    members: dict[int, list[int]] = {}
+    for i in range(n):
+        members.setdefault(root(i), []).append(i)
+    joined = [m for m in members.values() if len(m) > 1]
+    lone = [m[0] for m in members.values() if len(m) == 1]
+    joined += [lone[k : k + LONE_PER_NLP] for k in range(0, len(lone), LONE_PER_NLP)]
+    return [np.array(m) for m in sorted(joined, key=lambda m: m[0])]
+
+
+def _subset(request: TransitionRequest, members: np.ndarray) -> TransitionRequest:
+    """The request for some of its vehicles."""
+    names = tuple(request.names[i] for i in members) if request.names else ()
+    return TransitionRequest(request.start[members], request.goal[members], request.t0, request.t1,
+                             request.clearance_m[members], names, request.vrb, request.vehicle, request.check_rate_hz)
 
 
 #: Share of the window over which the clearance pad fades in from a pair's start slots (and out
@@ -307,24 +348,62 @@ class OptimizedTransition:
         problems = [v.message() for v in clearance.violations]
         if request.vrb is not None and request.vehicle is not None:
             n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
-            t = np.linspace(request.t0, request.t1, n_t)
-            samples = evaluate(request.vrb, local, t, request.vehicle)
-            _, violations = check_actuators(t, samples.state, request.vehicle, names)
-            problems += [v.message() for v in violations]
+            t_all = np.linspace(request.t0, request.t1, n_t)
+            chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
+            violations = []
+            for a in range(0, n_t, chunk):
+                t = t_all[a : a + chunk]
+                violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).state,
+                                              request.vehicle, names)[1]
+            problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
         return problems
 
     # ------------------------------------------------------------------ the NLP
     def _candidate_pairs(self, request: TransitionRequest, paths: list[PiecewisePolynomial]) -> set[tuple[int, int]]:
+        """Pairs that come within PAIR_REACH (s_i + s_j) on any of the paths at 65 times (a k-d
+        tree per time: the work grows with the pairs that come near, not N^2)."""
         tau = np.linspace(0.0, 1.0, 65)
         t = request.t0 + tau * request.duration_s
-        limits = request.pair_limits()
+        radii = request.clearance_m
+        reach = PAIR_REACH * 2.0 * float(np.max(radii))
         pairs: set[tuple[int, int]] = set()
         for path in paths:
-            r = path(t)  # (K, N, 3)
-            d = np.linalg.norm(r[:, :, None] - r[:, None, :], axis=-1).min(axis=0)
-            i, j = np.nonzero(np.triu(d < PAIR_REACH * limits, 1))
-            pairs |= set(zip(i.tolist(), j.tolist()))
+            for r in path(t):  # (N, 3) at one time
+                near = cKDTree(r).query_pairs(reach, output_type="ndarray")
+                if near.size:
+                    i, j = near[:, 0], near[:, 1]
+                    keep = np.linalg.norm(r[i] - r[j], axis=1) < PAIR_REACH * (radii[i] + radii[j])
+                    pairs |= {(int(a), int(b)) if a < b else (int(b), int(a)) for a, b in zip(i[keep], j[keep])}
         return pairs
+
+    def _solve_groups(self, request, pairs, n_samples, x0):
+        """Solve the team's NLP group by group (:func:`groups`) from x0 (the coefficients,
+        flattened). Returns the coefficients, the groups' statistics summed (IPOPT's status: the
+        first that is not a success, else the last) and the objective (relative to the team's
+        straight lines)."""
+        n, width = request.n_vehicles, 3 * (self.basis_degree + 1)
+        x0 = x0.reshape(n, width)
+        x = x0.copy()
+        total = {"success": True, "iter_count": 0, "solve_wall_s": 0.0, "build_s": 0.0, "function_wall_s": 0.0,
+                 "n_variables": 0, "n_constraints": 0, "groups": 0, "largest_group": 0}
+        snap = straight = 0.0
+        for members in groups(n, pairs):
+            where = {int(v): k for k, v in enumerate(members)}
+            local_pairs = {(where[i], where[j]) for i, j in pairs if i in where}
+            sub = _subset(request, members)
+            xs, stats, obj = self._solve_nlp(sub, local_pairs, n_samples, x0[members].ravel())
+            x[members] = xs.reshape(members.size, width)
+            for key in ("iter_count", "solve_wall_s", "build_s", "function_wall_s", "n_variables", "n_constraints"):
+                total[key] += stats.get(key, 0)
+            total["groups"] += 1
+            total["largest_group"] = max(total["largest_group"], int(members.size))
+            if total["success"]:
+                total["return_status"] = stats.get("return_status", "unknown")
+                total["success"] = bool(stats.get("success", False))
+            lines = float(np.sum((sub.goal - sub.start) ** 2))
+            snap += obj * lines
+            straight += lines
+        return x.ravel(), total, snap / max(straight, 1e-12)
 
     def _solve_nlp(self, request, pairs, n_samples, x0):
         """Solve the NLP for the given pairs and samples from x0 (the coefficients, flattened).
@@ -364,13 +443,19 @@ class OptimizedTransition:
         pairs = self._candidate_pairs(request, [seed, straight_plan(request)])
         n_samples = self.samples
         history = []
-        status_text, result, problems = "", None, []
+        status_text, result, problems, too_big = "", None, [], ""
         names = request.vehicle_names()
         for _ in range(MAX_ROUNDS):
-            x, stats, obj = self._solve_nlp(request, pairs, n_samples, x0)
+            largest = max(m.size for m in groups(request.n_vehicles, pairs))
+            if largest > MAX_GROUP_VEHICLES:
+                status_text, result = "not run", None
+                too_big = f"{largest} vehicles come near each other, more than the {MAX_GROUP_VEHICLES} one NLP takes"
+                break
+            x, stats, obj = self._solve_groups(request, pairs, n_samples, x0)
             ret = stats.get("return_status", "unknown")
             history.append({"status": ret, "iterations": int(stats.get("iter_count", -1)),
                             "pairs": len(pairs), "samples": n_samples, "objective": obj,
+                            "groups": stats["groups"], "largest_group": stats["largest_group"],
                             "variables": stats["n_variables"], "build_s": stats["build_s"],
                             "solve_s": stats["solve_wall_s"], "function_s": stats["function_wall_s"]})
             if not stats.get("success", False) or not np.all(np.isfinite(x)):
@@ -397,7 +482,7 @@ class OptimizedTransition:
                 return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "optimal", solver_status=f"IPOPT {status_text}",
                                                                  iterations=it), elapsed, info)
         seed_problems = self.check(request, seed)
-        why = f"IPOPT {status_text}" if result is None else f"its result fails a check: {problems[0]}"
+        why = (too_big or f"IPOPT {status_text}") if result is None else f"its result fails a check: {problems[0]}"
         if not seed_problems and seed_plan.outcome.ok:
             return TransitionPlan(seed, self.name, Outcome(OutcomeKind.FALLBACK, reason=f"to vector_field ({why})",
                                                            solver_status=f"IPOPT {status_text}"), elapsed, info)
