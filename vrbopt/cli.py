@@ -16,6 +16,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import progress as progress_settings
 from .compare import compare_show, table
@@ -28,13 +29,15 @@ from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
-from .outputs.tables import json_text, tracking_csv
+from .outputs.tables import json_text, tracking_csv, vrb_columns
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
 from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
+#: Check samples x vehicles from which the local workers are started ahead (a few seconds of work).
+PARALLEL_SAMPLES = 1e6
 #: Most local worker processes (each holds a copy of the plan's pieces for its task).
 MAX_WORKERS = 256
 
@@ -355,9 +358,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError([f"--workers: {args.workers} must be in 1..{MAX_WORKERS}"])
             show = _load(args)
             args.executor = make_executor(args.workers, args.scheduler)
+            if show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz > PARALLEL_SAMPLES:
+                args.executor.start(vrb_columns)  # large: the workers import while the spline is solved here
         else:
             show = _load(args)
-        code = COMMANDS[args.command](args, show, t0)
+        with threadpool_limits(1):  # one BLAS thread: the matrices are small and the workers are the parallelism
+            code = COMMANDS[args.command](args, show, t0)
         failed = False
         return code
     except InputError as exc:

@@ -29,12 +29,13 @@ from typing import Any
 
 from .errors import UsageError
 
+#: BLAS thread settings the workers are started with (read when their numpy loads): one thread
+#: each, the workers are the parallelism (more would spin against each other on the cores).
+_ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
 
 def _start_worker() -> None:
-    """Worker start-up: one BLAS thread (the workers are the parallelism), and Ctrl-C left to the
-    parent, which stops the pool (a worker prints nothing)."""
-    for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(name, "1")
+    """Worker start-up: Ctrl-C is left to the parent, which stops the pool (a worker prints nothing)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -48,6 +49,9 @@ class Serial:
         pay for sending them away (a local pool runs them here; a cluster asked for runs them)."""
         for task in tasks:
             yield fn(task)
+
+    def start(self, warm: Callable[[], Any]) -> None:
+        """Nothing to start here."""
 
     def close(self, abort: bool = False) -> None:
         pass
@@ -80,6 +84,21 @@ class LocalProcesses(Serial):
         self.workers = workers
         self._pool: ProcessPoolExecutor | None = None
 
+    def start(self, warm: Callable[[], Any]) -> None:
+        """Start the workers now, each running ``warm`` (a function of a module that imports what
+        the tasks need) in the background while this process goes on: for work known to be large
+        enough to be spread."""
+        pool = self._get_pool()
+        for _ in range(self.workers):
+            pool.submit(warm)
+
+    def _get_pool(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            os.environ.update(_ONE_THREAD)  # inherited by the workers spawned from now on
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_start_worker)
+        return self._pool
+
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         tasks = iter(tasks)
         first = list(islice(tasks, 2))
@@ -87,10 +106,7 @@ class LocalProcesses(Serial):
             yield from Serial.map(self, fn, chain(first, tasks))
             return
         tasks = chain(first, tasks)
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_start_worker)
-        yield from _windowed(self._pool.submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+        yield from _windowed(self._get_pool().submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
 
     def close(self, abort: bool = False) -> None:
         """Stop the pool: after its tasks, or (``abort``) at once, killing the workers."""
