@@ -255,7 +255,7 @@ def grid_show(n_side: int) -> None:
     )
 
 
-def scale_formations(n_x: int = 40, n_y: int = 25, spacing: float = 0.8, radius: float = 40.0) -> dict:
+def scale_formations(n_x: int = 40, n_y: int = 25, spacing: float = 0.8, radius: float = 50.0) -> dict:
     """A grid of n_x x n_y vehicles (``spacing`` m) and a horizontal circle of as many (``radius`` m)."""
     n = n_x * n_y
     grid = [[(i - (n_x - 1) / 2) * spacing, (j - (n_y - 1) / 2) * spacing, 0.0] for j in range(n_y) for i in range(n_x)]
@@ -283,9 +283,10 @@ def scale_show(path: Path, duration_s: float, transitions: bool, name: str) -> N
     circle (40 m) -> grid with optimized transitions of 25 s each, holds filling the rest."""
     formations = scale_formations()
     if transitions:
-        hold = (duration_s - 50.0) / 3
+        hold = math.floor((duration_s - 50.0) / 3)  # whole seconds, so the durations add up exactly
+        rest = duration_s - 50.0 - 2 * hold
         sequence = [{"hold": "grid", "duration_s": hold}, {"transition": "circle", "duration_s": 25, "method": "optimized"},
-                    {"hold": "circle", "duration_s": hold}, {"transition": "grid", "duration_s": 25, "method": "optimized"},
+                    {"hold": "circle", "duration_s": rest}, {"transition": "grid", "duration_s": 25, "method": "optimized"},
                     {"hold": "grid", "duration_s": hold}]
         what = "grid, circle and back with optimized transitions"
     else:
@@ -307,3 +308,4 @@ if __name__ == "__main__":
     two_vehicle()
     grid_show(5)
     grid_show(10)
+    scale_show(HERE / "show_1000.yaml", 180.0, True, "show_1000")

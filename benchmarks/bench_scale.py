@@ -1,0 +1,258 @@
+"""Drone-show scale: per-sample work, table writing, memory against show length, whole shows.
+
+Run from the repository root (the ``cluster`` extra for the Dask line: ``pip install ".[cluster]"``):
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_scale.py [--quick] [--repeat N] [--json]
+
+1. Sampling + flatness + checks on the 1000-vehicle grid at 500 Hz, vehicle-samples per second
+   on one core: the array bookkeeping of the margins against the per-vehicle bookkeeping it
+   replaced (kept below as the baseline), timed alternately, medians. The evaluation is shared.
+2. Writing ``setpoints.csv``: rows per second with 1 process and with 2 worker processes.
+3. Peak memory (the whole process tree, sampled every 50 ms) of ``vrbopt solve`` on a hold-only
+   1000-vehicle show of 20 s and of 3 minutes.
+4. ``problems/grid_100.yaml`` (100 vehicles, 48 s, 4 optimized transitions): wall and peak with
+   1 and 2 workers.
+5. ``problems/show_1000.yaml`` (1000 vehicles, 3 minutes, 2 optimized transitions): wall and
+   peak with 2 workers (left out with ``--quick``).
+6. The files of ``grid_25`` with 1 process, 2 worker processes and a Dask LocalCluster: equal?
+
+Whole runs are single runs (minutes each); the machine is shared, so expect 10-30 % between runs.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: the machine is shared
+
+import argparse
+import hashlib
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "problems"))  # the show generator (make_problems.py)
+
+import make_problems  # noqa: E402
+
+from vrbopt import load_show  # noqa: E402
+from vrbopt.checks import TOLERANCE, Margin, Violation, _episodes, actuator_quantities, check_actuators  # noqa: E402
+from vrbopt.executor import DaskCluster, LocalProcesses, Serial  # noqa: E402
+from vrbopt.outputs.tables import setpoints_csv, write_outputs  # noqa: E402
+from vrbopt.pipeline import plan_phases, solve_show, solve_vrb  # noqa: E402
+from vrbopt.sampling import Grid, evaluate  # noqa: E402
+
+
+# ------------------------------------------------------------------ the baseline bookkeeping
+def baseline_check(t, state, vehicle, names):
+    """The margins kept per vehicle in dictionaries (the code before the array table)."""
+    margins = {name: {} for name in names}
+    violations = []
+    cols = np.arange(len(names))
+    for quantity, (margin, value, limit) in actuator_quantities(state, vehicle).items():
+        k = np.argmin(margin, axis=0)
+        worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
+        for n, name in enumerate(names):
+            margins[name][quantity] = Margin(float(worst_m[n]), float(worst_v[n]), float(worst_l[n]), float(t[k[n]]))
+        for n in np.flatnonzero(worst_m < -TOLERANCE):
+            for a, b in _episodes(margin[:, n] < -TOLERANCE):
+                w = a + int(np.argmin(margin[a : b + 1, n]))
+                violations.append(Violation(names[n], quantity, float(t[w]), float(value[w, n]), float(limit[w, n]),
+                                            float(t[a]), float(t[b])))
+    return margins, violations
+
+
+def baseline_merge(a, b):
+    return {name: {q: (a[name][q] if a[name][q].margin <= b[name][q].margin else b[name][q]) for q in a[name]}
+            for name in a}
+
+
+# ------------------------------------------------------------------ helpers
+def tree_rss_kb(pid: int) -> int:
+    """Resident memory of a process and all its descendants (kB)."""
+    total, stack = 0, [pid]
+    while stack:
+        p = stack.pop()
+        try:
+            with open(f"/proc/{p}/status") as f:
+                total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    stack += [int(c) for c in f.read().split()]
+        except (OSError, StopIteration):
+            continue
+    return total
+
+
+def run_cli(args: list[str]) -> dict:
+    """Run ``python -m vrbopt ARGS``: wall time, exit code and the peak memory of its process tree."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "vrbopt", *args, "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, env=env, cwd=ROOT)
+    peak = [0]
+
+    def sample():
+        while proc.poll() is None:
+            peak[0] = max(peak[0], tree_rss_kb(proc.pid))
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    out, err = proc.communicate()
+    sampler.join()
+    return {"wall_s": time.perf_counter() - t0, "exit": proc.returncode, "peak_gb": peak[0] / 1e6,
+            "first_line": out.decode().splitlines()[0] if out else err.decode()[-300:]}
+
+
+def digest(folder: Path) -> dict:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())
+            if p.name != "manifest.json"}
+
+
+# ------------------------------------------------------------------ the measurements
+def per_sample(spec: Path, repeat: int) -> dict:
+    show = load_show(spec)
+    vrb, _ = solve_vrb(show)
+    _, local = plan_phases(show, vrb)
+    names = list(show.vehicle_names)
+    grid = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
+    chunk = 16  # time samples per chunk: 16,000 vehicle-samples, as the pipeline
+    starts = range(1000, 1000 + 40 * chunk, chunk)  # 640 samples x 1000 vehicles
+    n = len(starts) * chunk * show.n_vehicles
+
+    def ours():
+        table = None
+        for a in starts:
+            s = evaluate(vrb, local, grid.times(a, a + chunk), show.vehicle)
+            m, _ = check_actuators(s.t, s.state, show.vehicle, names)
+            table = m if table is None else table.merge(m)
+        return table.as_dict(names)
+
+    def baseline():
+        table = None
+        for a in starts:
+            s = evaluate(vrb, local, grid.times(a, a + chunk), show.vehicle)
+            m, _ = baseline_check(s.t, s.state, show.vehicle, names)
+            table = m if table is None else baseline_merge(table, m)
+        return table
+
+    assert ours() == baseline()  # the same worst margins, entry for entry
+    times = {"ours": [], "baseline": []}
+    for _ in range(repeat):
+        for name, fn in (("ours", ours), ("baseline", baseline)):
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"vehicle_samples": n, "ours_per_s": n / med["ours"], "baseline_per_s": n / med["baseline"],
+            "speedup": med["baseline"] / med["ours"]}
+
+
+def table_writing(spec: Path) -> dict:
+    show = load_show(spec)
+    result = solve_show(show)
+    rows = result.output_grid.count * show.n_vehicles
+    out = {"rows": rows}
+    for name, executor in (("1 process", Serial()), ("2 processes", LocalProcesses(2))):
+        with executor:
+            list(executor.map(abs, [1, 2]))  # the pool started: time the writing, not the start
+            t0 = time.perf_counter()
+            size = sum(len(part) for part in setpoints_csv(result, executor))
+            out[name] = {"rows_per_s": rows / (time.perf_counter() - t0), "bytes": size}
+    return out
+
+
+def same_files(spec: Path, work: Path) -> dict:
+    show = load_show(spec)
+    digests = {}
+    runs = [("1 process", Serial()), ("2 processes", LocalProcesses(2))]
+    try:
+        import distributed
+
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)
+        runs.append(("Dask LocalCluster", DaskCluster(client=distributed.Client(cluster))))
+    except ImportError:
+        cluster = None
+    for name, executor in runs:
+        result = solve_show(show, executor=executor)
+        write_outputs(result, work / name.replace(" ", "_"), timings=False, executor=executor)
+        digests[name] = digest(work / name.replace(" ", "_"))
+        executor.close()
+    if cluster is not None:
+        cluster.close()
+    first = next(iter(digests.values()))
+    return {"runs": list(digests), "identical": all(d == first for d in digests.values())}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="leave out the 3-minute 1000-vehicle show")
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="vrbopt-bench-"))
+    for seconds in (20, 180):
+        make_problems.scale_show(work / f"hold_{seconds}.yaml", seconds, False, f"hold_{seconds}")
+    report = {}
+
+    r = report["per_sample"] = per_sample(work / "hold_20.yaml", args.repeat)
+    print(f"sampling + flatness + checks, 1000 vehicles, {r['vehicle_samples']} vehicle-samples on one core (medians)")
+    print(f"  array bookkeeping  {r['ours_per_s'] / 1e6:6.2f} M vehicle-samples/s   (target >= 2)")
+    print(f"  per-vehicle dicts  {r['baseline_per_s'] / 1e6:6.2f} M vehicle-samples/s   ratio {r['speedup']:.2f}x")
+
+    r = report["tables"] = table_writing(ROOT / "problems" / "grid_100.yaml")
+    print(f"setpoints.csv of grid_100, {r['rows']} rows")
+    for name in ("1 process", "2 processes"):
+        print(f"  {name:12s} {r[name]['rows_per_s'] / 1e3:7.1f} k rows/s   (target >= 500 k)")
+
+    report["memory"] = {}
+    for seconds in (20, 180):
+        m = report["memory"][seconds] = run_cli(["solve", str(work / f"hold_{seconds}.yaml"), "--out",
+                                                 str(work / f"out_hold_{seconds}"), "--workers", "1"])
+        print(f"hold-only 1000 vehicles, {seconds:3d} s: {m['wall_s']:6.1f} s, peak {m['peak_gb']:.2f} GB, exit {m['exit']}")
+        shutil_rm(work / f"out_hold_{seconds}")
+    growth = report["memory"][180]["peak_gb"] / report["memory"][20]["peak_gb"] - 1.0
+    print(f"  peak memory grows {100 * growth:.1f} % from 20 s to 3 minutes (target < 10 %)")
+
+    report["grid_100"] = {}
+    for workers in (1, 2):
+        m = report["grid_100"][workers] = run_cli(["solve", "problems/grid_100.yaml", "--out",
+                                                   str(work / f"out_g100_{workers}"), "--workers", str(workers)])
+        print(f"grid_100 (100 vehicles, 48 s, 4 optimized transitions), {workers} worker(s): {m['wall_s']:.1f} s, "
+              f"peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 10 s, < 1 GB with 2)")
+    same = digest(work / "out_g100_1") == digest(work / "out_g100_2")
+    print(f"  files identical with 1 and 2 workers: {same}")
+    report["grid_100"]["identical"] = same
+
+    if not args.quick:
+        m = report["show_1000"] = run_cli(["solve", "problems/show_1000.yaml", "--out", str(work / "out_1000"),
+                                           "--workers", "2"])
+        print(f"show_1000 (1000 vehicles, 3 minutes, 2 optimized transitions), 2 workers: {m['wall_s']:.1f} s, "
+              f"peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 300 s, < 4 GB)")
+        print(f"  {m['first_line']}")
+        shutil_rm(work / "out_1000")
+
+    r = report["executors"] = same_files(ROOT / "problems" / "grid_25.yaml", work)
+    print(f"grid_25 files with {', '.join(r['runs'])}: identical = {r['identical']}")
+    if args.json:
+        print(json.dumps(report, indent=2, default=str))
+    shutil_rm(work)
+    return 0
+
+
+def shutil_rm(path: Path) -> None:
+    shutil.rmtree(path, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
