@@ -9,7 +9,7 @@ from conftest import PROBLEMS
 from vrbopt import certificate, load_show, pipeline, solve_show
 from vrbopt.cli import main
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial
-from vrbopt.outputs import tables
+from vrbopt.outputs import columns
 from vrbopt.outputs.tables import write_outputs
 
 
@@ -22,7 +22,7 @@ def small_tasks(monkeypatch):
     """Cut the work into many small tasks, so every stage really is spread over the workers."""
     monkeypatch.setattr(pipeline, "CHUNK_SAMPLES", 2_000)
     monkeypatch.setattr(pipeline, "CHUNKS_PER_TASK", 3)
-    monkeypatch.setattr(tables, "WRITE_CHUNKS_PER_TASK", 2)
+    monkeypatch.setattr(columns, "WRITE_CHUNKS_PER_TASK", 2)
     monkeypatch.setattr(certificate, "CERTIFY_CHUNK", 5_000)
 
 
@@ -45,7 +45,9 @@ def test_one_process_local_processes_and_dask_agree_bit_for_bit(tmp_path, small_
             for name, executor in executors.items():
                 result = solve_show(show, executor=executor)
                 write_outputs(result, tmp_path / show_name / name, timings=False, executor=executor)
-                got[name] = _files(tmp_path / show_name / name)
+                write_outputs(result, tmp_path / show_name / f"{name}-pq", timings=False, executor=executor,
+                              table_format="parquet")
+                got[name] = _files(tmp_path / show_name / name) | _files(tmp_path / show_name / f"{name}-pq")
             assert got["serial"] == got["local"] == got["dask"], show_name
         assert local._pool is not None  # the pool really ran tasks
     assert result.diagnostics.violations  # the failing show's violations are part of what agreed

@@ -27,6 +27,7 @@ from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
+from .outputs.parquet import require_pyarrow
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import json_text, tracking_csv, vrb_columns
@@ -61,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
     s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
+    s.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
+                   help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
+                        "needs vrbopt[parquet])")
     c = sub.add_parser("compare", parents=[quiet], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
     c.add_argument("--out", required=True, help="output folder (created if missing)")
@@ -180,7 +184,7 @@ def _load(args):
     if (rows := output_rows(show)) > MAX_OUTPUT_ROWS:
         raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
                           f"{MAX_OUTPUT_ROWS:g} supported: lower the rate"])
-    if args.command == "solve":
+    if args.command == "solve" and args.table_format == "csv":
         check_free_space("--out", args.out, rows * SETPOINT_ROW_BYTES)
     return show
 
@@ -198,9 +202,12 @@ def _validate(args, show, t0: float) -> int:
 
 
 def _solve(args, show, t0: float) -> int:
+    if args.table_format == "parquet":
+        require_pyarrow()  # before the work, not after it
     result = solve_show(show, executor=args.executor)
     with OutputFolder(args.out) as out:
-        write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor)
+        write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor,
+                      table_format=args.table_format)
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
     return _verdict(result.diagnostics.passed)
 

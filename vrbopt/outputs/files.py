@@ -25,6 +25,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Iterable
+from contextlib import contextmanager
 from pathlib import Path
 
 from ..errors import UsageError
@@ -37,25 +38,33 @@ _FORBIDDEN = (Path("/proc"), Path("/sys"), Path("/dev"))
 MANIFEST = "manifest.json"
 
 
-def write_atomic(path: str | Path, data: str | bytes | Iterable[str | bytes]) -> Path:
-    """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
-    written part by part so a file larger than memory never is in memory) to ``path`` through a
-    unique temporary file in the same folder and a rename, so a reader never sees half a file;
-    the temporary file is removed on any failure. Returns the path."""
+@contextmanager
+def open_atomic(path: str | Path):
+    """A binary file to write ``path`` through: a unique temporary file in the same folder,
+    renamed onto ``path`` when the block ends normally and removed when it raises, so a reader
+    never sees half a file."""
     path = Path(path)
-    parts = [data] if isinstance(data, (str, bytes, bytearray)) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            for part in parts:
-                f.write(part.encode("utf-8") if isinstance(part, str) else part)
+            yield f
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    return path
+
+
+def write_atomic(path: str | Path, data: str | bytes | Iterable[str | bytes]) -> Path:
+    """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
+    written part by part so a file larger than memory never is in memory) to ``path`` through
+    :func:`open_atomic`. Returns the path."""
+    parts = [data] if isinstance(data, (str, bytes, bytearray)) else data
+    with open_atomic(path) as f:
+        for part in parts:
+            f.write(part.encode("utf-8") if isinstance(part, str) else part)
+    return Path(path)
 
 
 def check_output_path(flag: str, text: str) -> Path:

@@ -20,27 +20,10 @@ from ..progress import progress
 from ..sampling import Samples, evaluate
 from ..sim.closed_loop import SimulationResult
 from ..vrb import VrbState
+from . import columns
+from .columns import SETPOINT_COLUMNS, rows_task_args, setpoint_columns, vrb_columns
 from .files import write_atomic
-
-SETPOINT_COLUMNS = (
-    "t_s,vehicle,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,ax_mps2,ay_mps2,az_mps2,jx_mps3,jy_mps3,jz_mps3,"
-    "sx_mps4,sy_mps4,sz_mps4,yaw_rad,yaw_rate_radps,yaw_acc_radps2,qx,qy,qz,qw,wx_radps,wy_radps,"
-    "wz_radps,thrust_n,tau_x_nm,tau_y_nm,tau_z_nm,f1_n,f2_n,f3_n,f4_n"
-).split(",")
-
-_VRB_BASE = ["x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad"]
-_SUFFIX = ["", "_d1", "_d2", "_d3", "_d4"]
-_UNIT_PER_S = ["", "ps", "ps2", "ps3", "ps4"]
-
-
-def vrb_columns() -> list[str]:
-    """``t_s``, then the six coordinates, then their derivatives 1..4 (units per s^k)."""
-    cols = ["t_s"] + _VRB_BASE
-    for k in range(1, 5):
-        for name in _VRB_BASE:
-            coord, unit = name.rsplit("_", 1)
-            cols.append(f"{coord}_d{k}_{unit}{_UNIT_PER_S[k]}")
-    return cols
+from .parquet import write_parquet_tables
 
 
 def _fmt(values: np.ndarray) -> np.ndarray:
@@ -70,26 +53,7 @@ def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str]]
 def setpoint_rows(s: Samples, names: tuple[str, ...]) -> str:
     """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
     n_t, n_v = s.t.size, len(names)
-    flat = lambda a: a.reshape(n_t * n_v, *a.shape[2:])  # noqa: E731  (T, N, ...) -> rows
-    p = s.position
-    st = s.state
-    cols: list = [np.repeat(s.t, n_v), list(names) * n_t]
-    for k in range(5):
-        for a in range(3):
-            cols.append(flat(p[k])[:, a])
-    for k in range(3):
-        cols.append(flat(s.yaw[k]))
-    quaternion = s.quaternions()
-    for a in range(4):
-        cols.append(flat(quaternion)[:, a])
-    for a in range(3):
-        cols.append(flat(st.body_rate_radps)[:, a])
-    cols.append(flat(st.thrust_n))
-    for a in range(3):
-        cols.append(flat(st.torque_nm)[:, a])
-    for a in range(4):
-        cols.append(flat(st.rotor_force_n)[:, a])
-    return rows_to_text(None, cols)
+    return rows_to_text(None, [np.repeat(s.t, n_v), list(names) * n_t, *setpoint_columns(s)])
 
 
 def vrb_rows(t: np.ndarray, state: VrbState) -> str:
@@ -102,28 +66,16 @@ def vrb_rows(t: np.ndarray, state: VrbState) -> str:
     return rows_to_text(None, cols)
 
 
-#: Output chunks per task of the executor when writing (a task's text is about 30 MB).
-WRITE_CHUNKS_PER_TASK = 4
-
-
 def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str]:
     """``setpoints.csv`` part by part: the header, then the rows of consecutive parts of the
     output grid, evaluated and formatted as tasks of ``executor`` (the text does not depend on it)."""
     yield ",".join(SETPOINT_COLUMNS) + "\n"
     grid, show = result.output_grid, result.show
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
-    span = chunk * WRITE_CHUNKS_PER_TASK
-    tasks = (_rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
+    span = chunk * columns.WRITE_CHUNKS_PER_TASK
+    tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
     yield from progress((executor or Serial()).map(_setpoint_task, tasks), total=-(-grid.count // span),
                         desc="setpoints.csv")
-
-
-def _rows_task_args(result: ShowResult, a: int, b: int, chunk: int) -> tuple:
-    """The task that writes the output grid's samples a..b-1: only the pieces owning their span."""
-    grid = result.output_grid
-    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
-    return (result.vrb.restrict(t0, t1), result.local.restrict(t0, t1), result.show.vehicle,
-            result.show.vehicle_names, grid, a, b, chunk)
 
 
 def _setpoint_task(task) -> str:
@@ -230,18 +182,20 @@ def json_text(obj: dict) -> str:
 
 
 def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True,
-                  executor: Serial | None = None) -> list[Path]:
+                  executor: Serial | None = None, table_format: str = "csv") -> list[Path]:
     """Write the tables (streamed: memory bounded whatever the show's length; the setpoints
-    formatted in tasks of ``executor``) and the JSON files; returns the paths written."""
+    evaluated and formatted in tasks of ``executor``), as CSV or (``table_format="parquet"``)
+    Parquet, and the JSON files; returns the paths written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    parts = {
-        "setpoints.csv": setpoints_csv(result, executor),
-        "vrb.csv": vrb_csv(result),
-        "plan.json": json_text(plan_dict(result)),
-        "diagnostics.json": json_text(diagnostics_dict(result, timings)),
-    }
-    return [write_atomic(out / name, data) for name, data in parts.items()]
+    if table_format == "parquet":
+        paths = write_parquet_tables(result, out, executor)
+    else:
+        paths = [write_atomic(out / "setpoints.csv", setpoints_csv(result, executor)),
+                 write_atomic(out / "vrb.csv", vrb_csv(result))]
+    paths.append(write_atomic(out / "plan.json", json_text(plan_dict(result))))
+    paths.append(write_atomic(out / "diagnostics.json", json_text(diagnostics_dict(result, timings))))
+    return paths
 
 
 TRACKING_COLUMNS = ["t_s", "vehicle", "x_plan_m", "y_plan_m", "z_plan_m", "x_m", "y_m", "z_m", "position_error_m",

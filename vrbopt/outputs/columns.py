@@ -1,0 +1,67 @@
+"""The columns of the tables (names, units, order) and the tasks that evaluate parts of the
+output grid for them: shared by the CSV writer (:mod:`.tables`) and the Parquet writer
+(:mod:`.parquet`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..pipeline import ShowResult
+from ..sampling import Samples
+
+SETPOINT_COLUMNS = (
+    "t_s,vehicle,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,ax_mps2,ay_mps2,az_mps2,jx_mps3,jy_mps3,jz_mps3,"
+    "sx_mps4,sy_mps4,sz_mps4,yaw_rad,yaw_rate_radps,yaw_acc_radps2,qx,qy,qz,qw,wx_radps,wy_radps,"
+    "wz_radps,thrust_n,tau_x_nm,tau_y_nm,tau_z_nm,f1_n,f2_n,f3_n,f4_n"
+).split(",")
+
+_VRB_BASE = ["x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad"]
+_UNIT_PER_S = ["", "ps", "ps2", "ps3", "ps4"]
+
+
+def vrb_columns() -> list[str]:
+    """``t_s``, then the six coordinates, then their derivatives 1..4 (units per s^k)."""
+    cols = ["t_s"] + _VRB_BASE
+    for k in range(1, 5):
+        for name in _VRB_BASE:
+            coord, unit = name.rsplit("_", 1)
+            cols.append(f"{coord}_d{k}_{unit}{_UNIT_PER_S[k]}")
+    return cols
+
+
+def setpoint_columns(s: Samples) -> list[np.ndarray]:
+    """The float columns of the setpoint table after ``t_s`` and ``vehicle`` (SETPOINT_COLUMNS[2:]),
+    one row per sample and vehicle, time then vehicle order."""
+    n_t, n_v = s.t.size, s.position.shape[2]
+    flat = lambda a: a.reshape(n_t * n_v, *a.shape[2:])  # noqa: E731  (T, N, ...) -> rows
+    p = s.position
+    st = s.state
+    cols: list = []
+    for k in range(5):
+        for a in range(3):
+            cols.append(flat(p[k])[:, a])
+    for k in range(3):
+        cols.append(flat(s.yaw[k]))
+    quaternion = s.quaternions()
+    for a in range(4):
+        cols.append(flat(quaternion)[:, a])
+    for a in range(3):
+        cols.append(flat(st.body_rate_radps)[:, a])
+    cols.append(flat(st.thrust_n))
+    for a in range(3):
+        cols.append(flat(st.torque_nm)[:, a])
+    for a in range(4):
+        cols.append(flat(st.rotor_force_n)[:, a])
+    return cols
+
+
+#: Output chunks per task of the executor when writing (a task's text is about 30 MB).
+WRITE_CHUNKS_PER_TASK = 4
+
+
+def rows_task_args(result: ShowResult, a: int, b: int, chunk: int) -> tuple:
+    """The task that writes the output grid's samples a..b-1: only the pieces owning their span."""
+    grid = result.output_grid
+    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
+    return (result.vrb.restrict(t0, t1), result.local.restrict(t0, t1), result.show.vehicle,
+            result.show.vehicle_names, grid, a, b, chunk)

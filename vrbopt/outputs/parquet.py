@@ -1,0 +1,75 @@
+"""The tables as Parquet (``vrbopt solve --table-format parquet``): ``setpoints.parquet`` and
+``vrb.parquet``, for shows whose CSV would take minutes to format and gigabytes to store.
+
+The columns are those of the CSV tables with the same names and units, as float64 with every bit
+of the plan (the CSV rounds to 10 significant digits); ``vehicle`` is a dictionary-encoded string.
+The setpoints are written one row group per part of the output grid, evaluated as tasks of the
+executor (memory bounded by the part, bit-identical whatever runs them); zstd compression. The
+same spec gives the same bytes with the same pyarrow version. Needs the ``parquet`` extra
+(``pip install "vrbopt[parquet]"``), the only pyarrow importer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UsageError
+from ..executor import Serial
+from ..pipeline import CHUNK_SAMPLES, ShowResult
+from ..progress import progress
+from ..sampling import evaluate
+from . import columns
+from .columns import SETPOINT_COLUMNS, rows_task_args, setpoint_columns, vrb_columns
+from .files import open_atomic
+
+
+def require_pyarrow():
+    """pyarrow and pyarrow.parquet, or a UsageError naming the extra to install."""
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise UsageError("--table-format parquet: pyarrow is not installed (pip install \"vrbopt[parquet]\")") from None
+    return pyarrow, pyarrow.parquet
+
+
+def _setpoint_part(task) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """The output grid's samples a..b-1 as columns: times, vehicle indices and the float columns."""
+    vrb, local, vehicle, names, grid, a, b, chunk = task
+    parts = [evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle) for c in range(a, b, chunk)]
+    n_v = len(names)
+    t = np.concatenate([np.repeat(p.t, n_v) for p in parts])
+    index = np.concatenate([np.tile(np.arange(n_v, dtype=np.int32), p.t.size) for p in parts])
+    columns = [np.concatenate(cols) for cols in zip(*(setpoint_columns(p) for p in parts))]
+    return t, index, columns
+
+
+def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Serial | None = None) -> list[Path]:
+    """Write ``setpoints.parquet`` and ``vrb.parquet`` into out_dir; returns their paths."""
+    pa, pq = require_pyarrow()
+    out = Path(out_dir)
+    names = pa.array(list(result.show.vehicle_names), type=pa.string())
+    floats = SETPOINT_COLUMNS[2:]
+    schema = pa.schema([("t_s", pa.float64()), ("vehicle", pa.dictionary(pa.int32(), pa.string())),
+                        *[(c, pa.float64()) for c in floats]])
+    grid, show = result.output_grid, result.show
+    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    span = chunk * columns.WRITE_CHUNKS_PER_TASK
+    tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
+    path = out / "setpoints.parquet"
+    with open_atomic(path) as f, pq.ParquetWriter(f, schema, compression="zstd") as writer:
+        for t, index, values in progress((executor or Serial()).map(_setpoint_part, tasks),
+                                         total=-(-grid.count // span), desc="setpoints.parquet"):
+            vehicle = pa.DictionaryArray.from_arrays(pa.array(index, type=pa.int32()), names)
+            writer.write_table(pa.Table.from_arrays([pa.array(t), vehicle, *map(pa.array, values)], schema=schema))
+    vrb_path = out / "vrb.parquet"
+    vrb_schema = pa.schema([(c, pa.float64()) for c in vrb_columns()])
+    with open_atomic(vrb_path) as f, pq.ParquetWriter(f, vrb_schema, compression="zstd") as writer:
+        for _, t in grid.chunks(CHUNK_SAMPLES):
+            state = result.vrb.state(t)
+            coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
+            cols = [t] + [coords[k, :, c] for k in range(5) for c in range(6)]
+            writer.write_table(pa.Table.from_arrays([pa.array(c) for c in cols], schema=vrb_schema))
+    return [path, vrb_path]
