@@ -80,3 +80,20 @@ def test_certificate_does_not_depend_on_its_parts(tmp_path, monkeypatch):
         got.append((json_text(diagnostics_dict(result, timings=False)), result.diagnostics.limits.intervals))
     assert not result.diagnostics.passed and result.diagnostics.limits.violations
     assert got[0] == got[1]
+
+
+def test_the_manifest_reads_big_files_in_blocks(tmp_path):
+    """Publishing a folder hashes every file; a table of gigabytes must not be read whole."""
+    import hashlib
+    import tracemalloc
+
+    from vrbopt.outputs.files import manifest
+
+    data = np.random.default_rng(0).bytes(40 << 20)  # 40 MB
+    (tmp_path / "big.csv").write_bytes(data)
+    tracemalloc.start()
+    got = manifest(tmp_path)["files"]["big.csv"]
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert got == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    assert peak < 4 << 20, peak  # bytes: a block, not the file

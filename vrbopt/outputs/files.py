@@ -98,14 +98,19 @@ def check_free_space(flag: str, path: Path, need_bytes: float) -> None:
                          f"{free / 1e9:.3g} GB are free there")
 
 
+def _digest(path: Path) -> dict:
+    """Size and SHA-256 of a file, read in blocks (a table of gigabytes is never in memory)."""
+    h, size = hashlib.sha256(), 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+            size += len(block)
+    return {"bytes": size, "sha256": h.hexdigest()}
+
+
 def manifest(folder: Path) -> dict:
     """Size and SHA-256 of every file of a folder (the manifest itself excluded)."""
-    files = {}
-    for p in sorted(folder.iterdir()):
-        if p.name != MANIFEST and p.is_file():
-            data = p.read_bytes()
-            files[p.name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-    return {"files": files}
+    return {"files": {p.name: _digest(p) for p in sorted(folder.iterdir()) if p.name != MANIFEST and p.is_file()}}
 
 
 def verify_folder(folder: str | Path) -> list[str]:
