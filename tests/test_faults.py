@@ -86,6 +86,40 @@ def test_kill_9_during_an_export(tmp_path):
         assert not out.exists() or verify_folder(out) == []
 
 
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/children") as f:
+            out += [int(c) for c in f.read().split()]
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_kill_9_with_workers_leaves_no_worker_running(tmp_path):
+    """The local workers of a killed run stop within seconds instead of finishing their tasks."""
+    proc = vrbopt("solve", PROBLEMS / "grid_25.yaml", "--out", tmp_path / "out", "--workers", "2")
+    deadline, workers = time.time() + 60, []
+    while time.time() < deadline and len(workers) < 3:  # the resource tracker and two workers
+        time.sleep(0.2)
+        workers = _children(proc.pid)
+    assert len(workers) >= 3, "the pool never started"
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers)
+    assert not (tmp_path / "out").exists()
+
+
 def test_sigint_exits_130_and_publishes_nothing_half(tmp_path):
     out = tmp_path / "out"
     proc = vrbopt("solve", SPEC, "--out", out)

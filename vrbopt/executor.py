@@ -21,6 +21,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import threading
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -35,8 +37,18 @@ _ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
 
 
 def _start_worker() -> None:
-    """Worker start-up: Ctrl-C is left to the parent, which stops the pool (a worker prints nothing)."""
+    """Worker start-up: Ctrl-C is left to the parent, which stops the pool (a worker prints
+    nothing), and a worker whose parent is gone (killed, even with -9) exits within a second
+    instead of finishing its task for nobody."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 class Serial:
