@@ -9,11 +9,11 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
    replaced (kept below as the baseline), timed alternately, medians. The evaluation is shared.
 2. Writing ``setpoints.csv``: rows per second with 1 process and with 2 worker processes.
 3. Peak memory (the whole process tree, sampled every 50 ms) of ``vrbopt solve`` on a hold-only
-   1000-vehicle show of 20 s and of 3 minutes.
+   1000-vehicle show of 20 s and of 3 minutes, 2 workers, CSV and Parquet tables.
 4. ``problems/grid_100.yaml`` (100 vehicles, 48 s, 4 optimized transitions): wall and peak with
    1 and 2 workers.
 5. ``problems/show_1000.yaml`` (1000 vehicles, 3 minutes, 2 optimized transitions): wall and
-   peak with 2 workers (left out with ``--quick``).
+   peak with 2 workers, Parquet and CSV tables (left out with ``--quick``).
 6. The files of ``grid_25`` with 1 process, 2 worker processes and a Dask LocalCluster: equal?
 
 Whole runs are single runs (minutes each); the machine is shared, so expect 10-30 % between runs.
@@ -216,13 +216,16 @@ def main() -> int:
         print(f"  {name:12s} {r[name]['rows_per_s'] / 1e3:7.1f} k rows/s   (target >= 500 k)")
 
     report["memory"] = {}
-    for seconds in (20, 180):
-        m = report["memory"][seconds] = run_cli(["solve", str(work / f"hold_{seconds}.yaml"), "--out",
-                                                 str(work / f"out_hold_{seconds}"), "--workers", "1"])
-        print(f"hold-only 1000 vehicles, {seconds:3d} s: {m['wall_s']:6.1f} s, peak {m['peak_gb']:.2f} GB, exit {m['exit']}")
-        shutil_rm(work / f"out_hold_{seconds}")
-    growth = report["memory"][180]["peak_gb"] / report["memory"][20]["peak_gb"] - 1.0
-    print(f"  peak memory grows {100 * growth:.1f} % from 20 s to 3 minutes (target < 10 %)")
+    for fmt in ("csv", "parquet"):
+        for seconds in (20, 180):
+            m = report["memory"][f"{fmt} {seconds}"] = run_cli(
+                ["solve", str(work / f"hold_{seconds}.yaml"), "--out", str(work / f"out_hold_{seconds}"),
+                 "--workers", "2", "--table-format", fmt])
+            print(f"hold-only 1000 vehicles, {seconds:3d} s, {fmt:7s}, 2 workers: {m['wall_s']:6.1f} s, "
+                  f"peak {m['peak_gb']:.2f} GB (process tree), exit {m['exit']}")
+            shutil_rm(work / f"out_hold_{seconds}")
+        growth = report["memory"][f"{fmt} 180"]["peak_gb"] / report["memory"][f"{fmt} 20"]["peak_gb"] - 1.0
+        print(f"  {fmt}: peak memory grows {100 * growth:.1f} % from 20 s to 3 minutes (target < 10 %)")
 
     report["grid_100"] = {}
     for workers in (1, 2):
@@ -235,12 +238,14 @@ def main() -> int:
     report["grid_100"]["identical"] = same
 
     if not args.quick:
-        m = report["show_1000"] = run_cli(["solve", "problems/show_1000.yaml", "--out", str(work / "out_1000"),
-                                           "--workers", "2"])
-        print(f"show_1000 (1000 vehicles, 3 minutes, 2 optimized transitions), 2 workers: {m['wall_s']:.1f} s, "
-              f"peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 300 s, < 4 GB)")
-        print(f"  {m['first_line']}")
-        shutil_rm(work / "out_1000")
+        report["show_1000"] = {}
+        for fmt in ("parquet", "csv"):
+            m = report["show_1000"][fmt] = run_cli(["solve", "problems/show_1000.yaml", "--out", str(work / "out_1000"),
+                                                    "--workers", "2", "--table-format", fmt])
+            print(f"show_1000 (1000 vehicles, 3 minutes, 2 optimized transitions), {fmt}, 2 workers: "
+                  f"{m['wall_s']:.1f} s, peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 300 s, < 4 GB)")
+            print(f"  {m['first_line']}")
+            shutil_rm(work / "out_1000")
 
     r = report["executors"] = same_files(ROOT / "problems" / "grid_25.yaml", work)
     print(f"grid_25 files with {', '.join(r['runs'])}: identical = {r['identical']}")

@@ -265,17 +265,19 @@ def scale_formations(n_x: int = 40, n_y: int = 25, spacing: float = 0.8, radius:
 
 def scale_keyframes(duration_s: float, alt: float = 3.0) -> list[dict]:
     """Take off (5 s), drift along a slow 10 m loop while turning once, land (5 s)."""
-    level = {"z": 0}  # level flight at the cruise keyframes (a free climb rate overshoots the altitude)
+    # level flight at the cruise keyframes: z's derivatives 1..4 pinned to zero (free, the spline
+    # overshoots the altitude after the climb and sags between keyframes)
+    level = {name: {"z": 0} for name in ("velocity", "acceleration", "jerk", "snap")}
     keyframes = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
-                 {"t_s": 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0], "velocity": level}]
+                 {"t_s": 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0], **level}]
     cruise = duration_s - 10.0
     n_mid = max(1, int(cruise // 10))
     for k in range(1, n_mid):
         a = 2 * math.pi * k / n_mid
         keyframes.append({"t_s": 5 + cruise * k / n_mid, "position_m": [5 * math.sin(a), 5 - 5 * math.cos(a), alt],
-                          "euler_deg": [0, 0, 360 * k / n_mid], "velocity": level})
+                          "euler_deg": [0, 0, 360 * k / n_mid], **level})
     turn = 360 if n_mid > 1 else 0
-    keyframes += [{"t_s": duration_s - 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, turn], "velocity": level},
+    keyframes += [{"t_s": duration_s - 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, turn], **level},
                   {"t_s": duration_s, "position_m": [0, 0, 0], "euler_deg": [0, 0, turn]}]
     return keyframes
 

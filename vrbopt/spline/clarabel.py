@@ -4,7 +4,12 @@ It solves the same problem as the banded back-end (same variables, cost and equa
 also takes bounds ``lower <= c(t) <= upper`` on an axis over the whole trajectory. A bound is
 enforced on the Bernstein coefficients of every segment split into equal sub-intervals: a
 polynomial lies in the convex hull of its Bernstein coefficients, so the bound holds at every
-time, not only at samples (to Clarabel's feasibility tolerance, ~1e-8).
+time, not only at samples. Clarabel meets a bound to its feasibility tolerance (~1e-8), which is
+above the checks' tolerance (1e-9 m: a show taking off from the floor dipped 4 nm below it), so
+the solution is polished: the QP is solved again with the bound rows Clarabel left active as
+equalities (exactly, in the null space of those rows), and the polished solution replaces Clarabel's when it
+meets every bound and equality to 1e-11 at no higher cost (problems of at most
+``POLISH_MAX_VARIABLES`` variables per axis; beyond, Clarabel's solution is kept).
 """
 
 from __future__ import annotations
@@ -21,6 +26,42 @@ from .problem import MinSnapProblem, segment_cost_matrix, segment_weights
 
 #: Sub-intervals per segment on which bounds are imposed through Bernstein coefficients.
 BOUND_SUBDIVISIONS = 4
+#: Bound rows within this of their bound in Clarabel's solution are taken as active by the polish.
+ACTIVE_WITHIN = 1e-6
+#: What the polished solution must meet its equalities and bounds to, relative to 1 + |rhs|: a
+#: hundredth of the checks' tolerance (round-off of the solve is ~1e-12).
+POLISH_TOLERANCE = 1e-11
+#: Largest problem (variables per axis) polished (dense linear algebra).
+POLISH_MAX_VARIABLES = 3000
+
+
+def _polish(g: sp.csr_matrix, a_eq: sp.csr_matrix, b_eq: np.ndarray, bounds: list, x: np.ndarray) -> np.ndarray:
+    """The minimiser of ||g x||^2 subject to the equalities and, as equalities, the bound rows
+    active at x (``bounds``: (rows, value, sign) with sign * (rows x - value) >= 0); x itself when
+    that is not a feasible point of no higher cost (a wrong active set) or the problem is large."""
+    n = x.size
+    if n > POLISH_MAX_VARIABLES:
+        return x
+    rows, target = [a_eq.toarray()], [b_eq]
+    for hull, value, sign in bounds:
+        active = sign * (hull @ x - value) < ACTIVE_WITHIN
+        rows.append(hull[active].toarray())
+        target.append(np.full(int(active.sum()), value))
+    a = np.vstack(rows)
+    b = np.concatenate(target)
+    # x = x_p + N z with a x_p = b and a N = 0 (SVD of a: the rows may repeat one another, e.g. a
+    # keyframe and the first Bernstein coefficient), then the cost least-squares over z
+    u, sv, vt = np.linalg.svd(a)
+    rank = int(np.sum(sv > sv[0] * 1e-12)) if sv.size else 0
+    x_p = vt[:rank].T @ ((u[:, :rank].T @ b) / sv[:rank])
+    null = vt[rank:].T
+    gd = g.toarray()
+    sol = x_p + null @ np.linalg.lstsq(gd @ null, -(gd @ x_p), rcond=None)[0]
+    scale = 1.0 + np.max(np.abs(b_eq), initial=0.0)
+    feasible = np.max(np.abs(a_eq @ sol - b_eq), initial=0.0) <= POLISH_TOLERANCE * scale and all(
+        np.min(sign * (hull @ sol - value), initial=0.0) >= -POLISH_TOLERANCE * scale for hull, value, sign in bounds)
+    cost = lambda v: float(np.sum((g @ v) ** 2))  # noqa: E731
+    return sol if feasible and cost(sol) <= cost(x) * (1.0 + 1e-6) + 1e-15 else x  # Clarabel: ~1e-8 optimal
 
 
 def _cost_factor(problem: MinSnapProblem) -> sp.csr_matrix:
@@ -50,10 +91,13 @@ def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
         a_eq = sp.csr_matrix((eq.vals, (eq.rows, eq.cols)), shape=(eq.rhs.shape[0], n_vars))
         x = cp.Variable(n_vars)
         constraints = [a_eq @ x == eq.rhs[:, 0]]
+        bounds = []
         if problem.lower is not None and np.isfinite(problem.lower[a]):
             constraints.append(hull_all @ x >= problem.lower[a])
+            bounds.append((hull_all, float(problem.lower[a]), 1.0))
         if problem.upper is not None and np.isfinite(problem.upper[a]):
             constraints.append(hull_all @ x <= problem.upper[a])
+            bounds.append((hull_all, float(problem.upper[a]), -1.0))
         qp = cp.Problem(cp.Minimize(cp.sum_squares(g @ x)), constraints)
         try:
             with warnings.catch_warnings():  # the status is read below; cvxpy's own warning adds nothing
@@ -64,5 +108,5 @@ def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
         if qp.status not in (cp.OPTIMAL,):
             raise SolverError(f"min-snap (clarabel), axis {a}: solver status {qp.status}")
         statuses.append(qp.status)
-        x_out[:, a] = x.value
+        x_out[:, a] = _polish(g, a_eq, eq.rhs[:, 0], bounds, x.value) if bounds else x.value
     return x_out, ",".join(sorted(set(statuses)))
