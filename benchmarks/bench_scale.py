@@ -97,7 +97,7 @@ def run_cli(args: list[str]) -> dict:
     """Run ``python -m vrbopt ARGS``: wall time, exit code and the peak memory of its process tree."""
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "vrbopt", *args, "--quiet"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "vrbopt", *args, "--quiet", "--no-timings"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env=env, cwd=ROOT)
     peak = [0]
 

@@ -18,6 +18,7 @@ not yet consumed never pile up: memory stays bounded by the task size.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import signal
@@ -34,6 +35,32 @@ from .errors import UsageError
 #: BLAS thread settings the workers are started with (read when their numpy loads): one thread
 #: each, the workers are the parallelism (more would spin against each other on the cores).
 _ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def _malloc_trim():
+    """glibc's malloc_trim, or None elsewhere."""
+    try:
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return None
+
+
+_TRIM = _malloc_trim()
+
+
+def release_memory() -> None:
+    """Give freed heap memory back to the system (glibc; elsewhere nothing). The tasks allocate
+    and free blocks of tens of megabytes (a part's text or columns); without this, glibc keeps
+    them in the heap and a long show's resident memory creeps up with the number of parts."""
+    if _TRIM is not None:
+        _TRIM(0)
+
+
+def _run_task(fn: Callable, task: Any) -> Any:
+    """A task in a worker, its freed memory given back when it is done."""
+    result = fn(task)
+    release_memory()
+    return result
 
 
 def _start_worker() -> None:
@@ -61,6 +88,7 @@ class Serial:
         pay for sending them away (a local pool runs them here; a cluster asked for runs them)."""
         for task in tasks:
             yield fn(task)
+            release_memory()
 
     def start(self, warm: Callable[[], Any]) -> None:
         """Nothing to start here."""
@@ -82,11 +110,13 @@ def _windowed(submit: Callable, result: Callable, fn: Callable, tasks: Iterable,
     """Results of fn over tasks in order, with at most ``window`` submitted and not yet taken."""
     pending: deque = deque()
     for task in tasks:
-        pending.append(submit(fn, task))
+        pending.append(submit(_run_task, fn, task))
         if len(pending) >= window:
             yield result(pending.popleft())
+            release_memory()  # the caller is done with the previous result
     while pending:
         yield result(pending.popleft())
+        release_memory()
 
 
 class LocalProcesses(Serial):
@@ -153,7 +183,7 @@ class DaskCluster(Serial):
         self.workers = max(1, sum(client.nthreads().values()))
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
-        submit = lambda f, t: self.client.submit(f, t, pure=False)  # noqa: E731
+        submit = lambda f, *a: self.client.submit(f, *a, pure=False)  # noqa: E731
         yield from _windowed(submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
 
     def close(self, abort: bool = False) -> None:
