@@ -180,7 +180,8 @@ def same_files(spec: Path, work: Path) -> dict:
         import distributed
 
         cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)
-        runs.append(("Dask LocalCluster", DaskCluster(client=distributed.Client(cluster))))
+        client = distributed.Client(cluster)
+        runs.append(("Dask LocalCluster", DaskCluster(client=client)))
     except ImportError:
         cluster = None
     for name, executor in runs:
@@ -189,6 +190,7 @@ def same_files(spec: Path, work: Path) -> dict:
         digests[name] = digest(work / name.replace(" ", "_"))
         executor.close()
     if cluster is not None:
+        client.close()  # the client first: workers of a closed cluster complain about lost heartbeats
         cluster.close()
     first = next(iter(digests.values()))
     return {"runs": list(digests), "identical": all(d == first for d in digests.values())}
