@@ -60,10 +60,12 @@ def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Seri
     tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
     path = out / "setpoints.parquet"
     with open_atomic(path) as f, pq.ParquetWriter(f, schema, compression="zstd") as writer:
-        for t, index, values in progress((executor or Serial()).map(_setpoint_part, tasks),
+        executor = executor or Serial()
+        for t, index, values in progress(executor.map(_setpoint_part, tasks, window=executor.workers + 1),
                                          total=-(-grid.count // span), desc="setpoints.parquet"):
             vehicle = pa.DictionaryArray.from_arrays(pa.array(index, type=pa.int32()), names)
             writer.write_table(pa.Table.from_arrays([pa.array(t), vehicle, *map(pa.array, values)], schema=schema))
+            pa.default_memory_pool().release_unused()  # pyarrow's own pool keeps freed blocks otherwise
     vrb_path = out / "vrb.parquet"
     vrb_schema = pa.schema([(c, pa.float64()) for c in vrb_columns()])
     with open_atomic(vrb_path) as f, pq.ParquetWriter(f, vrb_schema, compression="zstd") as writer:

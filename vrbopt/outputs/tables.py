@@ -74,7 +74,9 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
     span = chunk * columns.WRITE_CHUNKS_PER_TASK
     tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
-    yield from progress((executor or Serial()).map(_setpoint_task, tasks), total=-(-grid.count // span),
+    executor = executor or Serial()
+    # one finished part waiting beside one per worker: parts are tens of megabytes of text
+    yield from progress(executor.map(_setpoint_task, tasks, window=executor.workers + 1), total=-(-grid.count // span),
                         desc="setpoints.csv")
 
 
