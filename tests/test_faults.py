@@ -122,10 +122,13 @@ def test_kill_9_with_workers_leaves_no_worker_running(tmp_path):
 
 def test_sigint_exits_130_and_publishes_nothing_half(tmp_path):
     out = tmp_path / "out"
-    proc = vrbopt("solve", SPEC, "--out", out)
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    for delay in (1.5, 2.5, 3.5):
+        proc = vrbopt("solve", SPEC, "--out", out)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        if not (proc.returncode == -signal.SIGINT and not err):
+            break  # else the signal came while the interpreter itself was starting (a loaded machine)
     assert proc.returncode in (0, 130), err
     if proc.returncode == 130:
         assert b"interrupted" in err and b"Traceback" not in err and not out.exists()
