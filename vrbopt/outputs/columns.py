@@ -55,8 +55,8 @@ def setpoint_columns(s: Samples) -> list[np.ndarray]:
     return cols
 
 
-#: Output chunks per task of the executor when writing (a task's text is about 30 MB).
-WRITE_CHUNKS_PER_TASK = 4
+#: Output chunks per task of the executor when writing (a task's text is about 15 MB).
+WRITE_CHUNKS_PER_TASK = 2
 
 
 def rows_task_args(result: ShowResult, a: int, b: int, chunk: int) -> tuple:
