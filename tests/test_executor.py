@@ -22,7 +22,7 @@ def small_tasks(monkeypatch):
     """Cut the work into many small tasks, so every stage really is spread over the workers."""
     monkeypatch.setattr(pipeline, "CHUNK_SAMPLES", 2_000)
     monkeypatch.setattr(pipeline, "CHUNKS_PER_TASK", 3)
-    monkeypatch.setattr(columns, "WRITE_CHUNKS_PER_TASK", 2)
+    monkeypatch.setattr(columns, "WRITE_CHUNKS_PER_TASK", 1)
     monkeypatch.setattr(certificate, "CERTIFY_CHUNK", 5_000)
 
 

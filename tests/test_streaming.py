@@ -21,7 +21,7 @@ def test_grid_parts_are_the_whole_grids_numbers():
     whole = sample_times(1.25, 71.0, 500.0)
     grid = Grid.uniform(1.25, 71.0, 500.0)
     assert grid.count == whole.size
-    assert np.array_equal(np.concatenate([t for _, t in grid.chunks(333)]), whole)
+    assert np.array_equal(np.concatenate(list(grid.chunks(333))), whole)
     every_fifth = Grid(1.25, 500.0, -(-whole.size // 5), 5)
     assert np.array_equal(every_fifth.times(), whole[::5])
 

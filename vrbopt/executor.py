@@ -68,14 +68,15 @@ _PR_SET_PDEATHSIG = 1
 
 def _start_worker() -> None:
     """Worker start-up: Ctrl-C is left to the parent, which stops the pool (a worker prints
-    nothing), and a worker whose parent is gone (killed, even with -9) exits within a second
-    instead of finishing its task for nobody."""
+    nothing), and a worker whose parent is gone (killed, even with -9) dies with it instead of
+    finishing its task for nobody."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:  # Linux: the kernel kills the worker with its parent, even mid-task in C code holding the GIL
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+        if ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL) == 0:
+            return
     except (OSError, AttributeError):
         pass
-    parent = os.getppid()
+    parent = os.getppid()  # elsewhere: a watcher, within a second once the GIL is free
 
     def watch() -> None:
         while os.getppid() == parent:

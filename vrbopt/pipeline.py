@@ -35,7 +35,7 @@ from .executor import Serial
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .progress import progress
-from .sampling import Grid, Samples, evaluate, evaluate_chunks
+from .sampling import Grid, Samples, evaluate_chunks, plan_part
 from .spec import Phase, Show
 from .spline import solve
 from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
@@ -193,7 +193,7 @@ def vrb_excursion(show: Show, vrb: VrbTrajectory, grid: Grid) -> float:
     keyframes = show.vrb_problem.values[:, :3]
     lo, hi = keyframes.min(axis=0), keyframes.max(axis=0)
     worst = 0.0
-    for _, t in grid.chunks(CHUNK_SAMPLES):
+    for t in grid.chunks(CHUNK_SAMPLES):
         p = vrb.state(t).position[0]
         outside = np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)
         worst = max(worst, float(np.max(np.linalg.norm(outside, axis=1))))
@@ -309,7 +309,7 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
     grid = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
     span = chunk * CHUNKS_PER_TASK
-    tasks = (_check_part(vrb, local, show.vehicle, names, grid, a, min(a + span, grid.count), chunk, keep_check_samples)
+    tasks = ((*plan_part(vrb, local, grid, a, a + span), show.vehicle, names, grid, a, a + span, chunk, keep_check_samples)
              for a in range(0, grid.count, span))
     margins: MarginTable | None = None
     violations, kept_check = [], []
@@ -323,21 +323,14 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
     return margins.as_dict(names), violations, check
 
 
-def _check_part(vrb, local, vehicle, names, grid: Grid, a: int, b: int, chunk: int, keep: bool) -> tuple:
-    """The task that checks the grid's samples a..b-1, with only the pieces owning their span
-    (the same bits as the whole plan there, and less to send to a worker)."""
-    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
-    return vrb.restrict(t0, t1), local.restrict(t0, t1), vehicle, names, grid, a, b, chunk, keep
-
-
 def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
-    """Check the grid's samples a..b-1 in chunks (a task of the executor): the worst margins, the
-    violations, and the samples when asked to keep them."""
+    """Check the grid's samples a..b-1 in chunks (a task of the executor, carrying only the
+    pieces of the plan that own them): the worst margins, the violations, and the samples when
+    asked to keep them."""
     vrb, local, vehicle, names, grid, a, b, chunk, keep = task
     margins: MarginTable | None = None
     violations, kept = [], []
-    for c in range(a, b, chunk):
-        samples = evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle)
+    for samples in evaluate_chunks(vrb, local, grid, vehicle, chunk, a, b):
         m, v = check_actuators(samples.t, samples.state, vehicle, names)
         margins = m if margins is None else margins.merge(m)
         violations += v

@@ -85,10 +85,12 @@ class Grid:
         b = self.count if b is None else min(b, self.count)
         return self.start + (np.arange(a, b) * self.stride) / self.rate_hz
 
-    def chunks(self, size: int) -> Iterator[tuple[int, np.ndarray]]:
-        """(first index, times) of consecutive parts of at most ``size`` samples."""
-        for a in range(0, self.count, size):
-            yield a, self.times(a, a + size)
+    def chunks(self, size: int, a: int = 0, b: int | None = None) -> Iterator[np.ndarray]:
+        """Times of the samples a..b-1 (all by default) in consecutive parts of at most ``size``
+        samples, the parts starting at a, a + size, ..."""
+        b = self.count if b is None else min(b, self.count)
+        for c in range(a, b, size):
+            yield self.times(c, min(c + size, b))
 
 
 def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
@@ -105,9 +107,18 @@ def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
 
 
 def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, vehicle: VehicleModel | None,
-                    chunk: int) -> Iterator[Samples]:
-    """:func:`evaluate` over a grid in consecutive chunks of at most ``chunk`` samples (memory
-    bounded by the chunk, whatever the grid's length). A sample's numbers do not depend on the
-    chunk it is evaluated in."""
-    for _, t in grid.chunks(chunk):
+                    chunk: int, a: int = 0, b: int | None = None) -> Iterator[Samples]:
+    """:func:`evaluate` over the grid's samples a..b-1 (all by default) in consecutive chunks of
+    at most ``chunk`` samples (memory bounded by the chunk, whatever the grid's length). A
+    sample's numbers do not depend on the chunk it is evaluated in."""
+    for t in grid.chunks(chunk, a, b):
         yield evaluate(vrb, local, t, vehicle)
+
+
+def plan_part(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, a: int, b: int
+              ) -> tuple[VrbTrajectory, PiecewisePolynomial]:
+    """The VRB and the local plan with only the pieces owning the grid's samples a..b-1: the same
+    bits there as the whole, and less to send to a worker."""
+    b = min(b, grid.count)
+    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
+    return vrb.restrict(t0, t1), local.restrict(t0, t1)

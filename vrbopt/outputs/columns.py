@@ -4,10 +4,12 @@ output grid for them: shared by the CSV writer (:mod:`.tables`) and the Parquet 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 from ..pipeline import ShowResult
-from ..sampling import Samples
+from ..sampling import Samples, evaluate_chunks, plan_part
 
 SETPOINT_COLUMNS = (
     "t_s,vehicle,x_m,y_m,z_m,vx_mps,vy_mps,vz_mps,ax_mps2,ay_mps2,az_mps2,jx_mps3,jy_mps3,jz_mps3,"
@@ -59,9 +61,16 @@ def setpoint_columns(s: Samples) -> list[np.ndarray]:
 WRITE_CHUNKS_PER_TASK = 2
 
 
-def rows_task_args(result: ShowResult, a: int, b: int, chunk: int) -> tuple:
-    """The task that writes the output grid's samples a..b-1: only the pieces owning their span."""
+def row_tasks(result: ShowResult, chunk: int, span: int) -> Iterator[tuple]:
+    """The tasks that evaluate the output grid in parts of ``span`` samples (chunks of ``chunk``
+    samples each), each carrying only the pieces of the plan that own its part."""
     grid = result.output_grid
-    t0, t1 = grid.times(a, a + 1)[0], grid.times(b - 1, b)[0]
-    return (result.vrb.restrict(t0, t1), result.local.restrict(t0, t1), result.show.vehicle,
-            result.show.vehicle_names, grid, a, b, chunk)
+    for a in range(0, grid.count, span):
+        yield (*plan_part(result.vrb, result.local, grid, a, a + span), result.show.vehicle,
+               result.show.vehicle_names, grid, a, a + span, chunk)
+
+
+def part_samples(task) -> Iterator[Samples]:
+    """The samples of a row task, chunk by chunk."""
+    vrb, local, vehicle, _, grid, a, b, chunk = task
+    return evaluate_chunks(vrb, local, grid, vehicle, chunk, a, b)

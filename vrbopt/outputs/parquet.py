@@ -19,9 +19,8 @@ from ..errors import UsageError
 from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
-from ..sampling import evaluate
 from . import columns
-from .columns import SETPOINT_COLUMNS, rows_task_args, setpoint_columns, vrb_columns
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns
 from .files import open_atomic
 
 
@@ -37,9 +36,8 @@ def require_pyarrow():
 
 def _setpoint_part(task) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """The output grid's samples a..b-1 as columns: times, vehicle indices and the float columns."""
-    vrb, local, vehicle, names, grid, a, b, chunk = task
-    parts = [evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle) for c in range(a, b, chunk)]
-    n_v = len(names)
+    parts = list(part_samples(task))
+    n_v = len(task[3])
     t = np.concatenate([np.repeat(p.t, n_v) for p in parts])
     index = np.concatenate([np.tile(np.arange(n_v, dtype=np.int32), p.t.size) for p in parts])
     columns = [np.concatenate(cols) for cols in zip(*(setpoint_columns(p) for p in parts))]
@@ -57,7 +55,7 @@ def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Seri
     grid, show = result.output_grid, result.show
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
     span = chunk * columns.WRITE_CHUNKS_PER_TASK
-    tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
+    tasks = row_tasks(result, chunk, span)
     path = out / "setpoints.parquet"
     with open_atomic(path) as f, pq.ParquetWriter(f, schema, compression="zstd") as writer:
         executor = executor or Serial()
@@ -69,7 +67,7 @@ def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Seri
     vrb_path = out / "vrb.parquet"
     vrb_schema = pa.schema([(c, pa.float64()) for c in vrb_columns()])
     with open_atomic(vrb_path) as f, pq.ParquetWriter(f, vrb_schema, compression="zstd") as writer:
-        for _, t in grid.chunks(CHUNK_SAMPLES):
+        for t in grid.chunks(CHUNK_SAMPLES):
             state = result.vrb.state(t)
             coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
             cols = [t] + [coords[k, :, c] for k in range(5) for c in range(6)]

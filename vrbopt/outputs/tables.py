@@ -17,11 +17,11 @@ from ..checks import TOLERANCE
 from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
-from ..sampling import Samples, evaluate
+from ..sampling import Samples
 from ..sim.closed_loop import SimulationResult
 from ..vrb import VrbState
 from . import columns
-from .columns import SETPOINT_COLUMNS, rows_task_args, setpoint_columns, vrb_columns
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns
 from .files import write_atomic
 from .parquet import write_parquet_tables
 
@@ -73,7 +73,7 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
     grid, show = result.output_grid, result.show
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
     span = chunk * columns.WRITE_CHUNKS_PER_TASK
-    tasks = (rows_task_args(result, a, min(a + span, grid.count), chunk) for a in range(0, grid.count, span))
+    tasks = row_tasks(result, chunk, span)
     executor = executor or Serial()
     # one finished part waiting beside one per worker: parts are tens of megabytes of text
     yield from progress(executor.map(_setpoint_task, tasks, window=executor.workers + 1), total=-(-grid.count // span),
@@ -82,15 +82,14 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
 
 def _setpoint_task(task) -> str:
     """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
-    vrb, local, vehicle, names, grid, a, b, chunk = task
-    return "".join(setpoint_rows(evaluate(vrb, local, grid.times(c, min(c + chunk, b)), vehicle), names)
-                   for c in range(a, b, chunk))
+    names = task[3]
+    return "".join(setpoint_rows(samples, names) for samples in part_samples(task))
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str]:
     """``vrb.csv`` part by part: the VRB state on the output grid."""
     yield ",".join(vrb_columns()) + "\n"
-    for _, t in result.output_grid.chunks(CHUNK_SAMPLES):
+    for t in result.output_grid.chunks(CHUNK_SAMPLES):
         yield vrb_rows(t, result.vrb.state(t))
 
 
