@@ -29,9 +29,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the timing helper beside this script
 
+import minsnap_baselines  # noqa: E402
 from timing import median_time  # noqa: E402
 
 from vrbopt import load_show, make_problem, solve, solve_show  # noqa: E402
+from vrbopt.polynomial import PiecewisePolynomial  # noqa: E402
 from vrbopt.spline import clear_caches  # noqa: E402
 
 
@@ -60,49 +62,83 @@ def rotorpy_problem(points: np.ndarray, yaw: np.ndarray):
 
 
 def bench_min_snap(repeat: int) -> dict:
+    """30 keyframes x 4 axes (rotorpy's problem): our back-ends against the reduced floor, a plain
+    cvxpy + Clarabel formulation built fresh, and rotorpy, after checking that all agree."""
     from rotorpy.trajectories.minsnap import MinSnap
+
+    from vrbopt.spline.reduced import _tables, solve_reduced
 
     points = waypoints(30)
     yaw = np.linspace(0.0, 3.0, 30)
     ref, problem = rotorpy_problem(points, yaw)
+    t_key, values = ref.t_keyframes, np.column_stack([points, yaw])
+    reduced = solve(problem, "reduced")
     banded = solve(problem, "banded")
     clarabel = solve(problem, "clarabel")
-    t = np.linspace(ref.t_keyframes[0], ref.t_keyframes[-1], 500)
-    ours = banded.trajectory(t)
+    assert solve(problem).backend == "reduced"
+    t = np.linspace(t_key[0], t_key[-1], 500)
+    ours = reduced.trajectory(t)
     theirs = np.array([np.r_[ref.update(ti)["x"], ref.update(ti)["yaw"]] for ti in t])
     scale = np.max(np.abs(ours))
-    agree_rotorpy = float(np.max(np.abs(ours - theirs)) / scale)
-    agree_clarabel = float(np.max(np.abs(ours - clarabel.trajectory(t))) / scale)
-    assert agree_clarabel < 1e-6, agree_clarabel
-    assert agree_rotorpy < 1e-4, agree_rotorpy  # cvxopt's interior-point tolerance
+
+    def diff(other):
+        return float(np.max(np.abs(ours - other)) / scale)
+
+    floor_pp = PiecewisePolynomial(t_key, minsnap_baselines.floor(t_key, values))
+    fresh_pp = PiecewisePolynomial(t_key, minsnap_baselines.cvxpy_clarabel(t_key, values))
+    agree = {"banded": diff(banded.trajectory(t)), "clarabel": diff(clarabel.trajectory(t)),
+             "floor": diff(floor_pp(t)), "fresh_cvxpy_clarabel": diff(fresh_pp(t)), "rotorpy": diff(theirs)}
+    assert agree["banded"] < 1e-12 and agree["floor"] < 1e-9, agree  # the floor's tables are in floats
+    assert agree["clarabel"] < 1e-6 and agree["fresh_cvxpy_clarabel"] < 1e-6, agree
+    assert agree["rotorpy"] < 1e-4, agree  # cvxopt's interior-point tolerance
+
+    def make():
+        return make_problem(t_key, values, cost_order=4, rest_order=3, degree=7, continuity=4)
+
+    def cold(fn):
+        def run():
+            clear_caches()  # a problem shape never seen before (the reduced back-end keeps none)
+            fn()
+        return run
 
     def run_rotorpy():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             MinSnap(points, yaw_angles=yaw, v_max=1e6, v_avg=1.0, yaw_rate_max=1e6, verbose=False)
 
-    # the banded solve starts from the same raw inputs as the others (problem set-up included)
-    def run_banded():
-        solve(make_problem(ref.t_keyframes, np.column_stack([points, yaw]), cost_order=4, rest_order=3,
-                           degree=7, continuity=4), "banded")
-
-    def run_banded_cold():
-        clear_caches()  # a problem shape never seen before: build the structure too
-        run_banded()
-
+    t0 = time.perf_counter()
+    _tables.cache_clear()
+    solve_reduced(problem)
+    first_degree = time.perf_counter() - t0  # the exact tables of a degree, once per process
+    runs = {
+        "floor": (lambda: minsnap_baselines.floor(t_key, values), 50),
+        "reduced_backend": (lambda: solve_reduced(problem), 50),
+        "reduced_backend_cold": (cold(lambda: solve_reduced(problem)), 50),
+        "reduced_call": (lambda: solve(make(), "reduced"), 30),
+        "reduced_call_cold": (cold(lambda: solve(make(), "reduced")), 30),
+        "banded_call": (lambda: solve(make(), "banded"), 20),
+        "banded_call_cold": (cold(lambda: solve(make(), "banded")), 5),
+        "fresh_cvxpy_clarabel": (lambda: minsnap_baselines.cvxpy_clarabel(t_key, values), 1),
+        "clarabel_backend": (lambda: solve(problem, "clarabel"), 1),
+        "rotorpy": (run_rotorpy, 1),
+    }
     # interleaved, so that a change of load on the shared machine hits every side alike
-    samples = {"banded": [], "new_shape": [], "clarabel": [], "rotorpy": []}
+    samples = {k: [] for k in runs}
     for _ in range(repeat):
-        samples["banded"].append(median_time(run_banded, 20))
-        samples["new_shape"].append(median_time(run_banded_cold, 3))
-        samples["clarabel"].append(median_time(lambda: solve(problem, "clarabel"), 1))
-        samples["rotorpy"].append(median_time(run_rotorpy, 1))
-    t_banded, t_banded_cold, t_clarabel, t_rotorpy = (statistics.median(samples[k]) for k in samples)
+        for k, (fn, n) in runs.items():
+            samples[k].append(median_time(fn, n))
+    med = {f"{k}_s": statistics.median(v) for k, v in samples.items()}
+    fl = med["floor_s"]
     return {
-        "keyframes": 30, "axes": 4,
-        "banded_s": t_banded, "banded_new_shape_s": t_banded_cold, "clarabel_s": t_clarabel, "rotorpy_s": t_rotorpy,
-        "speedup_vs_clarabel": t_clarabel / t_banded, "speedup_vs_rotorpy": t_rotorpy / t_banded,
-        "max_rel_diff_vs_clarabel": agree_clarabel, "max_rel_diff_vs_rotorpy": agree_rotorpy,
+        "keyframes": 30, "axes": 4, **med, "first_solve_of_degree_s": first_degree,
+        "backend_over_floor_warm": med["reduced_backend_s"] / fl,
+        "backend_over_floor_cold": med["reduced_backend_cold_s"] / fl,
+        "call_over_floor_warm": med["reduced_call_s"] / fl,
+        "call_over_floor_cold": med["reduced_call_cold_s"] / fl,
+        "fresh_cvxpy_over_call_cold": med["fresh_cvxpy_clarabel_s"] / med["reduced_call_cold_s"],
+        "banded_over_reduced_call": med["banded_call_s"] / med["reduced_call_s"],
+        "rotorpy_over_call": med["rotorpy_s"] / med["reduced_call_s"],
+        "max_rel_diff": agree,
     }
 
 
@@ -166,10 +202,21 @@ def main() -> int:
         print(json.dumps(res, indent=2))
         return 0
     m, s, sa, p = res["min_snap_30"], res["scaling"], res["sampling"], res["paper_show"]
-    print("min-snap, 30 keyframes, 4 axes (medians)")
-    print(f"  banded          {m['banded_s'] * 1e3:9.3f} ms   ({m['banded_new_shape_s'] * 1e3:.3f} ms for a shape not seen before: structure not cached)")
-    print(f"  cvxpy+Clarabel  {m['clarabel_s'] * 1e3:9.3f} ms   banded is {m['speedup_vs_clarabel']:7.1f}x faster (target >= 40x); max rel diff {m['max_rel_diff_vs_clarabel']:.1e}")
-    print(f"  rotorpy MinSnap {m['rotorpy_s'] * 1e3:9.3f} ms   banded is {m['speedup_vs_rotorpy']:7.1f}x faster (target >= 250x); max rel diff {m['max_rel_diff_vs_rotorpy']:.1e}")
+    us = 1e6
+    print("min-snap, 30 keyframes, 4 axes (medians; cold = a shape not seen before)")
+    print(f"  reduced floor (benchmarks/minsnap_baselines.py)  {m['floor_s'] * us:8.1f} us")
+    print(f"  reduced back-end   warm {m['reduced_backend_s'] * us:8.1f} us = {m['backend_over_floor_warm']:.2f}x floor, "
+          f"cold {m['reduced_backend_cold_s'] * us:8.1f} us = {m['backend_over_floor_cold']:.2f}x floor (target <= 1.5x)")
+    print(f"  solve(make_problem(...)) warm {m['reduced_call_s'] * us:8.1f} us = {m['call_over_floor_warm']:.2f}x floor, "
+          f"cold {m['reduced_call_cold_s'] * us:8.1f} us = {m['call_over_floor_cold']:.2f}x floor (validation, cost, trajectory object)")
+    print(f"  banded back-end call warm {m['banded_call_s'] * us:8.1f} us, cold {m['banded_call_cold_s'] * us:8.1f} us "
+          f"({m['banded_over_reduced_call']:.2f}x the reduced call warm)")
+    print(f"  fresh cvxpy+Clarabel {m['fresh_cvxpy_clarabel_s'] * 1e3:8.3f} ms = {m['fresh_cvxpy_over_call_cold']:.0f}x the reduced call cold (target >= 40x); "
+          f"our clarabel back-end {m['clarabel_backend_s'] * 1e3:.3f} ms")
+    print(f"  rotorpy MinSnap {m['rotorpy_s'] * 1e3:8.3f} ms = {m['rotorpy_over_call']:.0f}x the reduced call (target >= 250x)")
+    print(f"  first solve of degree 7 in a process (exact tables) {m['first_solve_of_degree_s'] * 1e3:.2f} ms")
+    print("  max relative difference from the reduced solution: "
+          + ", ".join(f"{k} {v:.1e}" for k, v in m["max_rel_diff"].items()))
     print("scaling of the banded back-end")
     print(f"  300 keyframes {s['banded_300_s'] * 1e3:8.3f} ms, 3000 keyframes {s['banded_3000_s'] * 1e3:8.3f} ms: ratio {s['ratio_3000_over_300']:.2f} (target <= 12)")
     print(f"sampling {sa['samples']} samples, derivatives 0..4")

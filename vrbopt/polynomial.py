@@ -49,11 +49,11 @@ class PiecewisePolynomial:
         coefficients = np.array(self.coefficients, dtype=float)
         if breaks.ndim != 1 or breaks.size < 2:
             raise ValueError("breaks must be a 1-D array of at least two times")
-        if not np.all(np.diff(breaks) > 0):
+        if not (breaks[1:] > breaks[:-1]).all():
             raise ValueError("breaks must be strictly increasing")
         if coefficients.ndim < 2 or coefficients.shape[0] != breaks.size - 1:
             raise ValueError("coefficients must have shape (pieces, degree+1, ...)")
-        if not (np.all(np.isfinite(breaks)) and np.all(np.isfinite(coefficients))):
+        if not (np.isfinite(breaks).all() and np.isfinite(coefficients).all()):
             raise ValueError("breaks and coefficients must be finite")
         breaks.setflags(write=False)
         coefficients.setflags(write=False)

@@ -191,6 +191,9 @@ def equality_system(problem: MinSnapProblem, axes: np.ndarray) -> EqualitySystem
 
 def axis_groups(problem: MinSnapProblem) -> list[np.ndarray]:
     """Axes grouped by their pattern of fixed derivatives (one factorisation per group)."""
+    given = problem.fixed == problem.fixed  # not NaN
+    if (given == given[:, :, :1]).all():
+        return [np.arange(problem.n_axes)]  # the usual case: one pattern
     groups: dict[bytes, list[int]] = {}
     for a in range(problem.n_axes):
         key = np.packbits(~np.isnan(problem.fixed[:, :, a])).tobytes()

@@ -91,9 +91,9 @@ def _arrays(breaks, values, derivatives) -> tuple[np.ndarray, np.ndarray, np.nda
         values = values[:, None]
     if breaks.ndim != 1 or breaks.size < 2:
         raise SpecError("need at least two keyframe times")
-    if not np.all(np.isfinite(breaks)) or not np.all(np.diff(breaks) > 0):
+    if not np.isfinite(breaks).all() or not (breaks[1:] > breaks[:-1]).all():
         raise SpecError("keyframe times must be finite and strictly increasing")
-    if values.shape[0] != breaks.size or not np.all(np.isfinite(values)):
+    if values.shape[0] != breaks.size or not np.isfinite(values).all():
         raise SpecError("values must be finite with one row per keyframe time")
     if derivatives is not None:
         derivatives = np.asarray(derivatives, dtype=float)
@@ -123,9 +123,9 @@ def _check_conditions(fixed: np.ndarray, degree: int, cost_order: int, continuit
     n_knots = fixed.shape[0]
     if degree < cost_order or degree < continuity:
         problems.append(f"degree {degree} is too low for cost order {cost_order} and continuity {continuity}")
-    if np.any(given[:, degree:]):
+    if given[:, degree:].any():
         problems.append(f"a fixed derivative is of order above the degree {degree}")
-    if n_knots > 2 and np.any(given[1:-1, continuity:]):
+    if n_knots > 2 and given[1:-1, continuity:].any():
         problems.append(f"interior keyframes may fix derivatives up to order {continuity} only")
     # A polynomial of degree < r has no cost; the constraints must pin it down (Hermite count).
     pins = n_knots + given[:, : max(cost_order - 1, 0), :].sum(axis=(0, 1))  # (D,)

@@ -2,10 +2,14 @@
 
 Back-ends (each one function ``problem -> (x, status, residual)``):
 
-- ``"banded"``: equality constraints only, the banded KKT solve (:mod:`.banded`);
+- ``"reduced"``: equality constraints only, for problems whose optimum is fixed by the free
+  derivatives at the keyframes (odd degree, continuity the Hermite form gives; see
+  :func:`.reduced.applies`): one banded Cholesky over those derivatives (:mod:`.reduced`);
+- ``"banded"``: equality constraints only, any problem: the banded KKT solve (:mod:`.banded`);
 - ``"clarabel"``: the same QP through cvxpy + Clarabel (:mod:`.clarabel`), which also takes bounds
   on a coordinate over the whole trajectory;
-- ``"auto"`` (default): banded, and when the problem has bounds that the banded optimum does not
+- ``"auto"`` (default): reduced where it applies and its measured residual is at most
+  :data:`REDUCED_ACCEPT`, banded elsewhere, and when the problem has bounds that the banded optimum does not
   provably satisfy, Clarabel. (An optimum that satisfies the bounds is the bounded optimum too.)
 """
 
@@ -22,9 +26,39 @@ from .banded import solve_banded
 from .clarabel import solve_clarabel
 from .constraints import bounds_certified, constraint_residual
 from .problem import MinSnapProblem, MinSnapSolution, cost, make_problem, trajectory
+from .reduced import applies, solve_reduced
 
 #: Largest relative equality residual accepted from each back-end.
-RESIDUAL_TOLERANCE = {"banded": 1e-8, "clarabel": 1e-6}
+RESIDUAL_TOLERANCE = {"reduced": 1e-8, "banded": 1e-8, "clarabel": 1e-6}
+
+
+#: ``auto`` keeps the reduced solution when its measured residual (constraints and optimality)
+#: is at most this (typically ~1e-13); above it the banded KKT solve is used. The reduced
+#: Hessian sums cost blocks of neighbouring pieces: with pieces of very different lengths (50 ms
+#: beside 1000 s) a long piece's share drowns in a short one's rounding, and only the residual shows it.
+REDUCED_ACCEPT = 1e-10
+
+
+def _equalities(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
+    """The optimum under the equality constraints alone: (x, back-end, status, relative residual)."""
+    note = ""
+    if applies(problem):
+        x, res = solve_reduced(problem)
+        if res <= REDUCED_ACCEPT:
+            return x, "reduced", "solved", res
+        note = f" (the reduced solve's residual {res:.1e} exceeded {REDUCED_ACCEPT:g})"
+    x, res = solve_banded(problem)
+    return x, "banded", "solved" + note, res
+
+
+def _reduced(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
+    if problem.has_bounds:
+        raise SpecError("the reduced back-end takes equality constraints only; use 'clarabel' or 'auto'")
+    if not applies(problem):
+        raise SpecError("the reduced back-end needs an odd degree, fixed derivatives of order below "
+                        "(degree + 1) / 2 and a continuity the Hermite form gives; use 'banded' or 'auto'")
+    x, res = solve_reduced(problem)
+    return x, "reduced", "solved", res
 
 
 def _banded(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
@@ -40,17 +74,17 @@ def _clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
 
 
 def _auto(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
-    x, res = solve_banded(problem)
+    x, used, status, res = _equalities(problem)
     if not problem.has_bounds:
-        return x, "banded", "solved", res
+        return x, used, status, res
     if bounds_certified(problem, x):
-        return x, "banded", "solved (bounds inactive, certified)", res
+        return x, used, status + " (bounds inactive, certified)", res
     return _clarabel(problem)
 
 
 #: Back-end name -> function returning (x, back-end used, status, relative residual).
 BACKENDS: dict[str, Callable[[MinSnapProblem], tuple[np.ndarray, str, str, float]]] = {
-    "auto": _auto, "banded": _banded, "clarabel": _clarabel,
+    "auto": _auto, "reduced": _reduced, "banded": _banded, "clarabel": _clarabel,
 }
 
 
@@ -65,7 +99,7 @@ def solve(problem: MinSnapProblem, backend: str = "auto") -> MinSnapSolution:
     t0 = time.perf_counter()
     x, used, status, res = BACKENDS[backend](problem)
     elapsed = time.perf_counter() - t0
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x).all():
         raise SolverError(f"min-snap ({used}): the solution is not finite")
     if res > RESIDUAL_TOLERANCE[used]:
         raise SolverError(
