@@ -230,12 +230,13 @@ def main() -> int:
         print(f"  {fmt}: peak memory grows {100 * growth:.1f} % from 20 s to 3 minutes (target < 10 %)")
 
     report["grid_100"] = {}
-    for workers in (1, 2):
-        m = report["grid_100"][workers] = run_cli(["solve", "problems/grid_100.yaml", "--out",
-                                                   str(work / f"out_g100_{workers}"), "--workers", str(workers)])
-        print(f"grid_100 (100 vehicles, 48 s, 4 optimized transitions), {workers} worker(s): {m['wall_s']:.1f} s, "
+    for workers, fmt in ((1, "csv"), (2, "csv"), (2, "parquet")):
+        key = f"{workers} {fmt}"
+        m = report["grid_100"][key] = run_cli(["solve", "problems/grid_100.yaml", "--out", str(work / f"out_g100_{workers}_{fmt}"),
+                                               "--workers", str(workers), "--table-format", fmt])
+        print(f"grid_100 (100 vehicles, 48 s, 4 optimized transitions), {workers} worker(s), {fmt:7s}: {m['wall_s']:.1f} s, "
               f"peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 10 s, < 1 GB with 2)")
-    same = digest(work / "out_g100_1") == digest(work / "out_g100_2")
+    same = digest(work / "out_g100_1_csv") == digest(work / "out_g100_2_csv")
     print(f"  files identical with 1 and 2 workers: {same}")
     report["grid_100"]["identical"] = same
 
