@@ -221,3 +221,17 @@ def test_undetermined_problem_is_refused():
     problem = MinSnapProblem(np.array([0.0, 1.0]), np.array([[0.0], [1.0]]), np.full((2, 0, 1), np.nan), 4, 7, 4)
     with pytest.raises(SolverError, match="positive definite"):
         solve_reduced(problem)
+
+
+def test_auto_falls_back_when_the_cholesky_fails(monkeypatch):
+    """A reduced Hessian that is not positive definite in floating point: auto says so and
+    solves the KKT form instead."""
+    import vrbopt.spline.reduced as reduced
+
+    t, v = keyframes(10, 2, 4)
+    problem = make_problem(t, v, rest_order=3, degree=7, continuity=4)
+    expected = solve(problem, "banded").trajectory.coefficients
+    monkeypatch.setattr(reduced, "_pbsv", lambda ab, b, **kw: (ab, b, 3))
+    sol = solve(problem)
+    assert sol.backend == "banded" and "reduced solve failed" in sol.status and "info=3" in sol.status
+    assert np.array_equal(sol.trajectory.coefficients, expected)

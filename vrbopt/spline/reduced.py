@@ -40,8 +40,8 @@ def applies(problem: MinSnapProblem) -> bool:
     given = ~np.isnan(problem.fixed)  # (M+1, K, D): K orders 1..K
     if given[:, r - 1 :].any():
         return False  # a fixed derivative of order >= r is not a Hermite datum
-    # order m in r..c is continuous at an interior keyframe where derivative 2r-1-m is free
-    # orders 2r-1-m for m = r..c, i.e. r-1 down to 2r-1-c; orders beyond K are free anyway
+    # order m in r..c is continuous at an interior keyframe where derivative 2r-1-m is free:
+    # derivatives r-1 down to 2r-1-c (columns 2r-2-c .. r-2; columns beyond K do not exist)
     return not given[1:-1, 2 * r - 2 - c : r - 1].any()
 
 
@@ -68,6 +68,7 @@ def _tables(r: int) -> tuple[np.ndarray, ...]:
     q_inv = [[sum(qhat[i][k] * inv[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
     hess = np.array([[float(sum(inv[k][i] * q_inv[k][j] for k in range(n))) for j in range(n)] for i in range(n)])
     unknown = np.r_[1:r, r + 1 : n]
+
     def at0(k):  # tau-derivative k at 0 over k!
         return [1 if i == k else 0 for i in range(n)]
 

@@ -43,10 +43,14 @@ def _equalities(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
     """The optimum under the equality constraints alone: (x, back-end, status, relative residual)."""
     note = ""
     if applies(problem):
-        x, res = solve_reduced(problem)
-        if res <= REDUCED_ACCEPT:
-            return x, "reduced", "solved", res
-        note = f" (the reduced solve's residual {res:.1e} exceeded {REDUCED_ACCEPT:g})"
+        try:
+            x, res = solve_reduced(problem)
+        except SolverError as exc:  # not positive definite in floating point: the KKT form may still solve it
+            note = f" (the reduced solve failed: {exc})"
+        else:
+            if res <= REDUCED_ACCEPT:
+                return x, "reduced", "solved", res
+            note = f" (the reduced solve's residual {res:.1e} exceeded {REDUCED_ACCEPT:g})"
     x, res = solve_banded(problem)
     return x, "banded", "solved" + note, res
 
