@@ -60,15 +60,32 @@ def quaternions(rotation: np.ndarray) -> np.ndarray:
     return np.where(quat[..., 3:4] < 0, -quat, quat) + 0.0
 
 
-def _body_rate(x_b: np.ndarray, y_b: np.ndarray, z_b: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray) -> np.ndarray:
-    """vee(R^T dR) for R = [x_b y_b z_b] and dR = [dx dy dz] (columns), antisymmetrised.
+def _body_rate(x_b, y_b, z_b, dx, dy, dz) -> np.ndarray:
+    """vee(R^T dR) for R = [x_b y_b z_b] and dR = [dx dy dz] (columns), antisymmetrised; every
+    argument a tuple of the vector's three components (...,). Returns (..., 3).
 
     With R' this is the body rate w; with R'' it is w' (since vee(W^2) = 0 for skew W).
     """
     def d(a, b):
-        return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
     return 0.5 * np.stack([d(z_b, dy) - d(y_b, dz), d(x_b, dz) - d(z_b, dx), d(y_b, dx) - d(x_b, dy)], axis=-1)
+
+
+def _dot(a, b) -> np.ndarray:
+    """Dot product of vector jets given as component tuples (three jets (K+1, ...))."""
+    return jet.mul(a[0], b[0]) + jet.mul(a[1], b[1]) + jet.mul(a[2], b[2])
+
+
+def _cross(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cross product of vector jets given as component tuples."""
+    m = jet.mul
+    return (m(a[1], b[2]) - m(a[2], b[1]), m(a[2], b[0]) - m(a[0], b[2]), m(a[0], b[1]) - m(a[1], b[0]))
+
+
+def _norm0(a) -> np.ndarray:
+    """Euclidean norm of the value (order 0) of a component-tuple vector jet."""
+    return np.sqrt(a[0][0] * a[0][0] + a[1][0] * a[1][0] + a[2][0] * a[2][0])
 
 
 def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) -> FlatState:
@@ -79,38 +96,45 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     position : (5, ..., 3) position and its derivatives 1..4 (m, m/s, m/s^2, m/s^3, m/s^4).
     yaw : (3, ...) yaw and its derivatives 1..2 (rad, rad/s, rad/s^2).
     vehicle : mass, inertia and mixer.
+
+    Vectors are carried as tuples of their three components, each a contiguous jet (3, ...):
+    the products then run on contiguous arrays (twice as fast as on the xyz axis's stride), in
+    the same order of operations, so the results are the same bits.
     """
-    thrust_acc = position[2:5].copy()
-    thrust_acc[0, ..., 2] += GRAVITY_MPS2
-    t_jet = jet.from_derivatives(thrust_acc)  # (3, ..., 3)
-    free_fall = np.linalg.norm(t_jet[0], axis=-1) < FREE_FALL_MPS2
+    scale = np.array([1.0, 1.0, 0.5]).reshape((3,) + (1,) * (position.ndim - 2))  # 1 / k!: derivatives -> jet
+    t_jet = [np.ascontiguousarray(position[2:5, ..., i]) for i in range(3)]
+    t_jet[2][0] += GRAVITY_MPS2
+    t_jet = tuple(c * scale for c in t_jet)  # (3, ...) each: thrust acceleration p'' + g e_z
+    free_fall = _norm0(t_jet) < FREE_FALL_MPS2
     if np.any(free_fall):
         # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)
-        t_jet[0][free_fall] = np.array([0.0, 0.0, FREE_FALL_MPS2])
-    t_norm = jet.sqrt(jet.dot(t_jet, t_jet))
-    z_b = jet.div(t_jet, t_norm[..., None])
+        for c, v in zip(t_jet, (0.0, 0.0, FREE_FALL_MPS2)):
+            c[0][free_fall] = v
+    t_norm = jet.sqrt(_dot(t_jet, t_jet))
+    z_b = tuple(jet.div(c, t_norm) for c in t_jet)
     s, c = jet.sin_cos(jet.from_derivatives(yaw))
-    x_c = np.stack([c, s, np.zeros_like(c)], axis=-1)
-    y_raw = jet.cross(z_b, x_c)
-    heading_singular = np.linalg.norm(y_raw[0], axis=-1) < HEADING_SINGULAR
+    zero = np.zeros_like(c)
+    y_raw = _cross(z_b, (c, s, zero))
+    heading_singular = _norm0(y_raw) < HEADING_SINGULAR
     if np.any(heading_singular):
         # keep the numbers finite: where z_B is parallel to the heading, take the heading a
         # quarter turn on (flagged, so never used silently)
-        x_c2 = np.stack([-s, c, np.zeros_like(c)], axis=-1)
-        y_raw[:, heading_singular] = jet.cross(z_b, x_c2)[:, heading_singular]
-    y_norm = jet.sqrt(jet.dot(y_raw, y_raw))
-    y_b = jet.div(y_raw, y_norm[..., None])
-    x_b = jet.cross(y_b, z_b)
-    r0 = np.stack([x_b[0], y_b[0], z_b[0]], axis=-1)  # columns x_B, y_B, z_B
-    w = _body_rate(x_b[0], y_b[0], z_b[0], x_b[1], y_b[1], z_b[1])
-    w_dot = _body_rate(x_b[0], y_b[0], z_b[0], 2.0 * x_b[2], 2.0 * y_b[2], 2.0 * z_b[2])
+        for dst, src in zip(y_raw, _cross(z_b, (-s, c, zero))):
+            dst[:, heading_singular] = src[:, heading_singular]
+    y_norm = jet.sqrt(_dot(y_raw, y_raw))
+    y_b = tuple(jet.div(c, y_norm) for c in y_raw)
+    x_b = _cross(y_b, z_b)
+    at, d1, d2 = ([tuple(v[k] for v in b) for b in (x_b, y_b, z_b)] for k in range(3))
+    r0 = np.stack([np.stack(col, axis=-1) for col in at], axis=-1)  # columns x_B, y_B, z_B
+    w = _body_rate(*at, *d1)
+    w_dot = _body_rate(*at, *([2.0 * v for v in col] for col in d2))
     inertia = vehicle.inertia_kgm2
     jw = w @ inertia.T
     torque = w_dot @ inertia.T + np.cross(w, jw)
     thrust = vehicle.mass_kg * t_norm[0]
     wrench = np.concatenate([thrust[..., None], torque], axis=-1)
     rotor = wrench @ vehicle.mixer_inverse.T
-    tilt = np.arccos(np.clip(z_b[0][..., 2], -1.0, 1.0))
+    tilt = np.arccos(np.clip(z_b[2][0], -1.0, 1.0))
     return FlatState(r0, w, w_dot, thrust, torque, rotor, tilt, free_fall, heading_singular)
 
 

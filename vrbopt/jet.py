@@ -30,13 +30,12 @@ def to_derivatives(jet: np.ndarray) -> np.ndarray:
 
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Product of two jets of the same order (Cauchy product), broadcasting trailing axes."""
-    order = a.shape[0]
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    for k in range(order):
-        acc = a[0] * b[k]
+    for k in range(a.shape[0]):
+        acc = out[k, ...]  # a view even for 1-D jets; accumulated in place, in the order a0 b_k + a1 b_(k-1) + ...
+        np.multiply(a[0], b[k], out=acc)
         for j in range(1, k + 1):
-            acc = acc + a[j] * b[k - j]
-        out[k] = acc
+            acc += a[j] * b[k - j]
     return out
 
 
@@ -44,23 +43,27 @@ def div(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Quotient ``a / b`` of two jets; ``b[0]`` must be non-zero."""
     order = max(a.shape[0], b.shape[0])
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    for k in range(order):
-        acc = a[k]
-        for j in range(1, k + 1):
-            acc = acc - b[j] * out[k - j]
-        out[k] = acc / b[0]
+    np.divide(a[0], b[0], out=out[0, ...])
+    for k in range(1, order):
+        acc = a[k] - b[1] * out[k - 1]
+        for j in range(2, k + 1):
+            acc -= b[j] * out[k - j]
+        np.divide(acc, b[0], out=out[k, ...])
     return out
 
 
 def sqrt(a: np.ndarray) -> np.ndarray:
     """Square root of a jet; ``a[0]`` must be positive."""
     out = np.empty_like(a, dtype=float)
-    out[0] = np.sqrt(a[0])
+    np.sqrt(a[0], out=out[0, ...])
+    two = 2.0 * out[0]
     for k in range(1, a.shape[0]):
         acc = a[k]
-        for j in range(1, k):
-            acc = acc - out[j] * out[k - j]
-        out[k] = acc / (2.0 * out[0])
+        if k > 1:
+            acc = acc - out[1] * out[k - 1]
+            for j in range(2, k):
+                acc -= out[j] * out[k - j]
+        np.divide(acc, two, out=out[k, ...])
     return out
 
 

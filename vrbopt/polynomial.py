@@ -137,7 +137,8 @@ class PiecewisePolynomial:
         value_size = int(np.prod(self.value_shape, dtype=int))
         out = np.zeros((n_k, t.size, value_size))
         if t.size and k_min <= deg:
-            order = np.argsort(idx, kind="stable")
+            in_order = bool((idx[1:] >= idx[:-1]).all())
+            order = np.arange(t.size) if in_order else np.argsort(idx, kind="stable")
             sorted_idx = idx[order]
             cuts = np.flatnonzero(np.diff(sorted_idx)) + 1
             h_all = self.durations
@@ -161,7 +162,9 @@ class PiecewisePolynomial:
                 # other samples share its call (chunked evaluation is bit-identical)
                 rows = vander if tau.size > 1 else np.vstack([vander, vander])
                 vals = (rows @ mats.transpose(1, 0, 2).reshape(deg + 1, -1))[: tau.size]  # (T_s, k*V)
-                out[ks[0] - k_min : ks[-1] - k_min + 1, sel] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
+                # times in order (the usual case) make the piece's samples one slice: no gather
+                rows_out = slice(sel[0], sel[-1] + 1) if sel[-1] - sel[0] == sel.size - 1 and in_order else sel
+                out[ks[0] - k_min : ks[-1] - k_min + 1, rows_out] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
         return out.reshape((n_k,) + shape + self.value_shape)
 
     def derivative(self, k: int = 1) -> PiecewisePolynomial:
