@@ -100,18 +100,22 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _matvec0(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    # explicit 3-term sum: much faster than einsum with broadcasting for 3x3 batches
-    return m[..., :, 0] * v[..., None, 0] + m[..., :, 1] * v[..., None, 1] + m[..., :, 2] * v[..., None, 2]
-
-
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Matrix-vector product of jets: ``m`` is ``(K+1, ..., 3, 3)``, ``v`` is ``(K+1, ..., 3)``."""
+    """Matrix-vector product of jets: ``m`` is ``(K+1, ..., 3, 3)``, ``v`` is ``(K+1, ..., 3)``.
+
+    The result ``(K+1, ..., 3)`` is a view of a component-first array (each component's jet
+    contiguous), which is what the flatness map reads; row i of term (j, k-j) is summed as
+    ``(m_i0 v_0 + m_i1 v_1) + m_i2 v_2``.
+    """
     order = m.shape[0]
-    out = np.zeros(np.broadcast_shapes(m.shape[:-1], v.shape))
+    batch = np.broadcast_shapes(m.shape[1:-2], v.shape[1:-1])
+    out = np.zeros((order, 3) + batch)
     live = [bool(np.any(v[k])) for k in range(order)]  # a hold's r has no moving terms: skip them
     for k in range(order):
         for j in range(k + 1):
             if live[k - j]:
-                out[k] += _matvec0(m[j], v[k - j])
-    return out
+                mj, vk = m[j], v[k - j]
+                v0, v1, v2 = vk[..., 0], vk[..., 1], vk[..., 2]
+                for i in range(3):
+                    out[k, i] += mj[..., i, 0] * v0 + mj[..., i, 1] * v1 + mj[..., i, 2] * v2
+    return np.moveaxis(out, 1, -1)
