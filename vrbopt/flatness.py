@@ -94,7 +94,8 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     Parameters
     ----------
     position : (5, ..., 3) position and its derivatives 1..4 (m, m/s, m/s^2, m/s^3, m/s^4).
-    yaw : (3, ...) yaw and its derivatives 1..2 (rad, rad/s, rad/s^2).
+    yaw : (3, ...) yaw and its derivatives 1..2 (rad, rad/s, rad/s^2); it may have length 1 on
+        axes it shares by broadcasting (every vehicle flying the VRB's yaw: (3, T, 1)).
     vehicle : mass, inertia and mixer.
 
     Vectors are carried as tuples of their three components, each a contiguous jet (3, ...):
@@ -127,7 +128,7 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     at, d1, d2 = ([tuple(v[k] for v in b) for b in (x_b, y_b, z_b)] for k in range(3))
     r0 = np.stack([np.stack(col, axis=-1) for col in at], axis=-1)  # columns x_B, y_B, z_B
     w = _body_rate(*at, *d1)
-    w_dot = _body_rate(*at, *([2.0 * v for v in col] for col in d2))
+    w_dot = 2.0 * _body_rate(*at, *d2)  # R'' = 2 x (jet coefficient 2); doubling is exact
     inertia = vehicle.inertia_kgm2
     jw = w @ inertia.T
     torque = w_dot @ inertia.T + np.cross(w, jw)

@@ -101,8 +101,9 @@ def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
     state = vrb.state(t)
     position = vehicle_positions(state, local)
     n_veh = local.value_shape[0]
-    yaw = np.repeat(state.angles[:3, :, 2][:, :, None], n_veh, axis=2)  # every vehicle flies the VRB's yaw
-    flat = None if vehicle is None else flat_to_state(position, yaw, vehicle)
+    vrb_yaw = state.angles[:3, :, 2][:, :, None]  # (3, T, 1): every vehicle flies the VRB's yaw
+    yaw = np.repeat(vrb_yaw, n_veh, axis=2)
+    flat = None if vehicle is None else flat_to_state(position, vrb_yaw, vehicle)
     return Samples(t, state, position, yaw, flat)
 
 
