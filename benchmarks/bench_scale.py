@@ -5,8 +5,9 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_scale.py [--quick] [--repeat N] [--json]
 
 1. Sampling + flatness + checks on the 1000-vehicle grid at 500 Hz, vehicle-samples per second
-   on one core: the array bookkeeping of the margins against the per-vehicle bookkeeping it
-   replaced (kept below as the baseline), timed alternately, medians. The evaluation is shared.
+   on one core, against the code they replaced (kept as baselines: the evaluation on jets with
+   an xyz last axis in ``evaluation_baseline.py``, the per-vehicle bookkeeping of the margins
+   below), timed alternately, medians, after checking that both give the same numbers.
 2. Writing ``setpoints.csv``: rows per second with 1 process and with 2 worker processes.
 3. Peak memory (the whole process tree, sampled every 50 ms) of ``vrbopt solve`` on a hold-only
    1000-vehicle show of 20 s and of 3 minutes, 2 workers, CSV and Parquet tables.
@@ -43,6 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "problems"))  # the show generator (make_problems.py)
 
 import make_problems  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the baselines beside this script
+import evaluation_baseline  # noqa: E402
 
 from vrbopt import load_show  # noqa: E402
 from vrbopt.checks import TOLERANCE, Margin, Violation, _episodes, actuator_quantities, check_actuators  # noqa: E402
@@ -138,14 +142,18 @@ def per_sample(spec: Path, repeat: int) -> dict:
             table = m if table is None else table.merge(m)
         return table.as_dict(names)
 
-    def baseline():
+    def baseline():  # the evaluation's previous layout and the per-vehicle bookkeeping
         table = None
         for a in starts:
-            s = evaluate(vrb, local, grid.times(a, a + chunk), show.vehicle)
+            s = evaluation_baseline.evaluate(vrb, local, grid.times(a, a + chunk), show.vehicle)
             m, _ = baseline_check(s.t, s.state, show.vehicle, names)
             table = m if table is None else baseline_merge(table, m)
         return table
 
+    t = grid.times(starts[0], starts[0] + chunk)
+    new, old = evaluate(vrb, local, t, show.vehicle), evaluation_baseline.evaluate(vrb, local, t, show.vehicle)
+    assert np.array_equal(new.position, old.position) and all(
+        np.array_equal(getattr(new.state, f), getattr(old.state, f)) for f in ("rotation", "body_rate_radps", "rotor_force_n"))
     assert ours() == baseline()  # the same worst margins, entry for entry
     times = {"ours": [], "baseline": []}
     for _ in range(repeat):
@@ -209,8 +217,8 @@ def main() -> int:
 
     r = report["per_sample"] = per_sample(work / "hold_20.yaml", args.repeat)
     print(f"sampling + flatness + checks, 1000 vehicles, {r['vehicle_samples']} vehicle-samples on one core (medians)")
-    print(f"  array bookkeeping  {r['ours_per_s'] / 1e6:6.2f} M vehicle-samples/s   (target >= 2)")
-    print(f"  per-vehicle dicts  {r['baseline_per_s'] / 1e6:6.2f} M vehicle-samples/s   ratio {r['speedup']:.2f}x")
+    print(f"  today                                   {r['ours_per_s'] / 1e6:6.2f} M vehicle-samples/s   (target >= 2)")
+    print(f"  xyz-axis jets and per-vehicle dicts     {r['baseline_per_s'] / 1e6:6.2f} M vehicle-samples/s   ratio {r['speedup']:.2f}x")
 
     r = report["tables"] = table_writing(ROOT / "problems" / "grid_100.yaml")
     print(f"setpoints.csv of grid_100, {r['rows']} rows")
