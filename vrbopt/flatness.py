@@ -120,7 +120,7 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     the same order of operations, so the results are the same bits.
     """
     scale = np.array([1.0, 1.0, 0.5]).reshape((3,) + (1,) * (position.ndim - 2))  # 1 / k!: derivatives -> jet
-    t_jet = [np.ascontiguousarray(position[2:5, ..., i]) for i in range(3)]
+    t_jet = [position[2:5, ..., i].copy() for i in range(3)]  # contiguous copies: changed below
     t_jet[2][0] += GRAVITY_MPS2
     t_jet = tuple(c * scale for c in t_jet)  # (3, ...) each: thrust acceleration p'' + g e_z
     free_fall = _norm0(t_jet) < FREE_FALL_MPS2
