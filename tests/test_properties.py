@@ -62,3 +62,34 @@ def test_vector_field_arrives_exactly_and_rests(n, seed):
     assert np.max(np.abs(local(4.0, side="left") - goal)) < 1e-9
     for k in range(1, 5):
         assert np.max(np.abs(local(1.0, k))) < 1e-6 and np.max(np.abs(local(4.0, k, side="left"))) < 1e-6
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(durations, seeds, st.sampled_from([(3, 5), (4, 7)]), st.integers(0, 3), st.booleans())
+def test_reduced_and_banded_min_snap_agree(h, seed, order_degree, rest, pin):
+    """Wherever auto takes the reduced back-end, the banded KKT solve of the same problem gives
+    the same trajectory (durations from 0.1 to 10 s, random pins of derivatives the rule allows)."""
+    from vrbopt.spline.reduced import applies
+
+    cost_order, degree = order_degree
+    rng = np.random.default_rng(seed)
+    t = np.concatenate([[0.0], np.cumsum(h)])
+    v = rng.normal(size=(t.size, 2)) * rng.uniform(0.1, 10.0)
+    der = None
+    if pin and t.size > 2:  # a velocity pinned at an interior keyframe (jerk stays free)
+        der = np.full((t.size, 1, 2), np.nan)
+        der[int(rng.integers(1, t.size - 1)), 0, int(rng.integers(0, 2))] = rng.normal()
+    try:
+        problem = make_problem(t, v, der, cost_order=cost_order, degree=degree, rest_order=min(rest, cost_order - 1))
+    except ValueError:
+        return  # too few conditions for this cost order: make_problem refuses, as it should
+    assert applies(problem)
+    auto = solve(problem)
+    banded = solve(problem, "banded")
+    tt = np.linspace(t[0], t[-1], 401)
+    scale = np.max(np.abs(banded.trajectory(tt)))
+    if auto.backend == "reduced":
+        assert np.max(np.abs(auto.trajectory(tt) - banded.trajectory(tt))) <= 1e-10 * scale
+    else:  # the certificate refused the reduced solve: auto is the banded one
+        assert "exceeded" in auto.status or "failed" in auto.status
+        assert np.array_equal(auto.trajectory.coefficients, banded.trajectory.coefficients)
