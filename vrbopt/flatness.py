@@ -77,18 +77,7 @@ def _body_rate(x_b, y_b, z_b, dx, dy, dz) -> np.ndarray:
     return out
 
 
-def _dot(a, b) -> np.ndarray:
-    """Dot product of vector jets given as component tuples (three jets (K+1, ...))."""
-    return jet.mul(a[0], b[0]) + jet.mul(a[1], b[1]) + jet.mul(a[2], b[2])
-
-
-def _cross(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cross product of vector jets given as component tuples."""
-    m = jet.mul
-    return (m(a[1], b[2]) - m(a[2], b[1]), m(a[2], b[0]) - m(a[0], b[2]), m(a[0], b[1]) - m(a[1], b[0]))
-
-
-def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _vector_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b over the last axis (..., 3), as numpy.cross computes it (the same bits) but without
     its axis juggling (three times faster on 16,000 vehicle-samples)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
@@ -128,27 +117,27 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
         # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)
         for c, v in zip(t_jet, (0.0, 0.0, FREE_FALL_MPS2)):
             c[0][free_fall] = v
-    t_norm = jet.sqrt(_dot(t_jet, t_jet))
+    t_norm = jet.sqrt(jet.dot_xyz(t_jet, t_jet))
     z_b = tuple(jet.div(c, t_norm) for c in t_jet)
     s, c = jet.sin_cos(jet.from_derivatives(yaw))
     zero = np.zeros_like(c)
-    y_raw = _cross(z_b, (c, s, zero))
+    y_raw = jet.cross_xyz(z_b, (c, s, zero))
     heading_singular = _norm0(y_raw) < HEADING_SINGULAR
     if np.any(heading_singular):
         # keep the numbers finite: where z_B is parallel to the heading, take the heading a
         # quarter turn on (flagged, so never used silently)
-        for dst, src in zip(y_raw, _cross(z_b, (-s, c, zero))):
+        for dst, src in zip(y_raw, jet.cross_xyz(z_b, (-s, c, zero))):
             dst[:, heading_singular] = src[:, heading_singular]
-    y_norm = jet.sqrt(_dot(y_raw, y_raw))
+    y_norm = jet.sqrt(jet.dot_xyz(y_raw, y_raw))
     y_b = tuple(jet.div(c, y_norm) for c in y_raw)
-    x_b = _cross(y_b, z_b)
+    x_b = jet.cross_xyz(y_b, z_b)
     at, d1, d2 = ([tuple(v[k] for v in b) for b in (x_b, y_b, z_b)] for k in range(3))
     r0 = np.stack([np.stack(col, axis=-1) for col in at], axis=-1)  # columns x_B, y_B, z_B
     w = _body_rate(*at, *d1)
     w_dot = 2.0 * _body_rate(*at, *d2)  # R'' = 2 x (jet coefficient 2); doubling is exact
     inertia = vehicle.inertia_kgm2
     jw = w @ inertia.T
-    torque = w_dot @ inertia.T + _cross3(w, jw)
+    torque = w_dot @ inertia.T + _vector_cross(w, jw)
     thrust = vehicle.mass_kg * t_norm[0]
     wrench = np.concatenate([thrust[..., None], torque], axis=-1)
     rotor = wrench @ vehicle.mixer_inverse.T

@@ -84,20 +84,29 @@ def sin_cos(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return s, c
 
 
+def dot_xyz(a, b) -> np.ndarray:
+    """Dot product of two vector jets given as their (x, y, z) component jets (each (K+1, ...)),
+    summed as (x + y) + z."""
+    return mul(a[0], b[0]) + mul(a[1], b[1]) + mul(a[2], b[2])
+
+
+def cross_xyz(a, b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cross product of two vector jets given as their (x, y, z) component jets."""
+    return (mul(a[1], b[2]) - mul(a[2], b[1]), mul(a[2], b[0]) - mul(a[0], b[2]), mul(a[0], b[1]) - mul(a[1], b[0]))
+
+
+def _xyz(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return a[..., 0], a[..., 1], a[..., 2]
+
+
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product over the last axis (length 3) of two vector jets."""
-    return np.sum(mul(a, b), axis=-1)
+    """Dot product over the last axis (length 3) of two vector jets ``(K+1, ..., 3)``."""
+    return dot_xyz(_xyz(a), _xyz(b))
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis of two vector jets ``(K+1, ..., 3)``."""
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = mul(ay, bz) - mul(az, by)
-    out[..., 1] = mul(az, bx) - mul(ax, bz)
-    out[..., 2] = mul(ax, by) - mul(ay, bx)
-    return out
+    return np.stack(cross_xyz(_xyz(a), _xyz(b)), axis=-1)
 
 
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:

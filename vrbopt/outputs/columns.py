@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from ..pipeline import ShowResult
+from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..sampling import Samples, evaluate_chunks, plan_part
 
 SETPOINT_COLUMNS = (
@@ -29,6 +29,12 @@ def vrb_columns() -> list[str]:
             coord, unit = name.rsplit("_", 1)
             cols.append(f"{coord}_d{k}_{unit}{_UNIT_PER_S[k]}")
     return cols
+
+
+def vrb_values(t: np.ndarray, state) -> list[np.ndarray]:
+    """The columns of the VRB table (``vrb_columns()``) at the times t (T,), from the VRB's state."""
+    coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
+    return [t] + [coords[k, :, c] for k in range(5) for c in range(6)]
 
 
 def setpoint_columns(s: Samples) -> list[np.ndarray]:
@@ -61,13 +67,16 @@ def setpoint_columns(s: Samples) -> list[np.ndarray]:
 WRITE_CHUNKS_PER_TASK = 2
 
 
-def row_tasks(result: ShowResult, chunk: int, span: int) -> Iterator[tuple]:
-    """The tasks that evaluate the output grid in parts of ``span`` samples (chunks of ``chunk``
-    samples each), each carrying only the pieces of the plan that own its part."""
-    grid = result.output_grid
-    for a in range(0, grid.count, span):
-        yield (*plan_part(result.vrb, result.local, grid, a, a + span), result.show.vehicle,
-               result.show.vehicle_names, grid, a, a + span, chunk)
+def row_tasks(result: ShowResult) -> tuple[Iterator[tuple], int]:
+    """The tasks that evaluate the output grid for the setpoint table, in parts of
+    :data:`WRITE_CHUNKS_PER_TASK` chunks of about ``CHUNK_SAMPLES`` vehicle-samples, each carrying
+    only the pieces of the plan that own its part; and how many there are."""
+    grid, show = result.output_grid, result.show
+    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    span = chunk * WRITE_CHUNKS_PER_TASK
+    tasks = ((*plan_part(result.vrb, result.local, grid, a, a + span), show.vehicle, show.vehicle_names,
+              grid, a, a + span, chunk) for a in range(0, grid.count, span))
+    return tasks, -(-grid.count // span)
 
 
 def part_samples(task) -> Iterator[Samples]:

@@ -19,8 +19,7 @@ from ..errors import UsageError
 from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
-from . import columns
-from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
 from .files import open_atomic
 
 
@@ -52,24 +51,19 @@ def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Seri
     floats = SETPOINT_COLUMNS[2:]
     schema = pa.schema([("t_s", pa.float64()), ("vehicle", pa.dictionary(pa.int32(), pa.string())),
                         *[(c, pa.float64()) for c in floats]])
-    grid, show = result.output_grid, result.show
-    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
-    span = chunk * columns.WRITE_CHUNKS_PER_TASK
-    tasks = row_tasks(result, chunk, span)
+    tasks, n_tasks = row_tasks(result)
     path = out / "setpoints.parquet"
     with open_atomic(path) as f, pq.ParquetWriter(f, schema, compression="zstd") as writer:
         executor = executor or Serial()
         for t, index, values in progress(executor.map(_setpoint_part, tasks, window=executor.workers + 1),
-                                         total=-(-grid.count // span), desc="setpoints.parquet"):
+                                         total=n_tasks, desc="setpoints.parquet"):
             vehicle = pa.DictionaryArray.from_arrays(pa.array(index, type=pa.int32()), names)
             writer.write_table(pa.Table.from_arrays([pa.array(t), vehicle, *map(pa.array, values)], schema=schema))
             pa.default_memory_pool().release_unused()  # pyarrow's own pool keeps freed blocks otherwise
     vrb_path = out / "vrb.parquet"
     vrb_schema = pa.schema([(c, pa.float64()) for c in vrb_columns()])
     with open_atomic(vrb_path) as f, pq.ParquetWriter(f, vrb_schema, compression="zstd") as writer:
-        for t in grid.chunks(CHUNK_SAMPLES):
-            state = result.vrb.state(t)
-            coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
-            cols = [t] + [coords[k, :, c] for k in range(5) for c in range(6)]
+        for t in result.output_grid.chunks(CHUNK_SAMPLES):
+            cols = vrb_values(t, result.vrb.state(t))
             writer.write_table(pa.Table.from_arrays([pa.array(c) for c in cols], schema=vrb_schema))
     return [path, vrb_path]

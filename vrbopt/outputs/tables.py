@@ -20,8 +20,7 @@ from ..progress import progress
 from ..sampling import Samples
 from ..sim.closed_loop import SimulationResult
 from ..vrb import VrbState
-from . import columns
-from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
 from .files import write_atomic
 from .parquet import write_parquet_tables
 
@@ -58,25 +57,17 @@ def setpoint_rows(s: Samples, names: tuple[str, ...]) -> str:
 
 def vrb_rows(t: np.ndarray, state: VrbState) -> str:
     """Rows of the VRB table (no header) at the times t (T,)."""
-    cols = [t]
-    coords = np.concatenate([state.position, state.angles], axis=-1)  # (5, T, 6)
-    for k in range(5):
-        for c in range(6):
-            cols.append(coords[k, :, c])
-    return rows_to_text(None, cols)
+    return rows_to_text(None, vrb_values(t, state))
 
 
 def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str]:
     """``setpoints.csv`` part by part: the header, then the rows of consecutive parts of the
     output grid, evaluated and formatted as tasks of ``executor`` (the text does not depend on it)."""
     yield ",".join(SETPOINT_COLUMNS) + "\n"
-    grid, show = result.output_grid, result.show
-    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
-    span = chunk * columns.WRITE_CHUNKS_PER_TASK
-    tasks = row_tasks(result, chunk, span)
+    tasks, n_tasks = row_tasks(result)
     executor = executor or Serial()
     # one finished part waiting beside one per worker: parts are tens of megabytes of text
-    yield from progress(executor.map(_setpoint_task, tasks, window=executor.workers + 1), total=-(-grid.count // span),
+    yield from progress(executor.map(_setpoint_task, tasks, window=executor.workers + 1), total=n_tasks,
                         desc="setpoints.csv")
 
 

@@ -376,18 +376,18 @@ class OptimizedTransition:
                     pairs |= {(int(a), int(b)) if a < b else (int(b), int(a)) for a, b in zip(i[keep], j[keep])}
         return pairs
 
-    def _solve_groups(self, request, pairs, n_samples, x0):
-        """Solve the team's NLP group by group (:func:`groups`) from x0 (the coefficients,
-        flattened). Returns the coefficients, the groups' statistics summed (IPOPT's status: the
-        first that is not a success, else the last) and the objective (relative to the team's
-        straight lines)."""
+    def _solve_groups(self, request, pairs, parts, n_samples, x0):
+        """Solve the team's NLP group by group (``parts``: :func:`groups` of the pairs) from x0
+        (the coefficients, flattened). Returns the coefficients, the groups' statistics summed
+        (IPOPT's status: the first that is not a success, else the last) and the objective
+        (relative to the team's straight lines)."""
         n, width = request.n_vehicles, 3 * (self.basis_degree + 1)
         x0 = x0.reshape(n, width)
         x = x0.copy()
         total = {"success": True, "iter_count": 0, "solve_wall_s": 0.0, "build_s": 0.0, "function_wall_s": 0.0,
                  "n_variables": 0, "n_constraints": 0, "groups": 0, "largest_group": 0}
         snap = straight = 0.0
-        for members in groups(n, pairs):
+        for members in parts:
             where = {int(v): k for k, v in enumerate(members)}
             local_pairs = {(where[i], where[j]) for i, j in pairs if i in where}
             sub = _subset(request, members)
@@ -446,12 +446,13 @@ class OptimizedTransition:
         status_text, result, problems, too_big = "", None, [], ""
         names = request.vehicle_names()
         for _ in range(MAX_ROUNDS):
-            largest = max(m.size for m in groups(request.n_vehicles, pairs))
+            parts = groups(request.n_vehicles, pairs)
+            largest = max(m.size for m in parts)
             if largest > MAX_GROUP_VEHICLES:
                 status_text, result = "not run", None
                 too_big = f"{largest} vehicles come near each other, more than the {MAX_GROUP_VEHICLES} one NLP takes"
                 break
-            x, stats, obj = self._solve_groups(request, pairs, n_samples, x0)
+            x, stats, obj = self._solve_groups(request, pairs, parts, n_samples, x0)
             ret = stats.get("return_status", "unknown")
             history.append({"status": ret, "iterations": int(stats.get("iter_count", -1)),
                             "pairs": len(pairs), "samples": n_samples, "objective": obj,
