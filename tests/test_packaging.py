@@ -10,7 +10,7 @@ from conftest import ROOT
 PACKAGE = ROOT / "vrbopt"
 #: The only libraries that may be imported inside a function (heavy or optional extras: Dask
 #: and pyarrow are installed only for a cluster and for Parquet tables).
-LAZY = {"casadi", "cvxpy", "matplotlib", "distributed", "pyarrow"}
+LAZY = {"casadi", "cvxpy", "matplotlib", "distributed", "pyarrow", "numba"}
 
 
 def module_name(path) -> str:
@@ -102,6 +102,6 @@ def test_only_heavy_libraries_are_imported_inside_functions():
 
 def test_import_vrbopt_stays_light():
     code = ("import sys, vrbopt, vrbopt.cli; "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'casadi', 'cvxpy', 'matplotlib', 'distributed', 'pyarrow'}))")
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'casadi', 'cvxpy', 'matplotlib', 'distributed', 'pyarrow', 'numba'}))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "[]"

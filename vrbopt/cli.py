@@ -30,7 +30,7 @@ from .outputs.files import OutputFolder, check_free_space, check_output_path
 from .outputs.parquet import require_pyarrow
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
-from .outputs.tables import json_text, tracking_csv, vrb_columns
+from .outputs.tables import json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
@@ -366,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
             show = _load(args)
             args.executor = make_executor(args.workers, args.scheduler)
             if show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz > PARALLEL_SAMPLES:
-                args.executor.start(vrb_columns)  # large: the workers import while the spline is solved here
+                args.executor.start(warm_worker)  # large: the workers import while the spline is solved here
         else:
             show = _load(args)
         with threadpool_limits(1):  # one BLAS thread: the matrices are small and the workers are the parallelism

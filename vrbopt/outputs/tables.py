@@ -22,66 +22,90 @@ from ..sim.closed_loop import SimulationResult
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
 from .files import write_atomic
+from .numtext import COMPILED_MIN_ROWS, Labels, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
 
-def _fmt(values: np.ndarray) -> np.ndarray:
-    return np.asarray(values, dtype=float) + 0.0  # -0.0 -> 0.0
-
-
-def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str]]) -> str:
-    """CSV text from column arrays of equal length (strings or floats); the header line first
-    unless ``header`` is None."""
-    n = len(columns[0])
-    fmt_parts, data = [], []
+def rows_to_bytes(columns: list[np.ndarray | list[str] | Labels], compiled: bool | None = None) -> memoryview:
+    """CSV rows (UTF-8 bytes) from columns of equal length (float arrays, lists of strings or
+    :class:`Labels`), numbers as ``"%.10g" % (x + 0.0)``; printed by the compiled kernel or by
+    Python (the same bytes, see :mod:`.numtext`), by default the kernel from
+    :data:`~.numtext.COMPILED_MIN_ROWS` rows."""
+    floats, labels, layout = [], [], []
     for col in columns:
         if isinstance(col, np.ndarray) and col.dtype.kind == "f":
-            fmt_parts.append("%.10g")
-            data.append(_fmt(col).tolist())
+            layout.append(len(floats))
+            floats.append(col)
         else:
-            fmt_parts.append("%s")
-            data.append(list(col))
-    line = ",".join(fmt_parts)
-    rows = [line % row for row in zip(*data)]
-    if len(rows) != n:
+            if not isinstance(col, Labels):
+                position: dict[str, int] = {}
+                index = [position.setdefault(str(c), len(position)) for c in col]
+                col = Labels(tuple(position), np.array(index, dtype=np.int64))
+            layout.append(-1 - len(labels))
+            labels.append(col)
+    n = len(columns[0])
+    if any(len(c) != n for c in columns):
         raise ValueError("columns of unequal length")
-    body = "\n".join(rows) + "\n" if rows else ""
+    values = np.stack(floats, axis=1) if floats else np.zeros((n, 0))
+    return format_rows(values, layout, labels, n >= COMPILED_MIN_ROWS if compiled is None else compiled)
+
+
+def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str] | Labels]) -> str:
+    """CSV text of :func:`rows_to_bytes`, the header line first unless ``header`` is None."""
+    body = str(rows_to_bytes(columns), "utf-8")
     return body if header is None else ",".join(header) + "\n" + body
 
 
-def setpoint_rows(s: Samples, names: tuple[str, ...]) -> str:
+def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool = False) -> memoryview:
     """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
     n_t, n_v = s.t.size, len(names)
-    return rows_to_text(None, [np.repeat(s.t, n_v), list(names) * n_t, *setpoint_columns(s)])
+    return rows_to_bytes([np.repeat(s.t, n_v), Labels(names, np.tile(np.arange(n_v), n_t)),
+                          *setpoint_columns(s)], compiled)
 
 
-def vrb_rows(t: np.ndarray, state: VrbState) -> str:
+def vrb_rows(t: np.ndarray, state: VrbState, compiled: bool | None = None) -> memoryview:
     """Rows of the VRB table (no header) at the times t (T,)."""
-    return rows_to_text(None, vrb_values(t, state))
+    return rows_to_bytes(vrb_values(t, state), compiled)
 
 
-def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str]:
+def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str | bytes | memoryview]:
     """``setpoints.csv`` part by part: the header, then the rows of consecutive parts of the
     output grid, evaluated and formatted as tasks of ``executor`` (the text does not depend on it)."""
     yield ",".join(SETPOINT_COLUMNS) + "\n"
     tasks, n_tasks = row_tasks(result)
     executor = executor or Serial()
+    task = _compiled_setpoint_task if is_big(result) else _setpoint_task
     # one finished part waiting beside one per worker: parts are tens of megabytes of text
-    yield from progress(executor.map(_setpoint_task, tasks, window=executor.workers + 1), total=n_tasks,
-                        desc="setpoints.csv")
+    yield from progress(executor.map(task, tasks, window=executor.workers + 1), total=n_tasks, desc="setpoints.csv")
 
 
-def _setpoint_task(task) -> str:
+def warm_worker() -> None:
+    """Run by each worker as it starts, for a large show: this module's imports (the pipeline,
+    sampling, flatness) and the compiled printer, loaded while the parent solves the spline."""
+    load_kernel()
+
+
+def is_big(result: ShowResult) -> bool:
+    """Whether the setpoint table is long enough to pay for loading the compiled printer."""
+    return result.output_grid.count * result.show.n_vehicles >= COMPILED_MIN_ROWS
+
+
+def _setpoint_task(task, compiled: bool = False) -> bytes:
     """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
     names = task[3]
-    return "".join(setpoint_rows(samples, names) for samples in part_samples(task))
+    return b"".join(setpoint_rows(samples, names, compiled) for samples in part_samples(task))
 
 
-def vrb_csv(result: ShowResult) -> Iterator[str]:
+def _compiled_setpoint_task(task) -> bytes:
+    return _setpoint_task(task, compiled=True)
+
+
+def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
     """``vrb.csv`` part by part: the VRB state on the output grid."""
     yield ",".join(vrb_columns()) + "\n"
+    compiled = is_big(result)  # the kernel is loaded for the setpoints already
     for t in result.output_grid.chunks(CHUNK_SAMPLES):
-        yield vrb_rows(t, result.vrb.state(t))
+        yield vrb_rows(t, result.vrb.state(t), compiled)
 
 
 def _vec(a: np.ndarray) -> list[float]:
@@ -200,7 +224,7 @@ def tracking_csv(sim: SimulationResult, names: tuple[str, ...], rate_hz: float) 
     stride = max(1, int(round(sim.settings.control_rate_hz / rate_hz)))
     sel = np.arange(0, sim.t.size, stride)
     n_t, n_v = sel.size, len(names)
-    cols = [np.repeat(sim.t[sel], n_v), list(names) * n_t]
+    cols = [np.repeat(sim.t[sel], n_v), Labels(tuple(names), np.tile(np.arange(n_v), n_t))]
     for src in (sim.planned, sim.position):
         for a in range(3):
             cols.append(src[sel, :, a].ravel())

@@ -1,0 +1,119 @@
+"""The compiled CSV printer against Python's own ``"%.10g" % (x + 0.0)``, the text it must
+reproduce byte for byte (setpoint tables are compared with ``cmp`` across versions)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vrbopt.outputs.numtext import Labels, format_rows
+
+
+def python_text(values: np.ndarray) -> bytes:
+    return "".join("%.10g\n" % (x + 0.0) for x in values.tolist()).encode()
+
+
+def compiled_text(values: np.ndarray) -> bytes:
+    return bytes(format_rows(np.asarray(values, dtype=float)[:, None], [0], []))
+
+
+def test_random_bit_patterns_over_every_exponent():
+    rng = np.random.default_rng(7)
+    bits = rng.integers(0, 2**63 - 2**52, size=400_000, dtype=np.int64)  # every finite magnitude
+    values = bits.view(np.float64) * rng.choice([-1.0, 1.0], size=bits.size)
+    assert compiled_text(values) == python_text(values)
+
+
+def test_values_of_a_flight_table():
+    rng = np.random.default_rng(8)
+    values = np.concatenate([
+        rng.standard_normal(300_000) * 10.0 ** rng.integers(-12, 6, 300_000),
+        np.concatenate([np.round(rng.standard_normal(5_000), d) for d in range(12)]),  # short decimals
+        rng.integers(-10**6, 10**6, 50_000).astype(float) / 8.0,  # exact binary fractions
+    ])
+    assert compiled_text(values) == python_text(values)
+
+
+def test_decimal_ties_and_near_ties():
+    """x = (m + 1/2) 10^k: the eleventh digit a five, so the rounding is decided by the binary
+    value's far digits (or by round-half-even when it is exact)."""
+    rng = np.random.default_rng(9)
+    m = rng.integers(10**9, 10**10, 100_000).astype(float)
+    k = rng.integers(-25, 15, 100_000)
+    near = (m + 0.5) * 10.0 ** k
+    exact = np.array([1234567890.5, 9999999999.5, 1000000000.5, 2500000000.5, 0.5, 1.5, 2.5, 1e15 + 0.5])
+    values = np.concatenate([near, np.nextafter(near, 0), np.nextafter(near, np.inf), exact, -exact])
+    assert compiled_text(values) == python_text(values)
+
+
+def test_powers_of_ten_and_the_notation_boundaries():
+    powers = 10.0 ** np.arange(-45, 46)
+    edges = np.array([9.9999999995e-5, 9.99999999949e-5, 1e-4, 0.000123456789012, 9999999999.0, 9999999999.4,
+                      9999999999.6, 1e10, 12345678901.0, 99999.999995, 99999.99999499, 0.0, -0.0, 1.0, -1.0,
+                      1e-35, 9.99e-36, 1e35, 1.01e35, 5e-324, 1e-310, 2.2250738585072014e-308, 1.7976931348623157e308,
+                      np.nan, np.inf, -np.inf])
+    values = np.concatenate([powers, np.nextafter(powers, 0), np.nextafter(powers, np.inf), edges, -edges])
+    assert compiled_text(values) == python_text(values)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=50))
+def test_any_double(xs):
+    values = np.array(xs, dtype=float)
+    assert compiled_text(values) == python_text(values)
+
+
+def test_rows_with_labels_and_a_row_python_prints():
+    rng = np.random.default_rng(10)
+    n = 2000
+    values = rng.standard_normal((n, 3))
+    values[17, 1] = np.nan  # printed by Python's % for that row
+    values[18, 2] = 1234567890.5  # an exact tie: also handed to Python
+    names = ("cf1", "drone-ü", "x")  # UTF-8 labels
+    index = rng.integers(0, 3, n)
+    layout = [0, -1, 1, -2, 2]
+    got = bytes(format_rows(values, layout, [Labels(names, index), Labels(("a", "bb"), index % 2)]))
+    expected = "".join(  # Python's % is the reference
+        "%.10g,%s,%.10g,%s,%.10g\n" % (values[i, 0] + 0.0, names[index[i]], values[i, 1] + 0.0,  # noqa: UP031
+                                      ("a", "bb")[index[i] % 2], values[i, 2] + 0.0) for i in range(n))
+    assert got == expected.encode()
+
+
+def test_python_path_is_the_same_text():
+    rng = np.random.default_rng(12)
+    values = rng.standard_normal((500, 2))
+    labels = [Labels(("a", "b"), rng.integers(0, 2, 500))]
+    assert bytes(format_rows(values, [-1, 0, 1], labels, compiled=False)) == bytes(format_rows(values, [-1, 0, 1], labels))
+
+
+def test_edge_shapes():
+    assert bytes(format_rows(np.zeros((0, 2)), [0, 1], [])) == b""
+    assert bytes(format_rows(np.zeros((2, 0)), [-1], [Labels(("a", "b"), np.array([1, 0]))])) == b"b\na\n"
+
+
+def test_python_prints_only_a_few_rows():
+    """The fast path is the rule: on a flight table's numbers, rows handed to Python are rare.
+    (Counted through the kernel's own flags, not timed.)"""
+    from vrbopt.outputs import numtext
+
+    rng = np.random.default_rng(11)
+    values = rng.standard_normal((20_000, 33)) * 10.0 ** rng.integers(-8, 4, (20_000, 33))
+    failed = np.zeros(20_000, dtype=np.bool_)
+    out = np.empty(20_000 * 33 * 17 + 16, dtype=np.uint8)
+    numtext.load_kernel()(values, np.arange(33), np.zeros(1, np.uint8), np.zeros(1, np.int64), np.zeros(1, np.int64),
+                        np.zeros((1, 20_000), np.int64), out, np.empty(20_000, np.int64), failed)
+    assert failed.mean() < 0.01
+
+
+def test_a_shows_tables_are_the_same_printed_either_way(tmp_path, monkeypatch, paper_result):
+    """The paper show's setpoints.csv and vrb.csv, printed by the kernel and by Python."""
+    from vrbopt.outputs import tables
+
+    out = {}
+    for name, rows in (("kernel", 0), ("python", 10**12)):
+        monkeypatch.setattr(tables, "COMPILED_MIN_ROWS", rows)
+        tables.write_outputs(paper_result, tmp_path / name, timings=False)
+        out[name] = {f: (tmp_path / name / f).read_bytes() for f in ("setpoints.csv", "vrb.csv")}
+    assert out["kernel"] == out["python"]
+    assert out["kernel"]["setpoints.csv"].count(b"\n") > 10_000

@@ -1,0 +1,109 @@
+"""CSV rows printed by compiled code, byte for byte as Python's ``"%.10g" % (x + 0.0)`` would.
+
+Python's ``%`` formatting costs about 200 ns a number, which made the setpoint table the slowest
+stage of a big show. Here a Numba kernel prints whole rows. It rounds each number to 10
+significant digits in floating point: ``|x|`` scaled by exact powers of ten is within 2.2e-6 of
+the exact scaled value (at most two roundings of a number below 1e10). So a scaled value whose
+fraction is farther than 1e-5 from one half rounds exactly as the exact value does; %g then lays
+out the digits (fixed notation for decimal exponents -4..9, trailing zeros stripped, exponents of
+at least two digits). Everything else (near-halves, about 2e-5 of numbers; magnitudes outside
+1e-35..1e35, subnormals, NaN and infinities) is handed back, and that row is printed by Python's
+own ``%`` instead. The text is therefore exactly Python's whatever the values; the tests compare
+both on millions of numbers, ties, powers of ten and the exponent boundaries.
+
+The kernel is compiled at first use and cached beside this file (a few seconds once).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _numtext_kernel
+
+
+@dataclass(frozen=True)
+class Labels:
+    """A string column as an index (n,) into a few distinct labels (a CSV's vehicle names)."""
+
+    labels: tuple[str, ...]
+    index: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+
+_kernel = None
+
+#: Tables of fewer rows are printed by Python's ``%`` (about 7 us a row): loading the kernel costs
+#: about a second per process (Numba's import and its cached machine code).
+COMPILED_MIN_ROWS = 150_000
+
+
+def load_kernel():
+    """The Numba kernel, compiled (or loaded from its cache) on first use."""
+    global _kernel
+    if _kernel is None:
+        import numba
+
+        _kernel = numba.njit(_numtext_kernel.SIGNATURE, cache=True)(_numtext_kernel.format_rows)
+    return _kernel
+
+
+#: Bytes a number can take: sign, 10 digits, point, exponent ("-1.234567891e-05", "-0.0001234567891").
+_NUMBER_BYTES = 16
+
+
+def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], compiled: bool = True) -> memoryview:
+    """CSV rows (each ended by a newline; UTF-8 bytes, not copied out of the kernel's buffer) of
+    ``values`` (n, k) float64 and label columns, by the kernel or (``compiled`` False) by Python.
+
+    ``layout`` lists the row's columns in order: ``j >= 0`` is float column ``values[:, j]``,
+    ``-1 - j`` is ``labels[j]``. Numbers are printed as ``"%.10g" % (x + 0.0)``."""
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    n = values.shape[0]
+    if any(len(lab.index) != n for lab in labels):
+        raise ValueError("columns of unequal length")
+    if n == 0:
+        return memoryview(b"")
+    if not compiled:
+        return memoryview(python_rows(values, layout, labels, np.arange(n)))
+    encoded = [[s.encode() for s in lab.labels] for lab in labels]
+    pool = np.frombuffer(b"".join(b for enc in encoded for b in enc) or b"\0", dtype=np.uint8).copy()
+    starts, lengths, index = [], [], []
+    offset = 0
+    for enc, lab in zip(encoded, labels):
+        lens = np.array([len(b) for b in enc], dtype=np.int64)
+        starts.append(offset + np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64))
+        lengths.append(lens)
+        index.append(np.asarray(lab.index, dtype=np.int64))
+        offset += int(lens.sum())
+    label_start = np.concatenate(starts) if starts else np.zeros(1, np.int64)
+    label_len = np.concatenate(lengths) if lengths else np.zeros(1, np.int64)
+    first = np.cumsum([0] + [len(enc) for enc in encoded])[:-1].astype(np.int64)  # label column j's first label
+    label_index = (np.stack(index) + first[:, None]) if index else np.zeros((1, n), np.int64)
+    layout_arr = np.asarray(layout, dtype=np.int64)
+    widest = max((int(lens.max()) for lens in lengths), default=0)
+    row_bytes = len(layout) * (max(_NUMBER_BYTES, widest) + 1)
+    out = np.empty(n * row_bytes + _NUMBER_BYTES, dtype=np.uint8)  # a number's spare writes past the end
+    row_end = np.empty(n, dtype=np.int64)
+    failed = np.zeros(n, dtype=np.bool_)
+    load_kernel()(values, layout_arr, pool, label_start, label_len, label_index, out, row_end, failed)
+    if not failed.any():
+        return memoryview(out[: row_end[-1]])
+    parts, start = [], 0
+    for i in np.flatnonzero(failed):
+        parts.append(out[start: row_end[i]])  # the failed row itself wrote nothing
+        parts.append(python_rows(values, layout, labels, [i]))
+        start = row_end[i]
+    parts.append(out[start: row_end[-1]])
+    return memoryview(b"".join(parts))
+
+
+def python_rows(values: np.ndarray, layout: list[int], labels: list[Labels], rows) -> bytes:
+    """The rows ``rows`` of :func:`format_rows`, printed by Python's ``%``."""
+    line = ",".join("%.10g" if j >= 0 else "%s" for j in layout) + "\n"
+    columns = [(values[rows, j] + 0.0).tolist() if j >= 0
+               else [labels[-1 - j].labels[k] for k in labels[-1 - j].index[rows]] for j in layout]
+    return "".join(line % row for row in zip(*columns)).encode()
