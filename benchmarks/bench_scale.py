@@ -8,7 +8,9 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
    on one core, against the code they replaced (kept as baselines: the evaluation on jets with
    an xyz last axis in ``evaluation_baseline.py``, the per-vehicle bookkeeping of the margins
    below), timed alternately, medians, after checking that both give the same numbers.
-2. Writing ``setpoints.csv``: rows per second with 1 process and with 2 worker processes.
+2. ``setpoints.csv`` of grid_100: printing evaluated rows by the compiled kernel against Python's
+   ``%`` (the printer it replaced) on one core, then the whole table (evaluation and printing)
+   with 1 process and 2 warm worker processes, as text and written to a file.
 3. Peak memory (the whole process tree, sampled every 50 ms) of ``vrbopt solve`` on a hold-only
    1000-vehicle show of 20 s and of 3 minutes, 2 workers, CSV and Parquet tables.
 4. ``problems/grid_100.yaml`` (100 vehicles, 48 s, 4 optimized transitions): wall and peak with
@@ -51,7 +53,10 @@ import evaluation_baseline  # noqa: E402
 from vrbopt import load_show  # noqa: E402
 from vrbopt.checks import TOLERANCE, Margin, Violation, _episodes, actuator_quantities, check_actuators  # noqa: E402
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial  # noqa: E402
-from vrbopt.outputs.tables import setpoints_csv, write_outputs  # noqa: E402
+from vrbopt.outputs.columns import part_samples, row_tasks  # noqa: E402
+from vrbopt.outputs.files import write_atomic  # noqa: E402
+from vrbopt.outputs.numtext import load_kernel  # noqa: E402
+from vrbopt.outputs.tables import setpoint_rows, setpoints_csv, warm_worker, write_outputs  # noqa: E402
 from vrbopt.pipeline import plan_phases, solve_show, solve_vrb  # noqa: E402
 from vrbopt.sampling import Grid, evaluate  # noqa: E402
 
@@ -166,17 +171,41 @@ def per_sample(spec: Path, repeat: int) -> dict:
             "speedup": med["baseline"] / med["ours"]}
 
 
-def table_writing(spec: Path) -> dict:
+def table_writing(spec: Path, work: Path, repeat: int) -> dict:
+    """setpoints.csv of a show: the printing alone (compiled kernel against Python's %, on the same
+    evaluated rows), then the whole table (evaluation and printing) on 1 and 2 processes, as text
+    and written to a file. Medians of ``repeat`` runs; the workers are started and warm first."""
     show = load_show(spec)
     result = solve_show(show)
     rows = result.output_grid.count * show.n_vehicles
     out = {"rows": rows}
+    tasks, _ = row_tasks(result)
+    task = next(tasks)
+    samples = list(part_samples(task))
+    part_rows = sum(s.t.size for s in samples) * show.n_vehicles
+    load_kernel()
+    times = {"compiled": [], "python": []}
+    for _ in range(repeat):
+        for name, flag in (("compiled", True), ("python", False)):
+            t0 = time.perf_counter()
+            texts = [bytes(setpoint_rows(s, show.vehicle_names, flag)) for s in samples]
+            times[name].append(time.perf_counter() - t0)
+        assert texts == [bytes(setpoint_rows(s, show.vehicle_names, True)) for s in samples]
+    out["printing"] = {name: part_rows / statistics.median(v) for name, v in times.items()}
     for name, executor in (("1 process", Serial()), ("2 processes", LocalProcesses(2))):
         with executor:
-            list(executor.map(abs, [1, 2]))  # the pool started: time the writing, not the start
-            t0 = time.perf_counter()
-            size = sum(len(part) for part in setpoints_csv(result, executor))
-            out[name] = {"rows_per_s": rows / (time.perf_counter() - t0), "bytes": size}
+            executor.start(warm_worker)
+            list(executor.map(abs, [1, 2]))  # the pool started and warm: time the table, not the start
+            text, written = [], []
+            for _ in range(max(3, repeat // 2)):
+                t0 = time.perf_counter()
+                size = sum(len(part) for part in setpoints_csv(result, executor))
+                text.append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                write_atomic(work / "setpoints.csv", setpoints_csv(result, executor))
+                written.append(time.perf_counter() - t0)
+            out[name] = {"rows_per_s": rows / statistics.median(text), "file_rows_per_s": rows / statistics.median(written),
+                         "bytes": size}
     return out
 
 
@@ -220,10 +249,14 @@ def main() -> int:
     print(f"  today                                   {r['ours_per_s'] / 1e6:6.2f} M vehicle-samples/s   (target >= 2)")
     print(f"  xyz-axis jets and per-vehicle dicts     {r['baseline_per_s'] / 1e6:6.2f} M vehicle-samples/s   ratio {r['speedup']:.2f}x")
 
-    r = report["tables"] = table_writing(ROOT / "problems" / "grid_100.yaml")
-    print(f"setpoints.csv of grid_100, {r['rows']} rows")
+    r = report["tables"] = table_writing(ROOT / "problems" / "grid_100.yaml", work, args.repeat)
+    print(f"setpoints.csv of grid_100, {r['rows']} rows (medians)")
+    p = r["printing"]
+    print(f"  printing evaluated rows, one core: compiled {p['compiled'] / 1e3:7.1f} k rows/s, Python's % "
+          f"{p['python'] / 1e3:6.1f} k rows/s, ratio {p['compiled'] / p['python']:.1f}x")
     for name in ("1 process", "2 processes"):
-        print(f"  {name:12s} {r[name]['rows_per_s'] / 1e3:7.1f} k rows/s   (target >= 500 k)")
+        print(f"  evaluated and printed, {name:12s} {r[name]['rows_per_s'] / 1e3:7.1f} k rows/s   (target >= 500 k); "
+              f"written to a file {r[name]['file_rows_per_s'] / 1e3:7.1f} k rows/s")
 
     report["memory"] = {}
     for fmt in ("csv", "parquet"):

@@ -99,11 +99,13 @@ def test_python_prints_only_a_few_rows():
 
     rng = np.random.default_rng(11)
     values = rng.standard_normal((20_000, 33)) * 10.0 ** rng.integers(-8, 4, (20_000, 33))
+    values[::2, ::3] *= 1e-70  # rounding noise of a derivative that is zero in exact arithmetic
+    values[::5, 1] = 1e250
     failed = np.zeros(20_000, dtype=np.bool_)
     out = np.empty(20_000 * 33 * 17 + 16, dtype=np.uint8)
     numtext.load_kernel()(values, np.arange(33), np.zeros(1, np.uint8), np.zeros(1, np.int64), np.zeros(1, np.int64),
                         np.zeros((1, 20_000), np.int64), out, np.empty(20_000, np.int64), failed)
-    assert failed.mean() < 0.01
+    assert failed.mean() < 0.002
 
 
 def test_a_shows_tables_are_the_same_printed_either_way(tmp_path, monkeypatch, paper_result):

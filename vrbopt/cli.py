@@ -27,6 +27,7 @@ from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
+from .outputs.numtext import COMPILED_MIN_ROWS
 from .outputs.parquet import require_pyarrow
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
@@ -365,8 +366,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise UsageError([f"--workers: {args.workers} must be in 1..{MAX_WORKERS}"])
             show = _load(args)
             args.executor = make_executor(args.workers, args.scheduler)
-            if show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz > PARALLEL_SAMPLES:
-                args.executor.start(warm_worker)  # large: the workers import while the spline is solved here
+            checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
+            if checks > PARALLEL_SAMPLES or output_rows(show) >= COMPILED_MIN_ROWS:
+                args.executor.start(warm_worker)  # large: the workers load while the spline is solved here
         else:
             show = _load(args)
         with threadpool_limits(1):  # one BLAS thread: the matrices are small and the workers are the parallelism

@@ -10,7 +10,7 @@ _POW10 = np.array([10.0**k for k in range(23)])  # exact in binary64 up to 1e22
 _DIGITS = np.frombuffer(b"0123456789", dtype=np.uint8)
 _PAIRS = np.frombuffer("".join(f"{i:02d}" for i in range(100)).encode(), dtype=np.uint8)  # "00".."99"
 _LOG10_2 = 0.30102999566398120
-_TIE_GUARD = 1e-5  # scaled values carry at most 2.2e-6 of rounding (module docstring of numtext)
+_TIE_GUARD = 2.5e-6  # per rounding of the scaled value (at most 1.11e-6 each; module docstring of numtext)
 
 
 #: Numba's signature of :func:`format_rows`.
@@ -47,24 +47,33 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                 w += 1
                 continue
             a = abs(x)
-            if not (1e-35 <= a <= 1e35):  # also NaN, infinities, subnormals
+            if not (2.2250738585072014e-308 <= a <= 1.7976931348623157e308):  # subnormal, NaN, infinite
                 ok = False
                 break
             # floor(log10(a)) or one less, from the binary exponent (a libm log10 cost 10 ns)
             e = int(math.floor((math.frexp(a)[1] - 1) * _LOG10_2))
             s = 0.0
-            for _ in range(2):  # s = a 10^(9-e) with at most two roundings, by exact powers of ten
+            roundings = 0
+            for _ in range(2):  # s = a 10^(9-e) by exact powers of ten, counting the roundings
                 k = 9 - e
-                if k >= 0:
-                    s = a * _POW10[k] if k <= 22 else a * 1e22 * _POW10[k - 22]
-                else:
-                    s = a / _POW10[-k] if k >= -22 else a / 1e22 / _POW10[-k - 22]
+                s = a
+                roundings = 1
+                while k > 22:
+                    s *= 1e22
+                    k -= 22
+                    roundings += 1
+                while k < -22:
+                    s /= 1e22
+                    k += 22
+                    roundings += 1
+                s = s * _POW10[k] if k >= 0 else s / _POW10[-k]
                 if s < 1e10:
                     break
                 e += 1
             fl = math.floor(s)
             fr = s - fl
-            if s < 1e9 or s >= 1e10 or abs(fr - 0.5) < _TIE_GUARD:
+            # each rounding moves s < 1e10 by at most 1e10 * 2^-53 = 1.11e-6
+            if s < 1e9 or s >= 1e10 or abs(fr - 0.5) < _TIE_GUARD * roundings:
                 ok = False
                 break
             m = np.uint64(fl)
@@ -116,10 +125,14 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                 w += last + 2 if last > 0 else 1
                 out[w] = 101  # 'e'
                 out[w + 1] = 45 if e < 0 else 43
-                e = abs(e)  # at most 35
-                out[w + 2] = _DIGITS[e // 10]
-                out[w + 3] = _DIGITS[e % 10]
-                w += 4
+                e = abs(e)
+                w += 2
+                if e >= 100:
+                    out[w] = _DIGITS[e // 100]
+                    w += 1
+                out[w] = _DIGITS[(e // 10) % 10]
+                out[w + 1] = _DIGITS[e % 10]
+                w += 2
         if ok:
             out[w] = 10
             w += 1

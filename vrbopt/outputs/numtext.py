@@ -2,16 +2,17 @@
 
 Python's ``%`` formatting costs about 200 ns a number, which made the setpoint table the slowest
 stage of a big show. Here a Numba kernel prints whole rows. It rounds each number to 10
-significant digits in floating point: ``|x|`` scaled by exact powers of ten is within 2.2e-6 of
-the exact scaled value (at most two roundings of a number below 1e10). So a scaled value whose
-fraction is farther than 1e-5 from one half rounds exactly as the exact value does; %g then lays
-out the digits (fixed notation for decimal exponents -4..9, trailing zeros stripped, exponents of
-at least two digits). Everything else (near-halves, about 2e-5 of numbers; magnitudes outside
-1e-35..1e35, subnormals, NaN and infinities) is handed back, and that row is printed by Python's
-own ``%`` instead. The text is therefore exactly Python's whatever the values; the tests compare
-both on millions of numbers, ties, powers of ten and the exponent boundaries.
+significant digits in floating point: ``|x|`` is scaled to s in [1e9, 1e10) by exact powers of
+ten (1e0..1e22), and each of those r roundings moves s by at most 1e10 * 2^-53 = 1.11e-6. So
+when s's fraction is farther than 2.5e-6 r from one half, s rounds to the integer the exact value
+rounds to; %g then lays out the digits (fixed notation for decimal exponents -4..9, trailing
+zeros stripped, exponents of at least two digits). Everything else (near-halves, about 5e-6 of
+numbers between 1e-13 and 1e32, a little more beyond; subnormals, NaN and infinities) is handed
+back, and that row is printed by Python's own ``%`` instead. The text is therefore exactly
+Python's whatever the values; the tests compare both on millions of numbers, ties, powers of ten
+and the notation boundaries.
 
-The kernel is compiled at first use and cached beside this file (a few seconds once).
+The kernel is compiled at first use and cached beside its source (a few seconds, once).
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ def load_kernel():
     return _kernel
 
 
-#: Bytes a number can take: sign, 10 digits, point, exponent ("-1.234567891e-05", "-0.0001234567891").
-_NUMBER_BYTES = 16
+#: Bytes a number can take: sign, 10 digits, point, exponent ("-1.234567891e-100").
+_NUMBER_BYTES = 17
 
 
 def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], compiled: bool = True) -> memoryview:
@@ -68,7 +69,7 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
     if n == 0:
         return memoryview(b"")
     if not compiled:
-        return memoryview(python_rows(values, layout, labels, np.arange(n)))
+        return memoryview(b"".join(python_rows(values, layout, labels, np.arange(n))))
     encoded = [[s.encode() for s in lab.labels] for lab in labels]
     pool = np.frombuffer(b"".join(b for enc in encoded for b in enc) or b"\0", dtype=np.uint8).copy()
     starts, lengths, index = [], [], []
@@ -93,17 +94,18 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
     if not failed.any():
         return memoryview(out[: row_end[-1]])
     parts, start = [], 0
-    for i in np.flatnonzero(failed):
+    failed_rows = np.flatnonzero(failed)
+    for i, text in zip(failed_rows, python_rows(values, layout, labels, failed_rows)):
         parts.append(out[start: row_end[i]])  # the failed row itself wrote nothing
-        parts.append(python_rows(values, layout, labels, [i]))
+        parts.append(text)
         start = row_end[i]
     parts.append(out[start: row_end[-1]])
     return memoryview(b"".join(parts))
 
 
-def python_rows(values: np.ndarray, layout: list[int], labels: list[Labels], rows) -> bytes:
-    """The rows ``rows`` of :func:`format_rows`, printed by Python's ``%``."""
+def python_rows(values: np.ndarray, layout: list[int], labels: list[Labels], rows: np.ndarray) -> list[bytes]:
+    """The rows ``rows`` of :func:`format_rows`, one text each, printed by Python's ``%``."""
     line = ",".join("%.10g" if j >= 0 else "%s" for j in layout) + "\n"
     columns = [(values[rows, j] + 0.0).tolist() if j >= 0
                else [labels[-1 - j].labels[k] for k in labels[-1 - j].index[rows]] for j in layout]
-    return "".join(line % row for row in zip(*columns)).encode()
+    return [(line % row).encode() for row in zip(*columns)]

@@ -103,7 +103,7 @@ def _compiled_setpoint_task(task) -> bytes:
 def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
     """``vrb.csv`` part by part: the VRB state on the output grid."""
     yield ",".join(vrb_columns()) + "\n"
-    compiled = is_big(result)  # the kernel is loaded for the setpoints already
+    compiled = result.output_grid.count >= COMPILED_MIN_ROWS
     for t in result.output_grid.chunks(CHUNK_SAMPLES):
         yield vrb_rows(t, result.vrb.state(t), compiled)
 
