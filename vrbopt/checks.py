@@ -230,7 +230,8 @@ def two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
     nearer side (a point is lo == hi). The margin is how far inside the limit (negative: broken)."""
     below, above = lo - low, high - hi
     lower = below < above
-    return np.minimum(below, above), np.where(lower, lo, hi), np.where(lower, low, high)
+    value = lo if lo is hi else np.where(lower, lo, hi)
+    return np.minimum(below, above), value, np.where(lower, low, high)
 
 
 def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_rad: np.ndarray,
@@ -247,9 +248,9 @@ def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_r
     return {
         "rotor_force_n": tuple(np.take_along_axis(x, worst_rotor, axis=-1)[..., 0] for x in rotor),
         "thrust_n": two_sided(*thrust_n, vehicle.thrust_min_n, vehicle.thrust_max_n),
-        "tilt_rad": (vehicle.max_tilt_rad - tilt_rad, tilt_rad, np.full_like(tilt_rad, vehicle.max_tilt_rad)),
+        "tilt_rad": (vehicle.max_tilt_rad - tilt_rad, tilt_rad, np.broadcast_to(vehicle.max_tilt_rad, tilt_rad.shape)),
         "body_rate_radps": (vehicle.max_body_rate_radps - body_rate_radps, body_rate_radps,
-                            np.full_like(body_rate_radps, vehicle.max_body_rate_radps)),
+                            np.broadcast_to(vehicle.max_body_rate_radps, body_rate_radps.shape)),
     }
 
 
