@@ -9,7 +9,7 @@ from conftest import PROBLEMS
 from vrbopt import certificate, load_show, pipeline, solve_show
 from vrbopt.cli import main
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial
-from vrbopt.outputs import columns
+from vrbopt.outputs import columns, tables
 from vrbopt.outputs.tables import write_outputs
 
 
@@ -24,6 +24,7 @@ def small_tasks(monkeypatch):
     monkeypatch.setattr(pipeline, "CHUNKS_PER_TASK", 3)
     monkeypatch.setattr(columns, "WRITE_CHUNKS_PER_TASK", 1)
     monkeypatch.setattr(certificate, "CERTIFY_CHUNK", 5_000)
+    monkeypatch.setattr(tables, "COMPILED_MIN_ROWS", 0)  # the CSV rows printed by the kernel, in the workers
 
 
 def _failing_paper_show(tmp_path):
@@ -69,3 +70,4 @@ def test_bad_executor_flags_are_named(tmp_path, capsys, flags, message):
     assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(out), *flags]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+

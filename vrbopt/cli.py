@@ -14,6 +14,7 @@ import os
 import sys
 import time
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -367,8 +368,9 @@ def main(argv: list[str] | None = None) -> int:
             show = _load(args)
             args.executor = make_executor(args.workers, args.scheduler)
             checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
-            if checks > PARALLEL_SAMPLES or output_rows(show) >= COMPILED_MIN_ROWS:
-                args.executor.start(warm_worker)  # large: the workers load while the spline is solved here
+            big_csv = args.command == "solve" and args.table_format == "csv" and output_rows(show) >= COMPILED_MIN_ROWS
+            if checks > PARALLEL_SAMPLES or big_csv:  # large: the workers load while the spline is solved here
+                args.executor.start(partial(warm_worker, printer=big_csv))
         else:
             show = _load(args)
         with threadpool_limits(1):  # one BLAS thread: the matrices are small and the workers are the parallelism

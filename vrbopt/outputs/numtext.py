@@ -48,7 +48,8 @@ def load_kernel():
     if _kernel is None:
         import numba
 
-        _kernel = numba.njit(_numtext_kernel.SIGNATURE, cache=True)(_numtext_kernel.format_rows)
+        # nogil: a Dask worker may run tasks in threads
+        _kernel = numba.njit(_numtext_kernel.SIGNATURE, cache=True, nogil=True)(_numtext_kernel.format_rows)
     return _kernel
 
 

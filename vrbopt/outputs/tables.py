@@ -79,10 +79,12 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
     yield from progress(executor.map(task, tasks, window=executor.workers + 1), total=n_tasks, desc="setpoints.csv")
 
 
-def warm_worker() -> None:
-    """Run by each worker as it starts, for a large show: this module's imports (the pipeline,
-    sampling, flatness) and the compiled printer, loaded while the parent solves the spline."""
-    load_kernel()
+def warm_worker(printer: bool = True) -> None:
+    """Run by each worker as it starts, for a large show, while the parent solves the spline:
+    this module's imports (the pipeline, sampling, flatness) and, with ``printer``, the compiled
+    CSV printer (about 100 MB in each process, so only when a big CSV table is coming)."""
+    if printer:
+        load_kernel()
 
 
 def is_big(result: ShowResult) -> bool:
