@@ -132,7 +132,10 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     y_b = tuple(jet.div(c, y_norm) for c in y_raw)
     x_b = jet.cross_xyz(y_b, z_b)
     at, d1, d2 = ([tuple(v[k] for v in b) for b in (x_b, y_b, z_b)] for k in range(3))
-    r0 = np.stack([np.stack(col, axis=-1) for col in at], axis=-1)  # columns x_B, y_B, z_B
+    r0 = np.empty(at[0][0].shape + (3, 3))  # columns x_B, y_B, z_B
+    for j, column in enumerate(at):
+        for i in range(3):
+            r0[..., i, j] = column[i]
     w = _body_rate(*at, *d1)
     w_dot = 2.0 * _body_rate(*at, *d2)  # R'' = 2 x (jet coefficient 2); doubling is exact
     inertia = vehicle.inertia_kgm2
