@@ -28,11 +28,10 @@ from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
-from .outputs.numtext import COMPILED_MIN_ROWS
 from .outputs.parquet import require_pyarrow
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
-from .outputs.tables import json_text, tracking_csv, warm_worker
+from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
@@ -368,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
             show = _load(args)
             args.executor = make_executor(args.workers, args.scheduler)
             checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
-            big_csv = args.command == "solve" and args.table_format == "csv" and output_rows(show) >= COMPILED_MIN_ROWS
+            big_csv = args.command == "solve" and args.table_format == "csv" and is_big(show)
             if checks > PARALLEL_SAMPLES or big_csv:  # large: the workers load while the spline is solved here
                 args.executor.start(partial(warm_worker, printer=big_csv))
         else:

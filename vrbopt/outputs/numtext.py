@@ -71,23 +71,16 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
         return memoryview(b"")
     if not compiled:
         return memoryview(b"".join(python_rows(values, layout, labels, np.arange(n))))
-    encoded = [[s.encode() for s in lab.labels] for lab in labels]
-    pool = np.frombuffer(b"".join(b for enc in encoded for b in enc) or b"\0", dtype=np.uint8).copy()
-    starts, lengths, index = [], [], []
-    offset = 0
-    for enc, lab in zip(encoded, labels):
-        lens = np.array([len(b) for b in enc], dtype=np.int64)
-        starts.append(offset + np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64))
-        lengths.append(lens)
-        index.append(np.asarray(lab.index, dtype=np.int64))
-        offset += int(lens.sum())
-    label_start = np.concatenate(starts) if starts else np.zeros(1, np.int64)
-    label_len = np.concatenate(lengths) if lengths else np.zeros(1, np.int64)
-    first = np.cumsum([0] + [len(enc) for enc in encoded])[:-1].astype(np.int64)  # label column j's first label
-    label_index = (np.stack(index) + first[:, None]) if index else np.zeros((1, n), np.int64)
+    # every label column's labels in one pool: label j of column c is entry first[c] + j
+    encoded = [s.encode() for lab in labels for s in lab.labels]
+    pool = np.frombuffer(b"".join(encoded) or b"\0", dtype=np.uint8).copy()
+    label_len = np.array([len(b) for b in encoded] or [0], dtype=np.int64)
+    label_start = np.concatenate([[0], np.cumsum(label_len)[:-1]]).astype(np.int64)
+    first = np.cumsum([0] + [len(lab.labels) for lab in labels])
+    label_index = (np.stack([np.asarray(lab.index, dtype=np.int64) + f for lab, f in zip(labels, first)])
+                   if labels else np.zeros((1, n), np.int64))
     layout_arr = np.asarray(layout, dtype=np.int64)
-    widest = max((int(lens.max()) for lens in lengths), default=0)
-    row_bytes = len(layout) * (max(_NUMBER_BYTES, widest) + 1)
+    row_bytes = len(layout) * (max(_NUMBER_BYTES, int(label_len.max())) + 1)
     out = np.empty(n * row_bytes + _NUMBER_BYTES, dtype=np.uint8)  # a number's spare writes past the end
     row_end = np.empty(n, dtype=np.int64)
     failed = np.zeros(n, dtype=np.bool_)

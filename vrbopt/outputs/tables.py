@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
 from ..sampling import Samples
 from ..sim.closed_loop import SimulationResult
+from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
 from .files import write_atomic
@@ -56,7 +58,7 @@ def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str] 
     return body if header is None else ",".join(header) + "\n" + body
 
 
-def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool = False) -> memoryview:
+def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool | None = None) -> memoryview:
     """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
     n_t, n_v = s.t.size, len(names)
     return rows_to_bytes([np.repeat(s.t, n_v), Labels(names, np.tile(np.arange(n_v), n_t)),
@@ -74,7 +76,7 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
     yield ",".join(SETPOINT_COLUMNS) + "\n"
     tasks, n_tasks = row_tasks(result)
     executor = executor or Serial()
-    task = _compiled_setpoint_task if is_big(result) else _setpoint_task
+    task = partial(_setpoint_task, compiled=is_big(result.show))
     # one finished part waiting beside one per worker: parts are tens of megabytes of text
     yield from progress(executor.map(task, tasks, window=executor.workers + 1), total=n_tasks, desc="setpoints.csv")
 
@@ -87,19 +89,15 @@ def warm_worker(printer: bool = True) -> None:
         load_kernel()
 
 
-def is_big(result: ShowResult) -> bool:
-    """Whether the setpoint table is long enough to pay for loading the compiled printer."""
-    return result.output_grid.count * result.show.n_vehicles >= COMPILED_MIN_ROWS
+def is_big(show: Show) -> bool:
+    """Whether a show's setpoint table is long enough to pay for loading the compiled printer."""
+    return output_rows(show) >= COMPILED_MIN_ROWS
 
 
-def _setpoint_task(task, compiled: bool = False) -> bytes:
+def _setpoint_task(task, compiled: bool) -> bytes:
     """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
     names = task[3]
     return b"".join(setpoint_rows(samples, names, compiled) for samples in part_samples(task))
-
-
-def _compiled_setpoint_task(task) -> bytes:
-    return _setpoint_task(task, compiled=True)
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
