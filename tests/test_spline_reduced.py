@@ -8,8 +8,9 @@ import pytest
 
 from vrbopt import SolverError, SpecError, make_problem, solve
 from vrbopt.spline.constraints import constraint_residual
-from vrbopt.spline.problem import MinSnapProblem
-from vrbopt.spline.reduced import applies, solve_reduced
+from vrbopt.spline.problem import MinSnapProblem, trajectory
+from vrbopt.spline.reduced import applies, forward_error, solve_reduced
+from vrbopt.spline.solve import REDUCED_ACCEPT
 
 
 def falling(i, k):
@@ -144,21 +145,41 @@ def test_reduced_and_banded_agree(kwargs):
 
 def test_pieces_of_very_different_lengths_fall_back_to_banded():
     """50 ms beside 1000 s pieces: the reduced Hessian loses the long pieces' share in the short
-    ones' rounding. Its measured residual (constraints and optimality) shows it, and auto solves
-    the problem with the banded back-end, which meets the exact optimum."""
+    ones' rounding, and with data this smooth its residual (a backward error) stays small. The
+    bound from the lengths sends auto to the banded back-end, which meets the exact optimum, and
+    the reduced back-end asked for by name is refused."""
     t = np.array([0.0, 0.05, 0.1, 1000.1, 1000.15, 2000.15, 3000.15])
     v = np.sin(2 * np.pi * t / 4000.0)
     problem = make_problem(t, v[:, None], rest_order=0)
     assert applies(problem)
-    _, residual = solve_reduced(problem)
-    assert residual > 1e-9
+    assert forward_error(problem) > 1.0  # rho = 2e4: eps * rho^5 ~ 7e5
     sol = solve(problem)
-    assert sol.backend == "banded" and "exceeded" in sol.status
+    assert sol.backend == "banded" and "rounding could reach" in sol.status
     exact = exact_min_snap(t, v, 7, 4, 4, 0)
     ref = exact_eval(exact, t, t, 1)
     assert np.max(np.abs(sol.trajectory(t, 1)[:, 0] - ref)) < 1e-4 * np.max(np.abs(ref))
-    with pytest.raises(SolverError):  # asked for by name, the reduced back-end is refused
+    with pytest.raises(SolverError, match="lengths"):  # asked for by name, the reduced back-end is refused
         solve(problem, "reduced")
+
+
+@pytest.mark.parametrize("rho", [3.0, 10.0, 13.0, 30.0, 100.0])
+def test_the_length_bound_bounds_the_reduced_error(rho):
+    """Smooth data on pieces 1 s and rho s long in turn, where the residual cannot see the
+    rounding: against the exact optimum, the reduced solve's error stays within twice its
+    estimate eps * rho^5 plus 1e-11, and auto takes it only where the estimate is below REDUCED_ACCEPT."""
+    h = np.where(np.arange(6) % 2 == 0, 1.0, rho)
+    t = np.r_[0.0, np.cumsum(h)]
+    v = np.sin(np.pi * t / t[-1])
+    problem = make_problem(t, v[:, None], rest_order=0)
+    bound = forward_error(problem)
+    assert bound == pytest.approx(np.finfo(float).eps * rho**5)
+    x, residual = solve_reduced(problem)
+    assert residual < 1e-12  # blind to it
+    tt = np.linspace(t[0], t[-1], 121)
+    ref = exact_eval(exact_min_snap(t, v, 7, 4, 4, 0), t, tt, 0)
+    got = trajectory(problem, x)(tt)[:, 0]
+    assert np.max(np.abs(got - ref)) <= 2 * bound + 1e-11
+    assert (solve(problem).backend == "reduced") == (bound <= REDUCED_ACCEPT)
 
 
 def test_residual_certifies_optimality_not_only_the_constraints(monkeypatch):

@@ -14,8 +14,11 @@ derivative is free). So the continuity c may be r-1..2r-2 as long as those deriv
 and fixed derivatives must be of order r-1 at most. Everything else goes to :mod:`.banded`.
 
 The solve is certified afterwards from the coefficients: the constraints and the optimality
-conditions above. With pieces of very different lengths the summed Hessian can lose a long
-piece's share in a short one's rounding; the certificate shows it and ``auto`` falls back.
+conditions above, a backward error. It cannot see what pieces of very different lengths do: the
+Hessian at a keyframe sums its two pieces' blocks, and a long piece's share keeps only a fraction
+of its digits in a short one's rounding (smooth data with pieces of 1 s beside 100 s: residual
+1e-14, trajectory off by 1e-7). :func:`forward_error` bounds that from the lengths alone, and
+``auto`` takes the banded KKT form where it is too large.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from __future__ import annotations
 from fractions import Fraction
 from functools import lru_cache
 from math import factorial
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dpbsv as _pbsv
@@ -45,20 +49,45 @@ def applies(problem: MinSnapProblem) -> bool:
     return not given[1:-1, 2 * r - 2 - c : r - 1].any()
 
 
-@lru_cache(maxsize=8)
-def _tables(r: int) -> tuple[np.ndarray, ...]:
-    """Constants of degree 2r-1 on tau in [0, 1], computed exactly in rational arithmetic (the
-    unit segment's Hessian is singular, so its rounding would show in the solution):
+class _Tables(NamedTuple):
+    """Constants of degree 2r-1 on tau in [0, 1] (m = r-1 unknowns per keyframe); see :func:`_tables`."""
 
-    - ``inv`` (2r, 2r): [tau-derivatives 0..r-1 at tau = 0, then at 1] -> ascending coefficients;
-    - ``hess_uk`` (2r-2, 2r): rows of the cost ``integral (d^r p / dtau^r)^2`` in those data
-      (``inv^T Qhat inv``) at the unknowns (derivatives 1..r-1 at either end), every column;
-    - ``powers`` (2r,): the order of each datum; ``unknown`` (2r-2,): the slots of the unknowns;
-    - ``ends`` (2 (2r-1), 2r): from the coefficients, the tau-derivatives over k! of orders
-      0..r-1 at 0, then at 1 (the Hermite data), then of orders r..2r-2 at 0, then at 1;
-    - ``inv_factorial`` (2r-1,): 1 / k! for k = 0..2r-2.
-    """
-    n = 2 * r
+    inv: np.ndarray  # (2r, 2r): [tau-derivatives 0..r-1 at tau = 0, then at 1] -> ascending coefficients
+    hess_uk: np.ndarray  # (2m, 2r): the cost's Hessian in those data, rows at the unknowns
+    exponents: np.ndarray  # (3r-1,): the powers 1-2r .. r-1 of a piece's length that scale it
+    f_index: np.ndarray  # (2r,): in ``exponents``, the order of each datum
+    hess_index: np.ndarray  # (2m, 2r): ... the order of an unknown plus that of a datum, plus 1-2r
+    band_left: np.ndarray  # (m, 2m): entry of a piece's flat ``hess_uk`` in the band of its right keyframe
+    band_right: np.ndarray  # (m, 2m): ... of its left keyframe (2m*2r: none, zero)
+    band_first: np.ndarray  # (m, 2m): 1 where the band of a system's first keyframe stays inside it
+    ends: np.ndarray  # (2m+2r, 2r): coefficients -> tau-derivatives 0..r-1 at 0, at 1, then over k! r..2r-2 at 0, at 1
+    end_end: np.ndarray  # (2m+2r,): the end (False: 0, True: 1) of a row of ``ends``
+    end_power: np.ndarray  # (2m+2r,): its order k
+    end_scale: np.ndarray  # (2m+2r,): its factor to keyframe units beside the ratio's power (1/k!, 1 beyond r)
+    factorial_scale: np.ndarray  # (r,): 1/k! for k = 0..r-1
+    high_orders: np.ndarray  # (m,): r .. 2r-2
+
+
+def forward_error(problem: MinSnapProblem) -> float:
+    """The relative error the reduced form's rounding can leave in the trajectory, estimated from
+    the piece lengths: ``eps * rho^(2r-3)``, rho the largest length ratio of two neighbouring
+    pieces. (At a keyframe the velocity entries of the pieces' Hessian blocks scale as h^(3-2r) in
+    the keyframe's units, so the long piece's share is rho^(3-2r) of the short one's.) Against the
+    exact optimum in rational arithmetic, rho = 3..100, the error has stayed within twice this
+    plus 1e-11 (``tests/test_spline_reduced.py``)."""
+    h = np.diff(problem.breaks)
+    if h.size < 2:
+        return 0.0
+    rho = float(np.max(np.maximum(h[1:], h[:-1]) / np.minimum(h[1:], h[:-1])))
+    return float(np.finfo(float).eps) * rho ** (2 * problem.cost_order - 3)
+
+
+@lru_cache(maxsize=8)
+def _tables(r: int) -> _Tables:
+    """The constants of degree 2r-1, computed exactly in rational arithmetic (the unit segment's
+    Hessian, ``inv^T Qhat inv`` for the cost ``integral (d^r p / dtau^r)^2``, is singular, so its
+    rounding would show in the solution)."""
+    n, m = 2 * r, r - 1
     e = [[Fraction(factorial(k)) if i == k else Fraction(0) for i in range(n)] for k in range(r)]
     e += [[Fraction(factorial(i), factorial(i - k)) if i >= k else Fraction(0) for i in range(n)] for k in range(r)]
     inv = _inverse(e)
@@ -67,7 +96,20 @@ def _tables(r: int) -> tuple[np.ndarray, ...]:
              for j in range(n)] for i in range(n)]
     q_inv = [[sum(qhat[i][k] * inv[k][j] for k in range(n)) for j in range(n)] for i in range(n)]
     hess = np.array([[float(sum(inv[k][i] * q_inv[k][j] for k in range(n))) for j in range(n)] for i in range(n)])
-    unknown = np.r_[1:r, r + 1 : n]
+    unknown = np.r_[1:r, r + 1 : n]  # the slots of derivatives 1..r-1 at either end
+
+    # LAPACK's upper band of the reduced Hessian, per keyframe J and its unknown b: rows m-1-b ..
+    # 2m-1 hold the coupling to keyframe J-1's unknowns 0..m-1 (piece J-1, its left rows), then
+    # keyframe J's own unknowns 0..b (piece J-1's right rows plus piece J's left rows).
+    none = 2 * m * n
+    band_left = np.full((m, 2 * m), none)
+    band_right = np.full((m, 2 * m), none)
+    for b in range(m):
+        for i in range(m + b + 1):  # piece J-1's row i (its unknown i), column: its right unknown b
+            band_left[b, m - 1 - b + i] = i * n + unknown[m + b]
+            if i >= m:
+                band_right[b, m - 1 - b + i] = (i - m) * n + unknown[b]
+    band_first = (np.arange(2 * m)[None, :] >= 2 * m - 1 - np.arange(m)[:, None]).astype(float)
 
     def at0(k):  # tau-derivative k at 0 over k!
         return [1 if i == k else 0 for i in range(n)]
@@ -75,12 +117,21 @@ def _tables(r: int) -> tuple[np.ndarray, ...]:
     def at1(k):  # ... at 1: binomial(i, k)
         return [factorial(i) // (factorial(i - k) * factorial(k)) if i >= k else 0 for i in range(n)]
 
-    low, high = range(r), range(r, n - 1)
-    ends = np.array([at0(k) for k in low] + [at1(k) for k in low] + [at0(k) for k in high] + [at1(k) for k in high],
-                    dtype=float)
-    inv_factorial = 1.0 / np.array([factorial(k) for k in range(n - 1)], dtype=float)
-    out = (np.array(inv, dtype=float), hess[unknown],
-           np.tile(np.arange(r), 2).astype(float), unknown, ends, inv_factorial)
+    rows = [(end, k) for end in (0, 1) for k in range(r)] + [(end, k) for end in (0, 1) for k in range(r, n - 1)]
+    powers = np.tile(np.arange(r), 2)
+    out = _Tables(
+        inv=np.array(inv, dtype=float), hess_uk=hess[unknown],
+        exponents=np.arange(1 - 2 * r, r, dtype=float), f_index=powers + 2 * r - 1,
+        hess_index=powers[unknown][:, None] + powers[None, :],
+        band_left=band_left, band_right=band_right, band_first=band_first,
+        ends=np.array([[factorial(k) * v if k < r else v for v in (at1(k) if end else at0(k))] for end, k in rows],
+                      dtype=float),
+        end_end=np.array([end for end, _ in rows], dtype=bool),
+        end_power=np.array([k for _, k in rows], dtype=float),
+        end_scale=np.array([1.0 / factorial(k) if k < r else 1.0 for _, k in rows]),
+        factorial_scale=1.0 / np.array([factorial(k) for k in range(r)], dtype=float),
+        high_orders=np.arange(r, n - 1),
+    )
     for t in out:
         t.setflags(write=False)
     return out
@@ -115,43 +166,50 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
     """
     n_seg, r, c = problem.n_segments, problem.cost_order, problem.continuity
     m, n_knots = r - 1, n_seg + 1  # unknowns: derivatives 1..r-1 at every keyframe
-    inv, hess_uk, powers, unknown, ends, inv_factorial = _tables(r)
+    tb = _tables(r)
     t = problem.breaks
     h = t[1:] - t[:-1]
     # The unknowns are the physical derivatives; a piece's tau-derivative k is h^k times them.
     # (Cholesky is insensitive to the diagonal scaling this leaves, van der Sluis.)
-    f = h[:, None] ** powers  # (S, 2r)
-    wf_u = (h ** (1 - 2 * r))[:, None] * f[:, unknown]  # (S, 2m)
-    h_uk = hess_uk * (wf_u[:, :, None] * f[:, None, :])  # (S, 2m, 2r): the cost's gradient rows
-    h_uu = h_uk[:, :, unknown]  # (S, 2m, 2m)
+    # The cost of piece s is h^(1-2r) times that of [0, 1] in tau-derivatives, so its Hessian entry
+    # between data of orders i and j is scaled by h^(1-2r+i+j): one power per exponent, gathered.
+    h_power = h[:, None] ** tb.exponents  # (S, 3r-1): h^(1-2r) .. h^(r-1)
+    f = h_power[:, tb.f_index]  # (S, 2r): h^order of each datum
+    # the cost's gradient rows h_uk (S, 2m, 2r), piece s's flat in row s+1 of ``pieces`` for the
+    # band's gather: zero rows before the first piece and after the last, a zero column last (where
+    # a band entry has no term)
+    pieces = np.zeros((n_seg + 2, 2 * m * 2 * r + 1))
+    h_uk = pieces[1:-1, :-1].reshape(n_seg, 2 * m, 2 * r)  # a view
+    np.multiply(tb.hess_uk, h_power[:, tb.hess_index], out=h_uk)
     kf = min(m, problem.fixed.shape[1])
-    # units of the check: keyframe j's derivative k times hmin_j^k / k!
+    # units of the check: keyframe j's derivative k times hmin_j^k / k!, hmin_j its shorter piece
     hmin = np.empty(n_knots)
-    hmin[0], hmin[-1] = h[0], h[-1]
-    np.minimum(h[:-1], h[1:], out=hmin[1:-1])
-    n_o = 2 * r - 1
-    ratio = np.empty((n_seg, 2, 1))  # hmin of the piece's left and right keyframe over its length
-    ratio[:, 0, 0] = hmin[:-1] / h
-    ratio[:, 1, 0] = hmin[1:] / h
-    powered = ratio ** np.arange(n_o)  # (S, 2, n_o): tau-derivative k / k! -> keyframe units
-    to_knot = np.concatenate([powered[:, :, :r].reshape(n_seg, 2 * r), powered[:, :, r:].reshape(n_seg, -1)], axis=1)
-    knot_scale = hmin[:, None] ** np.arange(r) * inv_factorial[:r]  # (M+1, r)
-    local_scale = np.concatenate([knot_scale[:-1], knot_scale[1:]], axis=1)[:, :, None]  # (S, 2r, 1)
-    need_constraint = np.zeros((n_knots, r - 1), dtype=bool)
-    need_constraint[1:-1] = np.arange(r, n_o) <= c  # orders r..2r-2 that continuity requires inside
+    hmin[:-1] = h
+    hmin[-1] = h[-1]
+    np.minimum(hmin[1:-1], h[:-1], out=hmin[1:-1])
+    knot_scale = hmin[:, None] ** tb.exponents[2 * r - 1 :] * tb.factorial_scale  # (M+1, r)
+    # a row of ``ends`` at piece s -> keyframe units: (hmin of that end / h_s)^k, times ``end_scale``
+    to_knot = np.where(tb.end_end, (hmin[1:] / h)[:, None], (hmin[:-1] / h)[:, None]) ** tb.end_power
+    # orders r..2r-2 that continuity does not require inside (m,): their jump is checked only
+    # where it is optimality's (the matching derivative free)
+    unrequired = tb.high_orders > c
     worst = scale = 0.0
+    given = problem.fixed == problem.fixed  # not NaN
+    groups = [slice(None)] if (given == given[:, :, :1]).all() else axis_groups(problem)  # the usual case: one
     x = np.empty((n_seg, 2 * r, problem.n_axes))
-    for axes in axis_groups(problem):
-        g = axes.size
+    for axes in groups:
+        g, first = (problem.n_axes, 0) if isinstance(axes, slice) else (axes.size, axes[0])
         # data per keyframe (M+1, r, G): the values, the fixed derivatives, zero at the unknowns
         data = np.zeros((n_knots, r, g))
         data[:, 0] = problem.values[:, axes]
         fixed = problem.fixed[:, :kf][:, :, axes]
         known = np.zeros((n_knots, m), dtype=bool)
-        known[:, :kf] = fixed[:, :, 0] == fixed[:, :, 0]  # not NaN; one pattern in the group
+        known[:, :kf] = given[:, :kf, first]  # one pattern in the group
         np.copyto(data[:, 1 : 1 + kf], fixed, where=known[:, :kf, None])
         scale = max(scale, np.abs(data * knot_scale[:, :, None]).max())
-        grad = np.matmul(h_uk, np.concatenate([data[:-1], data[1:]], axis=1))  # (S, 2m, G)
+        # piece s's Hermite data (S, 2r, G): keyframes s and s+1, adjacent in memory (a view)
+        local = np.ndarray((n_seg, 2 * r, g), float, data, 0, data.strides)
+        grad = np.matmul(h_uk, local)  # (S, 2m, G)
         rhs = np.zeros((n_knots, m, g))
         rhs[:-1] = grad[:, :m]
         rhs[1:] += grad[:, m:]
@@ -163,28 +221,21 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
         if n_sys:  # else every unknown is fixed (two keyframes, rest at both)
             rhs = -rhs[lo:hi].reshape(n_sys * m, g)
             sys_known = known[lo:hi]
-            # Block column J of the Hessian (rows of keyframe J-1, then of J) lands skewed in
-            # LAPACK's upper band storage: column J*m + b holds rows m-1-b .. 2m-1 of the band.
-            col = np.zeros((n_knots, 2 * m, m))
-            col[1:, :m] = h_uu[:, :m, m:]  # piece J-1 couples keyframes J-1 and J
-            col[:-1, m:] = h_uu[:, :m, :m]
-            col[1:, m:] += h_uu[:, m:, m:]
-            col = col[lo:hi]
-            col[0, :m] = 0.0  # nothing above the first keyframe of the system
-            fixed_any = sys_known.any()
-            if fixed_any:  # a fixed unknown leaves the system: its row and column out, u = value
-                free = ~sys_known
-                col *= free[:, None, :]
-                col[:, m:] *= free[:, :, None]
-                col[1:, :m] *= free[:-1, :, None]
-            band = np.zeros((n_sys, m, 2 * m))  # C order, so ``ab`` below is Fortran-ordered
-            for b in range(m):
-                band[:, b, m - 1 - b :] = col[:, : m + b + 1, b]
-            if fixed_any:
-                band[:, :, -1][sys_known] = 1.0
+            # LAPACK's upper band (2m rows), column J*m + b in band[J, b] (C order, so ``ab`` is
+            # Fortran-ordered): keyframe J's from pieces J-1 and J (see :class:`_Tables`)
+            band = pieces[lo:hi, tb.band_left] + pieces[lo + 1 : hi + 1, tb.band_right]  # (n_sys, m, 2m)
+            band[0] *= tb.band_first  # nothing above the first keyframe of the system
+            ab = band.reshape(n_sys * m, 2 * m)
+            if sys_known.any():  # a fixed unknown leaves the system: its row and column out, u = value
+                free = (~sys_known).reshape(-1).astype(float)
+                above = np.zeros(2 * m - 1 + free.size)  # band entry (j, k) is row j + k - (2m-1)
+                above[2 * m - 1 :] = free
+                ab *= np.ndarray(ab.shape, float, above, 0, (above.itemsize, above.itemsize))
+                ab *= free[:, None]
                 flat = sys_known.reshape(-1)
+                ab[flat, -1] = 1.0
                 rhs[flat] = data[lo:hi, 1:].reshape(n_sys * m, g)[flat]
-            ab = band.reshape(n_sys * m, 2 * m).T
+            ab = ab.T
             _, u, info = _pbsv(ab, rhs, lower=0, overwrite_ab=1, overwrite_b=1)
             if info != 0:
                 raise SolverError(
@@ -192,16 +243,22 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
                     f"Hessian not positive definite, LAPACK pbsv info={info})"
                 )
             data[lo:hi, 1:] = u.reshape(n_sys, m, g)
-        local = np.concatenate([data[:-1], data[1:]], axis=1)  # (S, 2r, G) Hermite data
-        a = np.matmul(inv, local * f[:, :, None])
+        local = local * f[:, :, None]  # the Hermite data, now solved, as tau-derivatives
+        a = np.matmul(tb.inv, local)
         x[:, :, axes] = a
-        at = np.matmul(ends, a) * to_knot[:, :, None]  # (S, 2 n_o, G) in keyframe units
-        worst = max(worst, np.abs(at[:, : 2 * r] - local * local_scale).max())  # values, pins, continuity < r
-        # orders m = r..2r-2: at a keyframe where derivative 2r-1-m is free, the jump of order m
-        # vanishes (at an end, order m itself); continuity may require it as well
-        jump = np.zeros((n_knots, r - 1, g))
-        jump[1:] = at[:, 2 * r + r - 1 :]
-        jump[:-1] -= at[:, 2 * r : 2 * r + r - 1]
-        need = ~known[:, ::-1] | need_constraint  # column m - r <-> derivative 2r-1-m
-        worst = max(worst, np.abs(jump * need[:, :, None]).max())
+        # The certificate, in keyframe units: rows 0..2r-1 the Hermite data recovered (values, pins,
+        # continuity below r); orders r..2r-2 (m rows at either end) where derivative 2r-1-order is
+        # free at a keyframe: the jump there (at an end, the order itself), unless continuity requires it anyway.
+        skip = known[:, ::-1].copy()  # (M+1, m): column i <-> order r+i <-> derivative r-1-i
+        skip[1:-1] &= unrequired  # (at the ends no continuity)
+        weight = to_knot * tb.end_scale  # ... and a jump not checked weighs 0 on both sides
+        weight[:, 2 * r : 2 * r + m][skip[:-1]] = 0.0
+        weight[:, 2 * r + m :][skip[1:]] = 0.0
+        at = np.matmul(tb.ends, a)  # (S, 2r + 2m, G)
+        at[:, : 2 * r] -= local
+        at *= weight[:, :, None]
+        left, right = at[:, 2 * r : 2 * r + m], at[:, 2 * r + m :]
+        left[1:] -= right[:-1]  # minus the jump at keyframes 1..M-1 (at keyframe 0 the order itself)
+        right[:-1] = 0.0  # (at the last keyframe the order itself)
+        worst = max(worst, np.abs(at, out=at).max())
     return x.reshape(n_seg * 2 * r, problem.n_axes), float(worst) / (1.0 + float(scale))

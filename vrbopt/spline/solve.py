@@ -8,8 +8,8 @@ Back-ends (each one function ``problem -> (x, status, residual)``):
 - ``"banded"``: equality constraints only, any problem: the banded KKT solve (:mod:`.banded`);
 - ``"clarabel"``: the same QP through cvxpy + Clarabel (:mod:`.clarabel`), which also takes bounds
   on a coordinate over the whole trajectory;
-- ``"auto"`` (default): reduced where it applies and its measured residual is at most
-  :data:`REDUCED_ACCEPT`, banded elsewhere, and when the problem has bounds that the banded optimum does not
+- ``"auto"`` (default): reduced where it applies, its rounding bound from the piece lengths
+  (:func:`.reduced.forward_error`) and its measured residual are at most :data:`REDUCED_ACCEPT`, banded elsewhere, and when the problem has bounds that the banded optimum does not
   provably satisfy, Clarabel. (An optimum that satisfies the bounds is the bounded optimum too.)
 """
 
@@ -26,23 +26,28 @@ from .banded import solve_banded
 from .clarabel import solve_clarabel
 from .constraints import bounds_certified, constraint_residual
 from .problem import MinSnapProblem, MinSnapSolution, cost, make_problem, trajectory
-from .reduced import applies, solve_reduced
+from .reduced import applies, forward_error, solve_reduced
 
 #: Largest relative equality residual accepted from each back-end.
 RESIDUAL_TOLERANCE = {"reduced": 1e-8, "banded": 1e-8, "clarabel": 1e-6}
 
 
-#: ``auto`` keeps the reduced solution when its measured residual (constraints and optimality)
-#: is at most this (typically ~1e-13); above it the banded KKT solve is used. The reduced
-#: Hessian sums cost blocks of neighbouring pieces: with pieces of very different lengths (50 ms
-#: beside 1000 s) a long piece's share drowns in a short one's rounding, and only the residual shows it.
+#: ``auto`` takes the reduced form when the bound on what its rounding can leave in the
+#: trajectory (:func:`.reduced.forward_error`: neighbouring pieces up to ~13x apart in length
+#: for snap) and its measured residual (constraints and optimality, typically ~1e-13) are at most
+#: this; otherwise the banded KKT solve. The reduced Hessian sums cost blocks of neighbouring
+#: pieces, and a long piece's share drowns in a short one's rounding, which the residual (a
+#: backward error) does not show with smooth data.
 REDUCED_ACCEPT = 1e-10
 
 
 def _equalities(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
     """The optimum under the equality constraints alone: (x, back-end, status, relative residual)."""
     note = ""
-    if applies(problem):
+    bound = forward_error(problem)
+    if applies(problem) and bound > REDUCED_ACCEPT:
+        note = f" (the reduced form's rounding could reach {bound:.1e}: neighbouring pieces' lengths too far apart)"
+    elif applies(problem):
         try:
             x, res = solve_reduced(problem)
         except SolverError as exc:  # not positive definite in floating point: the KKT form may still solve it
@@ -61,6 +66,10 @@ def _reduced(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
     if not applies(problem):
         raise SpecError("the reduced back-end needs an odd degree, fixed derivatives of order below "
                         "(degree + 1) / 2 and a continuity the Hermite form gives; use 'banded' or 'auto'")
+    bound = forward_error(problem)
+    if bound > RESIDUAL_TOLERANCE["reduced"]:
+        raise SolverError(f"min-snap (reduced): neighbouring pieces' lengths are too far apart: its rounding could "
+                          f"reach {bound:.1e} (relative), which its residual does not show; use 'banded' or 'auto'")
     x, res = solve_reduced(problem)
     return x, "reduced", "solved", res
 
