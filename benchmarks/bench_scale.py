@@ -58,7 +58,7 @@ from vrbopt.outputs.files import write_atomic  # noqa: E402
 from vrbopt.outputs.numtext import load_kernel  # noqa: E402
 from vrbopt.outputs.tables import setpoint_rows, setpoints_csv, warm_worker, write_outputs  # noqa: E402
 from vrbopt.pipeline import plan_phases, solve_show, solve_vrb  # noqa: E402
-from vrbopt.sampling import Grid, evaluate  # noqa: E402
+from vrbopt.sampling import Grid, evaluate, evaluate_chunks  # noqa: E402
 
 
 # ------------------------------------------------------------------ the baseline bookkeeping
@@ -139,10 +139,9 @@ def per_sample(spec: Path, repeat: int) -> dict:
     starts = range(1000, 1000 + 40 * chunk, chunk)  # 640 samples x 1000 vehicles
     n = len(starts) * chunk * show.n_vehicles
 
-    def ours():
+    def ours():  # as the pipeline runs it: the VRB sampled once per span of chunks
         table = None
-        for a in starts:
-            s = evaluate(vrb, local, grid.times(a, a + chunk), show.vehicle)
+        for s in evaluate_chunks(vrb, local, grid, show.vehicle, chunk, starts[0], starts[-1] + chunk):
             m, _ = check_actuators(s.t, s.state, show.vehicle, names)
             table = m if table is None else table.merge(m)
         return table.as_dict(names)
@@ -197,13 +196,17 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
             executor.start(warm_worker)
             list(executor.map(abs, [1, 2]))  # the pool started and warm: time the table, not the start
             text, written = [], []
-            for _ in range(max(3, repeat // 2)):
+            for i in range(max(3, repeat // 2)):
                 t0 = time.perf_counter()
                 size = sum(len(part) for part in setpoints_csv(result, executor))
                 text.append(time.perf_counter() - t0)
+                # a new file each time, as ``vrbopt solve`` writes into a new folder: renamed over
+                # an existing file, ext4 (auto_da_alloc) writes it back to disk first, 0.4-0.7 s here
+                path = work / f"setpoints_{i}.csv"
                 t0 = time.perf_counter()
-                write_atomic(work / "setpoints.csv", setpoints_csv(result, executor))
+                write_atomic(path, setpoints_csv(result, executor))
                 written.append(time.perf_counter() - t0)
+                path.unlink()
             out[name] = {"rows_per_s": rows / statistics.median(text), "file_rows_per_s": rows / statistics.median(written),
                          "bytes": size}
     return out

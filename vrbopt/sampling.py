@@ -97,14 +97,22 @@ def evaluate(vrb: VrbTrajectory, local: PiecewisePolynomial, t: np.ndarray,
              vehicle: VehicleModel | None = None) -> Samples:
     """Sample a plan at times ``t`` (T,), s: the local plan ``local`` (value shape (N, 3), m, VRB
     frame) carried by the VRB ``vrb``; with ``vehicle``, the flatness map too."""
-    t = np.asarray(t, dtype=float)
-    state = vrb.state(t)
+    return _carried(vrb.state(np.asarray(t, dtype=float)), local, vehicle)
+
+
+def _carried(state: VrbState, local: PiecewisePolynomial, vehicle: VehicleModel | None) -> Samples:
+    """:func:`evaluate` from the VRB already sampled."""
     position = vehicle_positions(state, local)
     n_veh = local.value_shape[0]
     vrb_yaw = state.angles[:3, :, 2][:, :, None]  # (3, T, 1): every vehicle flies the VRB's yaw
     yaw = np.repeat(vrb_yaw, n_veh, axis=2)
     flat = None if vehicle is None else flat_to_state(position, vrb_yaw, vehicle)
-    return Samples(t, state, position, yaw, flat)
+    return Samples(state.t, state, position, yaw, flat)
+
+
+#: Samples of the VRB evaluated at once by :func:`evaluate_chunks` (a chunk of a big team is a
+#: few samples, and the VRB's state costs the same few hundred array operations for 16 or 512).
+VRB_SPAN_SAMPLES = 512
 
 
 def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, vehicle: VehicleModel | None,
@@ -112,8 +120,11 @@ def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, 
     """:func:`evaluate` over the grid's samples a..b-1 (all by default) in consecutive chunks of
     at most ``chunk`` samples (memory bounded by the chunk, whatever the grid's length). A
     sample's numbers do not depend on the chunk it is evaluated in."""
-    for t in grid.chunks(chunk, a, b):
-        yield evaluate(vrb, local, t, vehicle)
+    span = chunk * max(1, VRB_SPAN_SAMPLES // chunk)
+    for t in grid.chunks(span, a, b):
+        state = vrb.state(t)
+        for c in range(0, t.size, chunk):
+            yield _carried(state.take(slice(c, c + chunk)), local, vehicle)
 
 
 def plan_part(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, a: int, b: int
