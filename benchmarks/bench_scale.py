@@ -54,9 +54,8 @@ from vrbopt import load_show  # noqa: E402
 from vrbopt.checks import TOLERANCE, Margin, Violation, _episodes, actuator_quantities, check_actuators  # noqa: E402
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial  # noqa: E402
 from vrbopt.outputs.columns import part_samples, row_tasks  # noqa: E402
-from vrbopt.outputs.files import write_atomic  # noqa: E402
 from vrbopt.outputs.numtext import load_kernel  # noqa: E402
-from vrbopt.outputs.tables import setpoint_rows, setpoints_csv, warm_worker, write_outputs  # noqa: E402
+from vrbopt.outputs.tables import setpoint_rows, setpoints_csv, warm_worker, write_outputs, write_setpoints_csv  # noqa: E402
 from vrbopt.pipeline import plan_phases, solve_show, solve_vrb  # noqa: E402
 from vrbopt.sampling import Grid, evaluate, evaluate_chunks  # noqa: E402
 
@@ -204,7 +203,7 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
                 # an existing file, ext4 (auto_da_alloc) writes it back to disk first, 0.4-0.7 s here
                 path = work / f"setpoints_{i}.csv"
                 t0 = time.perf_counter()
-                write_atomic(path, setpoints_csv(result, executor))
+                write_setpoints_csv(result, path, executor)
                 written.append(time.perf_counter() - t0)
                 path.unlink()
             out[name] = {"rows_per_s": rows / statistics.median(text), "file_rows_per_s": rows / statistics.median(written),

@@ -54,6 +54,25 @@ def test_one_process_local_processes_and_dask_agree_bit_for_bit(tmp_path, small_
     assert result.diagnostics.violations  # the failing show's violations are part of what agreed
 
 
+def test_a_table_that_fails_half_way_leaves_nothing(tmp_path, small_tasks, monkeypatch):
+    """Local workers leave their parts in files beside the table; when the table fails half way
+    (here the second part's copy), neither the table nor a part nor their folder is left."""
+    result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
+    copied = []
+
+    def failing(dst, src, size):
+        if copied:
+            raise OSError(28, "No space left on device")
+        copied.append(src)
+        real(dst, src, size)
+
+    real = tables.append_file
+    monkeypatch.setattr(tables, "append_file", failing)
+    with LocalProcesses(2) as local, pytest.raises(OSError, match="No space"):
+        tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
+    assert copied and list(tmp_path.iterdir()) == []
+
+
 def test_workers_flag_gives_the_same_files(tmp_path):
     spec = PROBLEMS / "grid_25.yaml"
     for n in (1, 2):

@@ -90,6 +90,9 @@ class Serial:
     """Every task in this process, in order."""
 
     workers = 1
+    #: Whether tasks run apart from this process but on its file system, so that a large result
+    #: is cheaper left in a file than sent back (see :func:`vrbopt.outputs.tables.write_setpoints_csv`).
+    shares_files = False
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         """fn over the tasks, results in order. ``worthwhile`` False: the tasks are too small to
@@ -129,6 +132,8 @@ def _windowed(submit: Callable, result: Callable, fn: Callable, tasks: Iterable,
 
 class LocalProcesses(Serial):
     """A pool of ``workers`` fresh processes (spawned: no state inherited from this one)."""
+
+    shares_files = True
 
     def __init__(self, workers: int):
         self.workers = workers

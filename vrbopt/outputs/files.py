@@ -67,6 +67,25 @@ def write_atomic(path: str | Path, data: str | bytes | Iterable[str | bytes]) ->
     return Path(path)
 
 
+def append_file(dst, src_path: str | Path, size: int) -> None:
+    """Append the ``size`` bytes of the file ``src_path`` to the open binary file ``dst``, copied
+    by the kernel (``copy_file_range``; through a buffer where the system has no such call)."""
+    dst.flush()  # its buffered bytes first: the copy writes at the descriptor's position
+    with open(src_path, "rb") as src:
+        left = size
+        try:
+            while left:
+                n = os.copy_file_range(src.fileno(), dst.fileno(), left)  # advances both positions
+                if n == 0:
+                    raise OSError(f"{src_path}: {left} bytes short")
+                left -= n
+        except (AttributeError, OSError) as exc:
+            if isinstance(exc, OSError) and exc.errno not in (errno.EXDEV, errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+                raise
+            src.seek(size - left)
+            shutil.copyfileobj(src, dst)
+
+
 def check_output_path(flag: str, text: str) -> Path:
     """The output folder named by a flag, or a UsageError naming the flag, the path and why."""
     if not text or not text.strip():

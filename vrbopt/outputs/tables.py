@@ -8,6 +8,9 @@ bytes. Files are written through :func:`vrbopt.outputs.files.write_atomic`.
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import tempfile
 from collections.abc import Iterator
 from functools import partial
 from pathlib import Path
@@ -23,7 +26,7 @@ from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
-from .files import write_atomic
+from .files import append_file, open_atomic, write_atomic
 from .numtext import COMPILED_MIN_ROWS, Labels, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
@@ -81,6 +84,31 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
     yield from progress(executor.map(task, tasks, window=executor.workers + 1), total=n_tasks, desc="setpoints.csv")
 
 
+def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial | None = None) -> Path:
+    """Write ``setpoints.csv`` (atomically, see :func:`.files.write_atomic`): the bytes of
+    :func:`setpoints_csv`. Workers on this machine leave each part's text in a file beside
+    ``path``, which the kernel copies onto the table: sent back through a pipe, the text (about
+    480 bytes a row) cost this process a third of a core in copies, on a machine whose cores the
+    workers need."""
+    executor = executor or Serial()
+    if not executor.shares_files:
+        return write_atomic(path, setpoints_csv(result, executor))
+    path = Path(path)
+    folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.parts-", dir=path.parent))
+    try:
+        tasks, n_tasks = row_tasks(result)
+        task = partial(_spooled_setpoint_task, compiled=is_big(result.show), folder=str(folder))
+        parts = executor.map(task, tasks, window=executor.workers + 1)
+        with open_atomic(path) as f:
+            f.write((",".join(SETPOINT_COLUMNS) + "\n").encode())
+            for part_path, size in progress(parts, total=n_tasks, desc="setpoints.csv"):
+                append_file(f, part_path, size)
+                os.unlink(part_path)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return path
+
+
 def warm_worker(printer: bool = True) -> None:
     """Run by each worker as it starts, for a large show, while the parent solves the spline:
     this module's imports (the pipeline, sampling, flatness) and, with ``printer``, the compiled
@@ -98,6 +126,16 @@ def _setpoint_task(task, compiled: bool) -> bytes:
     """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
     names = task[3]
     return b"".join(setpoint_rows(samples, names, compiled) for samples in part_samples(task))
+
+
+def _spooled_setpoint_task(task, compiled: bool, folder: str) -> tuple[str, int]:
+    """:func:`_setpoint_task` written to a new file in ``folder``: its path and size."""
+    names, size = task[3], 0
+    fd, part_path = tempfile.mkstemp(suffix=".csv", dir=folder)
+    with os.fdopen(fd, "wb") as f:
+        for samples in part_samples(task):
+            size += f.write(setpoint_rows(samples, names, compiled))
+    return part_path, size
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
@@ -207,7 +245,7 @@ def write_outputs(result: ShowResult, out_dir: str | Path, timings: bool = True,
     if table_format == "parquet":
         paths = write_parquet_tables(result, out, executor)
     else:
-        paths = [write_atomic(out / "setpoints.csv", setpoints_csv(result, executor)),
+        paths = [write_setpoints_csv(result, out / "setpoints.csv", executor),
                  write_atomic(out / "vrb.csv", vrb_csv(result))]
     paths.append(write_atomic(out / "plan.json", json_text(plan_dict(result))))
     paths.append(write_atomic(out / "diagnostics.json", json_text(diagnostics_dict(result, timings))))
