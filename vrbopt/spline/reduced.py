@@ -17,7 +17,7 @@ The solve is certified afterwards from the coefficients: the constraints and the
 conditions above, a backward error. It cannot see what pieces of very different lengths do: the
 Hessian at a keyframe sums its two pieces' blocks, and a long piece's share keeps only a fraction
 of its digits in a short one's rounding (smooth data with pieces of 1 s beside 100 s: residual
-1e-14, trajectory off by 1e-7). :func:`forward_error` bounds that from the lengths alone, and
+1e-14, trajectory off by 1e-7). :func:`forward_error` estimates that from the lengths alone, and
 ``auto`` takes the banded KKT form where it is too large.
 """
 
@@ -56,9 +56,9 @@ class _Tables(NamedTuple):
     hess_uk: np.ndarray  # (2m, 2r): the cost's Hessian in those data, rows at the unknowns
     exponents: np.ndarray  # (3r-1,): the powers 1-2r .. r-1 of a piece's length that scale it
     f_index: np.ndarray  # (2r,): in ``exponents``, the order of each datum
-    hess_index: np.ndarray  # (2m, 2r): ... the order of an unknown plus that of a datum, plus 1-2r
-    band_left: np.ndarray  # (m, 2m): entry of a piece's flat ``hess_uk`` in the band of its right keyframe
-    band_right: np.ndarray  # (m, 2m): ... of its left keyframe (2m*2r: none, zero)
+    hess_index: np.ndarray  # (2m, 2r): in ``exponents``, an unknown's order plus a datum's (h^(1-2r+i+j))
+    band_left: np.ndarray  # (m, 2m): the entry of a piece's flat ``hess_uk`` in its right keyframe's band
+    band_right: np.ndarray  # (m, 2m): ... in its left keyframe's band (index 2m*2r: no term, a zero)
     band_first: np.ndarray  # (m, 2m): 1 where the band of a system's first keyframe stays inside it
     ends: np.ndarray  # (2m+2r, 2r): coefficients -> tau-derivatives 0..r-1 at 0, at 1, then over k! r..2r-2 at 0, at 1
     end_end: np.ndarray  # (2m+2r,): the end (False: 0, True: 1) of a row of ``ends``
