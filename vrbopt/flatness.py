@@ -109,9 +109,10 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     the same order of operations, so the results are the same bits.
     """
     scale = np.array([1.0, 1.0, 0.5]).reshape((3,) + (1,) * (position.ndim - 2))  # 1 / k!: derivatives -> jet
-    t_jet = [position[2:5, ..., i].copy() for i in range(3)]  # contiguous copies: changed below
+    # (3, ...) each, contiguous: the thrust acceleration p'' + g e_z (scale[0] is 1, so adding g
+    # after scaling is the same bits as before)
+    t_jet = tuple(position[2:5, ..., i] * scale for i in range(3))
     t_jet[2][0] += GRAVITY_MPS2
-    t_jet = tuple(c * scale for c in t_jet)  # (3, ...) each: thrust acceleration p'' + g e_z
     free_fall = _norm0(t_jet) < FREE_FALL_MPS2
     if np.any(free_fall):
         # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)

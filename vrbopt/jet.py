@@ -119,12 +119,15 @@ def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     order = m.shape[0]
     batch = np.broadcast_shapes(m.shape[1:-2], v.shape[1:-1])
     out = np.zeros((order, 3) + batch)
-    live = [bool(np.any(v[k])) for k in range(order)]  # a hold's r has no moving terms: skip them
+    # a hold's r has no moving terms: skip them; each live term's components copied contiguous
+    # once (a term is used by every higher order k, and read at v's stride of 3 it cost twice)
+    parts = [tuple(np.ascontiguousarray(v[k][..., a]) for a in range(3)) if np.any(v[k]) else None
+             for k in range(order)]
     for k in range(order):
         for j in range(k + 1):
-            if live[k - j]:
-                mj, vk = m[j], v[k - j]
-                v0, v1, v2 = vk[..., 0], vk[..., 1], vk[..., 2]
+            if parts[k - j] is not None:
+                mj = m[j]
+                v0, v1, v2 = parts[k - j]
                 for i in range(3):
                     out[k, i] += mj[..., i, 0] * v0 + mj[..., i, 1] * v1 + mj[..., i, 2] * v2
     return np.moveaxis(out, 1, -1)
