@@ -10,7 +10,8 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
    below), timed alternately, medians, after checking that both give the same numbers.
 2. ``setpoints.csv`` of grid_100: printing evaluated rows by the compiled kernel against Python's
    ``%`` (the printer it replaced) on one core, then the whole table (evaluation and printing)
-   with 1 process and 2 warm worker processes, as text and written to a file.
+   with 1 process and 2 warm worker processes, as text (the iterator, parts sent back) and
+   written to a new file by ``write_setpoints_csv`` as ``vrbopt solve`` writes it.
 3. Peak memory (the whole process tree, sampled every 50 ms) of ``vrbopt solve`` on a hold-only
    1000-vehicle show of 20 s and of 3 minutes, 2 workers, CSV and Parquet tables.
 4. ``problems/grid_100.yaml`` (100 vehicles, 48 s, 4 optimized transitions): wall and peak with
