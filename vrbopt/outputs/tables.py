@@ -105,7 +105,14 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
                 append_file(f, part_path, size)
                 os.unlink(part_path)
     finally:
-        shutil.rmtree(folder, ignore_errors=True)
+        # renamed first: a worker still running after a failure can then no longer create a part
+        # in it once its listing for removal has begun
+        gone = folder.with_name(folder.name + "-removed")
+        try:
+            os.rename(folder, gone)
+        except OSError:
+            gone = folder
+        shutil.rmtree(gone, ignore_errors=True)
     return path
 
 
