@@ -187,9 +187,10 @@ def _load(args):
         raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
                           f"{MAX_OUTPUT_ROWS:g} supported: lower the rate"])
     if args.command == "solve" and args.table_format == "csv":
-        # the table, and one part of it twice while the kernel copies it from a worker's file
-        part = WRITE_CHUNKS_PER_TASK * CHUNK_SAMPLES * SETPOINT_ROW_BYTES
-        check_free_space("--out", args.out, rows * SETPOINT_ROW_BYTES + part)
+        # the table, and (a table of several parts) one part twice while the kernel copies it
+        # from a worker's file
+        part_rows = WRITE_CHUNKS_PER_TASK * CHUNK_SAMPLES
+        check_free_space("--out", args.out, (rows + (part_rows if rows > part_rows else 0)) * SETPOINT_ROW_BYTES)
     return show
 
 

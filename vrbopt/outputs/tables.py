@@ -91,12 +91,12 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
     480 bytes a row) cost this process a third of a core in copies, on a machine whose cores the
     workers need."""
     executor = executor or Serial()
-    if not executor.shares_files:
+    tasks, n_tasks = row_tasks(result)
+    if not executor.shares_files or n_tasks <= 1:  # (one part is computed here anyway)
         return write_atomic(path, setpoints_csv(result, executor))
     path = Path(path)
     folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.parts-", dir=path.parent))
     try:
-        tasks, n_tasks = row_tasks(result)
         task = partial(_spooled_setpoint_task, compiled=is_big(result.show), folder=str(folder))
         parts = executor.map(task, tasks, window=executor.workers + 1)
         with open_atomic(path) as f:
