@@ -24,7 +24,7 @@ from .compare import compare_show, table
 from .errors import InputError, SolverError, UsageError
 from .executor import Serial, make_executor
 from .outputs import crazyflie, write_atomic, write_outputs
-from .outputs.columns import WRITE_CHUNKS_PER_TASK
+from .outputs.columns import part_rows
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
 from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
@@ -33,7 +33,7 @@ from .outputs.parquet import require_pyarrow
 from .outputs.skyc import export_skybrush
 from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
-from .pipeline import CHUNK_SAMPLES, in_local_frame, solve_show
+from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
 from .transitions import METHOD_NAMES
@@ -189,8 +189,8 @@ def _load(args):
     if args.command == "solve" and args.table_format == "csv":
         # the table, and (a table of several parts) one part twice while the kernel copies it
         # from a worker's file
-        part_rows = WRITE_CHUNKS_PER_TASK * CHUNK_SAMPLES
-        check_free_space("--out", args.out, (rows + (part_rows if rows > part_rows else 0)) * SETPOINT_ROW_BYTES)
+        part = part_rows(show.n_vehicles)
+        check_free_space("--out", args.out, (rows + (part if rows > part else 0)) * SETPOINT_ROW_BYTES)
     return show
 
 

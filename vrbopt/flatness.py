@@ -134,8 +134,8 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     x_b = jet.cross_xyz(y_b, z_b)
     at, d1, d2 = ([tuple(v[k] for v in b) for b in (x_b, y_b, z_b)] for k in range(3))
     # columns x_B, y_B, z_B: stored column-major (entry (i, j) at [j, i]) so that each component is
-    # one contiguous copy (writing them at a stride of 9 cost 6 % of the checks, which never read
-    # R); r0 is a (..., 3, 3) view of it, copied where a reader wants it contiguous
+    # one contiguous copy (writing them at a stride of 9 cost 3 % of this map, and the checks never
+    # read R); r0 is a (..., 3, 3) view of it, copied where a reader wants it contiguous
     columns = np.empty((3, 3) + at[0][0].shape)
     for j, column in enumerate(at):
         for i in range(3):

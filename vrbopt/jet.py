@@ -120,7 +120,7 @@ def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     batch = np.broadcast_shapes(m.shape[1:-2], v.shape[1:-1])
     out = np.zeros((order, 3) + batch)
     # a hold's r has no moving terms: skip them; each live term's components copied contiguous
-    # once (a term is used by every higher order k, and read at v's stride of 3 it cost twice)
+    # once (a term is used by every higher order k; read at v's stride of 3, matvec took 10 % longer)
     parts = [tuple(np.ascontiguousarray(v[k][..., a]) for a in range(3)) if np.any(v[k]) else None
              for k in range(order)]
     for k in range(order):

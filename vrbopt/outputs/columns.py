@@ -67,12 +67,22 @@ def setpoint_columns(s: Samples) -> list[np.ndarray]:
 WRITE_CHUNKS_PER_TASK = 2
 
 
+def _chunk(n_vehicles: int) -> int:
+    """Output samples per chunk: about ``CHUNK_SAMPLES`` vehicle-samples."""
+    return max(1, CHUNK_SAMPLES // n_vehicles)
+
+
+def part_rows(n_vehicles: int) -> int:
+    """Setpoint rows in one task of :func:`row_tasks` (the last may have fewer)."""
+    return _chunk(n_vehicles) * WRITE_CHUNKS_PER_TASK * n_vehicles
+
+
 def row_tasks(result: ShowResult) -> tuple[Iterator[tuple], int]:
     """The tasks that evaluate the output grid for the setpoint table, in parts of
     :data:`WRITE_CHUNKS_PER_TASK` chunks of about ``CHUNK_SAMPLES`` vehicle-samples, each carrying
     only the pieces of the plan that own its part; and how many there are."""
     grid, show = result.output_grid, result.show
-    chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
+    chunk = _chunk(show.n_vehicles)
     span = chunk * WRITE_CHUNKS_PER_TASK
     tasks = ((*plan_part(result.vrb, result.local, grid, a, a + span), show.vehicle, show.vehicle_names,
               grid, a, a + span, chunk) for a in range(0, grid.count, span))

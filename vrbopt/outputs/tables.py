@@ -73,10 +73,13 @@ def vrb_rows(t: np.ndarray, state: VrbState, compiled: bool | None = None) -> me
     return rows_to_bytes(vrb_values(t, state), compiled)
 
 
+_SETPOINT_HEADER = (",".join(SETPOINT_COLUMNS) + "\n").encode()
+
+
 def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterator[str | bytes | memoryview]:
     """``setpoints.csv`` part by part: the header, then the rows of consecutive parts of the
     output grid, evaluated and formatted as tasks of ``executor`` (the text does not depend on it)."""
-    yield ",".join(SETPOINT_COLUMNS) + "\n"
+    yield _SETPOINT_HEADER
     tasks, n_tasks = row_tasks(result)
     executor = executor or Serial()
     task = partial(_setpoint_task, compiled=is_big(result.show))
@@ -100,7 +103,7 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
         task = partial(_spooled_setpoint_task, compiled=is_big(result.show), folder=str(folder))
         parts = executor.map(task, tasks, window=executor.workers + 1)
         with open_atomic(path) as f:
-            f.write((",".join(SETPOINT_COLUMNS) + "\n").encode())
+            f.write(_SETPOINT_HEADER)
             for part_path, size in progress(parts, total=n_tasks, desc="setpoints.csv"):
                 append_file(f, part_path, size)
                 os.unlink(part_path)
@@ -129,19 +132,20 @@ def is_big(show: Show) -> bool:
     return output_rows(show) >= COMPILED_MIN_ROWS
 
 
-def _setpoint_task(task, compiled: bool) -> bytes:
+def _part_rows(task, compiled: bool) -> Iterator[memoryview]:
     """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
-    names = task[3]
-    return b"".join(setpoint_rows(samples, names, compiled) for samples in part_samples(task))
+    return (setpoint_rows(samples, task[3], compiled) for samples in part_samples(task))
+
+
+def _setpoint_task(task, compiled: bool) -> bytes:
+    return b"".join(_part_rows(task, compiled))
 
 
 def _spooled_setpoint_task(task, compiled: bool, folder: str) -> tuple[str, int]:
     """:func:`_setpoint_task` written to a new file in ``folder``: its path and size."""
-    names, size = task[3], 0
     fd, part_path = tempfile.mkstemp(suffix=".csv", dir=folder)
     with os.fdopen(fd, "wb") as f:
-        for samples in part_samples(task):
-            size += f.write(setpoint_rows(samples, names, compiled))
+        size = sum(f.write(rows) for rows in _part_rows(task, compiled))
     return part_path, size
 
 

@@ -194,17 +194,18 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
     # where it is optimality's (the matching derivative free)
     unrequired = tb.high_orders > c
     worst = scale = 0.0
-    given = problem.fixed == problem.fixed  # not NaN
-    groups = [slice(None)] if (given == given[:, :, :1]).all() else axis_groups(problem)  # the usual case: one
+    groups = axis_groups(problem)
     x = np.empty((n_seg, 2 * r, problem.n_axes))
     for axes in groups:
-        g, first = (problem.n_axes, 0) if isinstance(axes, slice) else (axes.size, axes[0])
+        g = axes.size
+        if len(groups) == 1:
+            axes = slice(None)  # every axis: views below, not copies
         # data per keyframe (M+1, r, G): the values, the fixed derivatives, zero at the unknowns
         data = np.zeros((n_knots, r, g))
         data[:, 0] = problem.values[:, axes]
         fixed = problem.fixed[:, :kf][:, :, axes]
         known = np.zeros((n_knots, m), dtype=bool)
-        known[:, :kf] = given[:, :kf, first]  # one pattern in the group
+        known[:, :kf] = fixed[:, :, 0] == fixed[:, :, 0]  # not NaN; one pattern in the group
         np.copyto(data[:, 1 : 1 + kf], fixed, where=known[:, :kf, None])
         scale = max(scale, np.abs(data * knot_scale[:, :, None]).max())
         # piece s's Hermite data (S, 2r, G): keyframes s and s+1, adjacent in memory (a view)

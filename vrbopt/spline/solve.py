@@ -44,10 +44,10 @@ REDUCED_ACCEPT = 1e-10
 def _equalities(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
     """The optimum under the equality constraints alone: (x, back-end, status, relative residual)."""
     note = ""
-    bound = forward_error(problem)
-    if applies(problem) and bound > REDUCED_ACCEPT:
+    bound = forward_error(problem) if applies(problem) else None
+    if bound is not None and bound > REDUCED_ACCEPT:
         note = f" (the reduced form's rounding could reach {bound:.1e}: neighbouring pieces' lengths too far apart)"
-    elif applies(problem):
+    elif bound is not None:
         try:
             x, res = solve_reduced(problem)
         except SolverError as exc:  # not positive definite in floating point: the KKT form may still solve it
