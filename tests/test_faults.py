@@ -40,7 +40,8 @@ def two_results(tmp_path_factory):
 
 
 def no_leftovers(out):
-    return [p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.tmp")]
+    """Whatever a run left beside its output folder (staging areas, locks): nothing, ever."""
+    return [p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
 
 
 @pytest.mark.parametrize("case", ["existing file", "parent is a file", "under /proc", "empty"])

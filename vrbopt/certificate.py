@@ -56,6 +56,18 @@ class LimitCertificate:
     worst: dict[str, Margin]
     intervals: int  # intervals evaluated, refinements included
 
+    @property
+    def extremes(self) -> dict[str, Margin]:
+        """Per quantity, the worst certified value: :attr:`worst`, or the worst violation where
+        one is worse (what a report shows; it never passes while a violation is listed)."""
+        out = dict(self.worst)
+        for v in self.violations:
+            if v.quantity in ("free_fall", "heading_singular"):
+                continue
+            if v.quantity not in out or v.margin < out[v.quantity].margin:
+                out[v.quantity] = Margin(v.margin, v.value, v.limit, v.time_s)
+        return out
+
 
 def intervals(start: float, end: float, step: float, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Consecutive intervals covering [start, end]: at most ``step`` long, split at every break."""

@@ -42,13 +42,57 @@ class Violation:
     indices: tuple = ()  # the vehicle indices of a pair (clearance violations)
     bound: bool = False  # the value is a certified bound between samples, not an attained value
 
+    @property
+    def margin(self) -> float:
+        """How far beyond its limit (negative): -|value - limit|."""
+        return -abs(self.value - self.limit)
+
     def message(self) -> str:
         span = "" if self.start_s == self.end_s else f" (from {self.start_s:.3f} s to {self.end_s:.3f} s)"
         what = "bound between samples " if self.bound else ""
-        return (
-            f"{self.vehicle}: {self.quantity} {what}= {self.value:.6g} at t = {self.time_s:.3f} s, "
-            f"limit {self.limit:.6g}{span}"
-        )
+        if self.quantity in ("free_fall", "heading_singular"):
+            return f"{self.vehicle}: {self.quantity} at t = {self.time_s:.3f} s{span}"
+        side = "above the upper" if self.value > self.limit else "below the lower"
+        value, limit = distinct(self.value, self.limit)
+        return f"{self.vehicle}: {self.quantity} {what}= {value} at t = {self.time_s:.3f} s, {side} limit {limit}{span}"
+
+    def as_dict(self) -> dict:
+        """The violation as diagnostics and reports list it."""
+        return {"vehicle": self.vehicle, "quantity": self.quantity, "time_s": self.time_s,
+                "value": float(self.value) if np.isfinite(self.value) else None, "limit": self.limit,
+                "start_s": self.start_s, "end_s": self.end_s, "bound": self.bound, "message": self.message()}
+
+
+def tagged(plan: list[Violation], flown: list[Violation]) -> list[dict]:
+    """An export report's violations: the plan's and the flown trajectories', each saying which."""
+    return [{**v.as_dict(), "source": "plan"} for v in plan] + [{**v.as_dict(), "source": "flown"} for v in flown]
+
+
+def distinct(value: float, limit: float, digits: int = 6) -> tuple[str, str]:
+    """``value`` and ``limit`` printed with at least ``digits`` significant digits and as many more
+    as it takes for a value beyond :data:`TOLERANCE` of its limit not to print as the limit (a
+    separation of 0.19999985 m against 0.2 m is not "0.2000"). A value within the tolerance
+    passes, and prints as its limit."""
+    if not (np.isfinite(value) and np.isfinite(limit)):
+        return f"{value:.{digits}g}", f"{limit:.{digits}g}"
+    if abs(value - limit) <= TOLERANCE:
+        return f"{limit:.{digits}g}", f"{limit:.{digits}g}"
+    for d in range(digits, 18):
+        a, b = f"{value:.{d}g}", f"{limit:.{d}g}"
+        if a != b:
+            return a, b
+    return repr(float(value)), repr(float(limit))
+
+
+def shown(value: float, limit: float, digits: int = 4) -> str:
+    """A reported figure (a worst value, a separation): :func:`distinct`'s value at ``digits``."""
+    return distinct(value, limit, digits)[0]
+
+
+def limit_side(margin: float, value: float, limit: float) -> str:
+    """Which limit a margin is measured to: "upper" when it is limit - value, "lower" when it is
+    value - limit (two-sided quantities report the nearer side)."""
+    return "upper" if abs((limit - value) - margin) <= abs((value - limit) - margin) else "lower"
 
 
 @dataclass(frozen=True)

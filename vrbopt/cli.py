@@ -15,14 +15,16 @@ import sys
 import time
 from dataclasses import replace
 from functools import partial
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import progress as progress_settings
 from .compare import compare_show, table
-from .errors import InputError, SolverError, UsageError
-from .executor import Serial, make_executor
+from .entry import exit_code
+from .errors import ExecutionError, InputError, SolverError, UsageError
+from .executor import Serial, make_executor, worker_count
 from .outputs import crazyflie, write_atomic, write_outputs
 from .outputs.columns import part_rows
 from .outputs.crazyflie_export import bundle as crazyflie_bundle
@@ -56,35 +58,36 @@ def _parser() -> argparse.ArgumentParser:
                           "1: this process only); the result is the same whatever N")
     run.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="run that work on a Dask distributed cluster (e.g. tcp://host:8786; needs vrbopt[cluster])")
+    outp = argparse.ArgumentParser(add_help=False)
+    outp.add_argument("--out", required=True, metavar="DIR",
+                      help="output folder: created, or replaced when it holds an earlier vrbopt result (its "
+                           "manifest lists every file); any other content is refused (exit 2) unless --force")
+    outp.add_argument("--force", action="store_true",
+                      help="replace the output folder even if it holds files vrbopt did not write (they are deleted)")
     v = sub.add_parser("validate", parents=[quiet], help="check a show spec and report every problem")
     v.add_argument("spec", help="show spec (YAML)")
-    s = sub.add_parser("solve", parents=[quiet, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s = sub.add_parser("solve", parents=[quiet, outp, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
     s.add_argument("spec", help="show spec (YAML)")
-    s.add_argument("--out", required=True, help="output folder (created if missing)")
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
     s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
     s.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
                    help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
                         "needs vrbopt[parquet])")
-    c = sub.add_parser("compare", parents=[quiet], help="plan every transition with each method and compare them")
+    c = sub.add_parser("compare", parents=[quiet, outp], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
-    c.add_argument("--out", required=True, help="output folder (created if missing)")
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
-    m = sub.add_parser("simulate", parents=[quiet, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
+    m = sub.add_parser("simulate", parents=[quiet, outp, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
-    m.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(m)
-    r = sub.add_parser("report", parents=[quiet, run], help="figures and a summary page for a show (plan and closed-loop flight)")
+    r = sub.add_parser("report", parents=[quiet, outp, run], help="figures and a summary page for a show (plan and closed-loop flight)")
     r.add_argument("spec", help="show spec (YAML)")
-    r.add_argument("--out", required=True, help="output folder (created if missing)")
     _simulation_options(r)
-    e = sub.add_parser("export", parents=[quiet, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
+    e = sub.add_parser("export", parents=[quiet, outp, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
-    e.add_argument("--out", required=True, help="output folder (created if missing)")
     e.add_argument("--tolerance-m", type=float, default=None,
                    help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
                         "at most 0.01 m)")
@@ -210,7 +213,7 @@ def _solve(args, show, t0: float) -> int:
     if args.table_format == "parquet":
         require_pyarrow()  # before the work, not after it
     result = solve_show(show, executor=args.executor)
-    with OutputFolder(args.out) as out:
+    with OutputFolder(args.out, args.force) as out:
         write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor,
                       table_format=args.table_format)
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
@@ -240,7 +243,7 @@ def _simulate(args, show, t0: float) -> int:
     result = solve_show(show, keep_check_samples=settings.control_rate_hz == show.check_rate_hz, executor=args.executor)
     sim = simulate(result, settings)
     report = summary(sim, show)
-    with OutputFolder(args.out) as folder:
+    with OutputFolder(args.out, args.force) as folder:
         out = folder.path
         write_atomic(out / "tracking.csv", tracking_csv(sim, show.vehicle_names, show.rate_hz))
         write_atomic(out / "simulation.json", json_text(report))
@@ -265,7 +268,7 @@ def _export(args, show, t0: float) -> int:
     if args.format == "crazyflie":
         x = export_crazyflie(result, args.tolerance_m, args.yaw_tolerance_deg)
         files = crazyflie_bundle(result, x, show.uris)
-        with OutputFolder(args.out) as folder:
+        with OutputFolder(args.out, args.force) as folder:
             for name, text in files.items():
                 write_atomic(folder.path / name, text)
             write_atomic(folder.path / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
@@ -277,7 +280,7 @@ def _export(args, show, t0: float) -> int:
         return _export_verdict(show.name, "Crazyflie pieces", result, broken, lines)
     tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
     x = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
-    with OutputFolder(args.out) as folder:
+    with OutputFolder(args.out, args.force) as folder:
         write_atomic(folder.path / "show.skyc", x.skyc)
         write_atomic(folder.path / "skybrush.zip", x.csv_zip)
         write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **x.report}))
@@ -315,7 +318,7 @@ def _compare(args, show, t0: float) -> int:
     comparisons = compare_show(show, methods)
     rows = [r.as_dict() for c in comparisons for r in c.rows]
     lines = table(comparisons)
-    with OutputFolder(args.out) as folder:
+    with OutputFolder(args.out, args.force) as folder:
         out = folder.path
         if rows:
             buf = io.StringIO()
@@ -353,10 +356,6 @@ def _bad_input(exc: InputError) -> int:
     return EXIT_BAD_INPUT
 
 
-#: Exit code after SIGINT (128 + 2, as shells report it).
-EXIT_INTERRUPTED = 130
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # argparse reports unknown or malformed flags itself (exit 2)
     t0 = time.perf_counter()
@@ -364,11 +363,18 @@ def main(argv: list[str] | None = None) -> int:
     args.executor, failed = Serial(), True
     try:
         if hasattr(args, "out"):
-            args.out = check_output_path("--out", args.out)
+            args.out = check_output_path("--out", args.out, protect=[Path(args.spec)], force=args.force)
         if hasattr(args, "workers"):
             if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
                 raise UsageError([f"--workers: {args.workers} must be in 1..{MAX_WORKERS}"])
+            if args.workers is not None and args.scheduler:
+                raise UsageError(["--workers: not used with --scheduler (the cluster's workers run the work: "
+                                  "start as many there); give one of the two"])
             show = _load(args)
+            if not args.scheduler:
+                args.workers, capped = worker_count(args.workers)
+                if capped:
+                    print(capped, file=sys.stderr)
             args.executor = make_executor(args.workers, args.scheduler)
             checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
             big_csv = args.command == "solve" and args.table_format == "csv" and is_big(show)
@@ -385,9 +391,12 @@ def main(argv: list[str] | None = None) -> int:
     except SolverError as exc:
         print(f"SOLVER FAILED: {exc}", file=sys.stderr)
         return EXIT_SOLVER
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM (vrbopt.entry): every with block has unwound
         print("interrupted: nothing was published", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return exit_code(exc)
+    except ExecutionError as exc:
+        print(f"EXECUTION FAILED: {exc}; nothing was published", file=sys.stderr)
+        return EXIT_SOLVER
     except BrokenPipeError:
         # the reader went away (e.g. `| head`): end quietly, and keep Python from complaining at exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

@@ -4,7 +4,8 @@
 (``SpecError`` for a show spec or a problem's data, ``UsageError`` for command-line options)
 carry one line per problem, each naming its place; they subclass ``ValueError`` so that library
 callers that catch ``ValueError`` keep working. ``SolverError`` says a solver did not return a
-valid solution, with its status.
+valid solution, with its status. ``ExecutionError`` says the workers running the work were
+lost during a run.
 """
 
 from __future__ import annotations
@@ -39,3 +40,8 @@ class UsageError(InputError):
 
 class SolverError(VrbOptError):
     """A solver did not return a valid solution (status read and reported)."""
+
+
+class ExecutionError(VrbOptError):
+    """The machinery that runs the work failed during a run: a local worker process died, or a
+    Dask cluster was lost or stopped answering. One line says what happened; nothing is published."""

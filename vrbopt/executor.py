@@ -27,10 +27,11 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from itertools import chain, islice
 from typing import Any
 
-from .errors import UsageError
+from .errors import ExecutionError, UsageError
 
 #: BLAS thread settings the workers are started with (read when their numpy loads): one thread
 #: each, the workers are the parallelism (more would spin against each other on the cores).
@@ -66,17 +67,22 @@ def _run_task(fn: Callable, task: Any) -> Any:
 _PR_SET_PDEATHSIG = 1
 
 
-def _start_worker() -> None:
-    """Worker start-up: Ctrl-C is left to the parent, which stops the pool (a worker prints
-    nothing), and a worker whose parent is gone (killed, even with -9) dies with it instead of
-    finishing its task for nobody."""
+def _start_worker(parent: int) -> None:
+    """Worker start-up: Ctrl-C and SIGTERM are left to the parent, which stops the pool (a worker
+    prints nothing), and a worker whose parent is gone (killed, even with -9) dies with it instead
+    of finishing its task for nobody. ``parent`` is the pid that started the pool: a parent that
+    died while this worker was starting (before the death signal was armed) is seen here."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:  # Linux: the kernel kills the worker with its parent, even mid-task in C code holding the GIL
-        if ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL) == 0:
-            return
+        armed = ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL) == 0
     except (OSError, AttributeError):
-        pass
-    parent = os.getppid()  # elsewhere: a watcher, within a second once the GIL is free
+        armed = False
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+    if armed:
+        return
+    # elsewhere: a watcher, within a second once the GIL is free
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -151,7 +157,7 @@ class LocalProcesses(Serial):
         if self._pool is None:
             os.environ.update(_ONE_THREAD)  # inherited by the workers spawned from now on
             self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_start_worker)
+                                             initializer=_start_worker, initargs=(os.getpid(),))
         return self._pool
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
@@ -161,13 +167,25 @@ class LocalProcesses(Serial):
             yield from Serial.map(self, fn, chain(first, tasks))
             return
         tasks = chain(first, tasks)
-        yield from _windowed(self._get_pool().submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+        try:
+            yield from _windowed(self._get_pool().submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+        except BrokenProcessPool:
+            raise ExecutionError(f"a local worker process died during the run ({self._deaths()})") from None
+
+    def _deaths(self) -> str:
+        """How the pool's workers ended, as far as the pool knows ("killed by SIGKILL")."""
+        codes = sorted({p.exitcode for p in (getattr(self._pool, "_processes", None) or {}).values()
+                        if p.exitcode not in (None, 0)})
+        if not codes:
+            return "it was killed or ran out of memory"
+        return ", ".join(f"killed by {signal.Signals(-c).name}" if c < 0 and -c in signal.valid_signals()
+                         else f"exit status {c}" for c in codes)
 
     def close(self, abort: bool = False) -> None:
         """Stop the pool: after its tasks, or (``abort``) at once, killing the workers."""
         if self._pool is not None:
             if abort:
-                for process in list(getattr(self._pool, "_processes", {}).values()):
+                for process in list((getattr(self._pool, "_processes", None) or {}).values()):
                     process.kill()
             self._pool.shutdown(wait=not abort, cancel_futures=True)
             self._pool = None
@@ -176,8 +194,118 @@ class LocalProcesses(Serial):
         return f"{self.workers} local processes"
 
 
+#: Seconds the command waits for a Dask scheduler to connect and answer, and for its first worker.
+DASK_CONNECT_S, DASK_FIRST_WORKER_S = 10.0, 30.0
+#: Seconds one task may take on the cluster before the run is abandoned as stalled: a task is at
+#: most a transition's NLP or one part of the checks or tables (seconds to a few minutes here),
+#: so ten minutes without a result means the cluster stopped working, not that it is slow.
+DASK_TASK_S = 600.0
+#: Seconds the cluster may have no worker at all during a run before it counts as lost.
+DASK_NO_WORKER_S = 30.0
+#: Address schemes the command supports (plain TCP; ``host:port`` means tcp://host:port).
+DASK_SCHEMES = ("tcp",)
+
+
+def _dask_address(address: str) -> tuple[str, str, int]:
+    """(address, host, port) of ``--scheduler``, or a UsageError naming what is wrong."""
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in DASK_SCHEMES:
+        raise UsageError(f"--scheduler: {address}: the {scheme}:// protocol is not supported "
+                         "(use tcp://HOST:PORT)")
+    host, _, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UsageError(f"--scheduler: {address}: not a HOST:PORT address (e.g. tcp://10.0.0.5:8786)")
+    return f"tcp://{rest}", host, int(port)
+
+
+def _probe_dask(address: str, host: str, port: int, timeout_s: float) -> None:
+    """Connect to ``host:port`` and read the greeting a Dask scheduler sends first (its comm
+    handshake: a frame count and frame lengths, distributed/comm/tcp.py and utils.py), with a
+    deadline. distributed's own connect waits for that greeting without one, so a peer that
+    accepts and stays silent would hang the command, and a peer of another protocol (an HTTP
+    server) makes it read a garbage length ("Unable to allocate 3.07 EiB")."""
+    import socket
+    import struct
+
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout_s)
+    except OSError as exc:
+        raise UsageError(f"--scheduler: {address}: cannot reach the scheduler ({exc.strerror or exc})") from None
+    deadline = time.monotonic() + timeout_s
+
+    def read(n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            sock.settimeout(max(1e-3, deadline - time.monotonic()))
+            chunk = sock.recv(n - len(data))
+            if not chunk:
+                raise ConnectionError("the peer closed the connection")
+            data += chunk
+        return data
+
+    with sock:
+        try:
+            (total,) = struct.unpack("<Q", read(8))
+            if not 16 <= total <= 1 << 20:
+                raise ValueError
+            body = read(total)
+            (frames,) = struct.unpack_from("<Q", body)
+            lengths = struct.unpack_from(f"<{frames}Q", body, 8) if 1 <= frames <= 64 else None
+            if lengths is None or 8 * (frames + 1) + sum(lengths) != total:
+                raise ValueError
+        except TimeoutError:
+            raise UsageError(f"--scheduler: {address}: the peer accepted the connection but sent no Dask greeting "
+                             f"within {timeout_s:g} s (not a Dask scheduler, or a hung one)") from None
+        except (ValueError, struct.error, ConnectionError, OSError):
+            raise UsageError(f"--scheduler: {address}: the peer does not speak Dask's protocol "
+                             "(not a Dask scheduler)") from None
+
+
+def _in_thread(call: Callable[[], Any], timeout_s: float) -> tuple[bool, Any]:
+    """(finished, result or exception) of ``call`` run in a daemon thread for at most ``timeout_s``:
+    for the cluster calls that take no timeout of their own."""
+    box: list = []
+
+    def run() -> None:
+        try:
+            box.append((True, call()))
+        except BaseException as exc:  # handed to the caller
+            box.append((False, exc))
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if not box:
+        return False, None
+    ok, value = box[0]
+    if not ok:
+        raise value
+    return True, value
+
+
+def _version_probe_source() -> str:
+    """A function, compiled outside any importable module so that it is sent by value, that says
+    whether a worker can import vrbopt and which version it has."""
+    return ("def probe():\n"
+            "    try:\n"
+            "        import vrbopt\n"
+            "    except Exception as exc:\n"
+            "        return 'cannot import vrbopt: ' + type(exc).__name__ + ': ' + str(exc)\n"
+            "    return 'vrbopt ' + vrbopt.__version__\n")
+
+
 class DaskCluster(Serial):
-    """The workers of a Dask distributed scheduler at ``address`` (or a ``Client`` given)."""
+    """The workers of a Dask distributed scheduler at ``address`` (or a ``Client`` given).
+
+    Every wait on the cluster has a deadline: connecting (the scheduler's greeting, then the
+    client, :data:`DASK_CONNECT_S`), the first worker (:data:`DASK_FIRST_WORKER_S`), each worker's
+    vrbopt version (checked on connect: a worker that cannot import vrbopt, or has another
+    version, is refused before any work), and each task during the run (:data:`DASK_TASK_S`; a
+    cluster left with no worker for :data:`DASK_NO_WORKER_S` is lost). A problem before the work
+    is a UsageError (exit 2); one during it an ExecutionError (exit 1)."""
 
     def __init__(self, address: str | None = None, client=None):
         if client is None:
@@ -185,32 +313,158 @@ class DaskCluster(Serial):
                 from distributed import Client
             except ImportError:
                 raise UsageError("--scheduler: Dask is not installed (pip install \"vrbopt[cluster]\")") from None
+            full, host, port = _dask_address(address or "")
+            _probe_dask(address or "", host, port, DASK_CONNECT_S)
             try:
-                client = Client(address, timeout="5s")
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise UsageError(f"--scheduler: {address}: cannot reach the scheduler ({exc})") from None
+                done, client = _in_thread(lambda: Client(full, timeout=f"{DASK_CONNECT_S:g}s"), DASK_CONNECT_S + 5)
+            except Exception as exc:
+                raise UsageError(f"--scheduler: {address}: cannot connect ({type(exc).__name__}: {exc})") from None
+            if not done:
+                raise UsageError(f"--scheduler: {address}: the scheduler did not complete the connection "
+                                 f"within {DASK_CONNECT_S + 5:g} s")
             self._own = True
+            self.client = client
+            try:
+                self._check_workers(address or "")
+            except BaseException:
+                self.close()
+                raise
         else:
             self._own = False
-        self.client = client
-        self.workers = max(1, sum(client.nthreads().values()))
+            self.client = client
+        self.workers = max(1, sum(self.client.nthreads().values()))
+
+    def _check_workers(self, address: str) -> None:
+        """At least one worker within :data:`DASK_FIRST_WORKER_S`, each able to import this vrbopt."""
+        import vrbopt
+
+        try:
+            self.client.wait_for_workers(1, timeout=DASK_FIRST_WORKER_S)
+        except (TimeoutError, OSError) as exc:
+            raise UsageError(f"--scheduler: {address}: no worker joined the scheduler within "
+                             f"{DASK_FIRST_WORKER_S:g} s ({type(exc).__name__})") from None
+        namespace: dict = {"__name__": "vrbopt_worker_probe"}
+        exec(_version_probe_source(), namespace)  # noqa: S102 (our own constant source)
+        want = f"vrbopt {vrbopt.__version__}"
+        for worker in sorted(self.client.nthreads()):
+            future = self.client.submit(namespace["probe"], pure=False, workers=[worker], allow_other_workers=False)
+            try:
+                got = future.result(timeout=DASK_FIRST_WORKER_S)
+            except Exception as exc:
+                raise UsageError(f"--scheduler: {address}: worker {worker} did not run a probe task within "
+                                 f"{DASK_FIRST_WORKER_S:g} s ({type(exc).__name__}: {exc})") from None
+            if got != want:
+                raise UsageError(f"--scheduler: {address}: worker {worker}: {got} (this command runs {want})")
+
+    def _result(self, future) -> Any:
+        """A task's result, waited for with the deadlines of the class docstring."""
+        from distributed import TimeoutError as DaskTimeout
+
+        start = time.monotonic()
+        workerless_since = None
+        while True:
+            try:
+                return future.result(timeout=5.0)
+            except (DaskTimeout, TimeoutError):
+                pass
+            except Exception as exc:
+                name = type(exc).__name__
+                if name in ("KilledWorker", "CancelledError", "CommClosedError", "FutureCancelledError") \
+                        or isinstance(exc, OSError):
+                    raise ExecutionError(f"the Dask cluster lost the work ({name}: {exc})") from None
+                raise
+            now = time.monotonic()
+            if self.client.status not in ("running", "connecting"):
+                raise ExecutionError(f"the connection to the Dask scheduler was lost ({self.client.status})")
+            done, n = _in_thread(lambda: len(self.client.nthreads()), 10.0)
+            if not done:
+                raise ExecutionError("the Dask scheduler stopped answering")
+            workerless_since = None if n else (workerless_since or now)
+            if workerless_since is not None and now - workerless_since > DASK_NO_WORKER_S:
+                raise ExecutionError(f"every Dask worker was lost (none for {DASK_NO_WORKER_S:g} s)")
+            if now - start > DASK_TASK_S:
+                raise ExecutionError(f"a task had no result from the Dask cluster within {DASK_TASK_S:g} s")
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         submit = lambda f, *a: self.client.submit(f, *a, pure=False)  # noqa: E731
-        yield from _windowed(submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+        yield from _windowed(submit, self._result, fn, tasks, window or 2 * self.workers)
 
     def close(self, abort: bool = False) -> None:
         if self._own:
-            self.client.close()
+            _in_thread(lambda: self.client.close(timeout=5), 10.0)
+            self._own = False
 
     def __str__(self) -> str:
         return f"Dask at {self.client.scheduler.address} ({self.workers} worker threads)"
 
 
+#: Resident memory of one local worker (bytes): the imports (numpy, SciPy, CasADi, the pipeline:
+#: 0.20-0.23 GB measured in a spawned worker) plus its tasks' working set, which the task sizes
+#: bound (a check or table part of up to a few hundred thousand vehicle-samples: ~0.1 GB).
+WORKER_BYTES = 0.35e9
+
+
+def cores() -> int:
+    """Cores this process may run on (its CPU affinity; the machine's count where unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def available_memory() -> float | None:
+    """Bytes a new process can still take here: MemAvailable, and the cgroup's limit less its use
+    where one is set (a container's limit is not in /proc/meminfo); None where neither is known."""
+    found = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    found.append(float(line.split()[1]) * 1024)
+    except OSError:
+        pass
+    for limit_file, use_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                 ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            with open(limit_file) as a, open(use_file) as b:
+                limit, used = a.read().strip(), b.read().strip()
+        except OSError:
+            continue
+        if limit.isdigit() and int(limit) < 1 << 60:
+            found.append(float(int(limit) - int(used)))
+        break
+    try:  # an address-space limit (ulimit -v) applies to each process, not to the pool
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            found.append(float(soft))
+    except (ImportError, OSError, ValueError):
+        pass
+    return min(found) if found else None
+
+
+def worker_count(requested: int | None) -> tuple[int, str | None]:
+    """Local workers to start for ``--workers requested`` (None: one per core): at most one per
+    core and at most as many as fit in 3/4 of the available memory at :data:`WORKER_BYTES` each
+    (the main process keeps the rest). Returns the count and, when it is below the request, the
+    line that says why."""
+    n_cores, memory = cores(), available_memory()
+    by_memory = max(1, int(0.75 * memory // WORKER_BYTES)) if memory is not None else n_cores
+    n = max(1, min(requested if requested is not None else n_cores, n_cores, by_memory))
+    if requested is None or n >= requested:
+        return n, None
+    why = f"{n_cores} core{'s' if n_cores != 1 else ''}"
+    if by_memory < n_cores:
+        why = f"{memory / 1e9:.2g} GB available at {WORKER_BYTES / 1e9:.2g} GB a worker"
+    return n, f"--workers: {requested} capped to {n} ({why})"
+
+
 def make_executor(workers: int | None = None, scheduler: str | None = None) -> Serial:
     """The executor the command line asks for: a Dask scheduler's address, else ``workers`` local
-    processes (default: one per core), one meaning this process alone."""
+    processes (default: one per core; capped by :func:`worker_count`, the caller prints why), one
+    meaning this process alone."""
     if scheduler:
         return DaskCluster(scheduler)
-    n = workers if workers is not None else (os.cpu_count() or 1)
+    n, _ = worker_count(workers)
     return Serial() if n <= 1 else LocalProcesses(n)

@@ -115,6 +115,19 @@ class Diagnostics:
     def passed(self) -> bool:
         return not self.all_violations and not self.failed_transitions
 
+    @property
+    def extremes(self) -> dict[str, Margin]:
+        """Per quantity, the worst certified value over the whole plan: the worst bound of the
+        intervals that passed, or the worst violation (on the grid or between samples) where one is
+        worse, so that a reported extreme never passes while a violation of it is listed."""
+        out = dict(self.limits.worst)
+        for v in self.violations + self.limits.violations:
+            if v.quantity in ("free_fall", "heading_singular") or v.quantity.startswith("switch_jump"):
+                continue
+            if v.quantity not in out or v.margin < out[v.quantity].margin:
+                out[v.quantity] = Margin(v.margin, v.value, v.limit, v.time_s)
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class ShowResult:

@@ -2,16 +2,26 @@
 
 :func:`write_atomic` writes one file through a unique temporary file and a rename.
 
-:class:`OutputFolder` builds a whole result aside and publishes it in one step. The new files are
-written into a fresh hidden sibling of the target (same file system), with ``manifest.json``
-(every file's size and SHA-256) and fsynced; then the sibling takes the target's place by one
-``rename`` (no previous result) or one ``renameat2(RENAME_EXCHANGE)`` (Linux: the two directory
-entries are swapped atomically), and the previous result is deleted. POSIX renames within one file
-system are atomic, so whatever kills the process (kill -9, SIGINT, a full disk), the target holds
-either the complete previous result or the complete new one, never a mix and never stale files of
-an older run; what a killed run leaves is a hidden ``.NAME.tmp-*`` sibling, removed by the next run.
-A lock (``flock`` on a hidden ``.NAME.lock`` sibling) refuses a second run into the same folder
-while one is writing.
+:class:`OutputFolder` builds a whole result aside and publishes it in one step, and never touches
+what vrbopt did not write:
+
+- **Whose folder.** ``--out DIR`` is created, or replaced only when it holds a vrbopt result: a
+  ``manifest.json`` of ours listing every entry of the folder, each a plain file of the listed size.
+  Anything else (a user's file, a subfolder, a changed file) is refused with exit 2 naming it,
+  unless ``--force``. The working folder, the spec's folder and their ancestors are refused always.
+  A symlinked ``--out`` is resolved once: the result is published at the link's target.
+- **Staging.** The new files are written into ``.NAME.vrbopt-XXXXXXXXXXXX/result``, a hidden
+  sibling of the target (same file system) whose marker file ``.vrbopt-staging`` names the target
+  and is ``flock``-ed by the run for its whole life: the lock lives inside the staging area, so
+  nothing else is ever created beside the result. Publishing fsyncs the files and swaps
+  ``result`` with the target by one ``renameat2(RENAME_EXCHANGE)`` (Linux) or one ``rename``
+  (no previous result); the previous result is then inside the staging area, which is removed.
+  POSIX renames within one file system are atomic, so whatever kills the process the target
+  holds the complete previous result or the complete new one.
+- **Cleanup.** A run removes only staging areas it can prove are vrbopt's and dead: the exact
+  name pattern (the target's name escaped, never a glob of user text), a real folder, a marker of
+  ours naming this target, and a lock nobody holds (a killed run's). A live one means another run
+  is writing the same folder: the younger run is refused.
 """
 
 from __future__ import annotations
@@ -22,8 +32,11 @@ import fcntl
 import hashlib
 import json
 import os
+import re
+import secrets
 import shutil
 import tempfile
+import time
 from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
@@ -86,15 +99,24 @@ def append_file(dst, src_path: str | Path, size: int) -> None:
             shutil.copyfileobj(src, dst)
 
 
-def check_output_path(flag: str, text: str) -> Path:
-    """The output folder named by a flag, or a UsageError naming the flag, the path and why."""
+def check_output_path(flag: str, text: str, protect: Iterable[Path] = (), force: bool = False) -> Path:
+    """The output folder named by a flag, resolved once (symlinks followed), or a UsageError
+    naming the flag, the path and why. ``protect``: paths (the spec) whose folders must not be the
+    output or inside it; the working folder is always protected. Without ``force``, an existing
+    folder must hold a vrbopt result (:func:`foreign_entries`)."""
     if not text or not text.strip():
         raise UsageError(f"{flag}: an output folder is needed (got an empty path)")
-    path = Path(text).expanduser().absolute()
+    path = Path(os.path.realpath(Path(text).expanduser()))
     if any(path == f or f in path.parents for f in _FORBIDDEN):
         raise UsageError(f"{flag}: {text}: results cannot be written under /{path.parts[1]}")
     if path.exists() and not path.is_dir():
         raise UsageError(f"{flag}: {text}: exists and is not a folder")
+    guarded = [(Path.cwd().resolve(), "the working folder")]
+    guarded += [(Path(os.path.realpath(p)).parent, f"the folder of {p}") for p in protect]
+    for folder, what in guarded:
+        if path == folder or path in folder.parents:
+            where = "is" if path == folder else "holds"
+            raise UsageError(f"{flag}: {text}: {where} {what}; results go into a folder of their own")
     ancestor = path
     while not ancestor.exists():
         ancestor = ancestor.parent
@@ -102,7 +124,45 @@ def check_output_path(flag: str, text: str) -> Path:
         raise UsageError(f"{flag}: {text}: {ancestor} is a file, not a folder")
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise UsageError(f"{flag}: {text}: {ancestor} is not writable")
+    if not force:
+        refuse_foreign(flag, text, path)
     return path
+
+
+def foreign_entries(folder: Path) -> list[str]:
+    """The entries of ``folder`` that are not a vrbopt result's (empty: a missing or empty folder,
+    or one whose manifest of ours lists exactly its files, each a plain file of the listed size).
+    Subfolders end in ``/``; a listed file of another size is ``name (changed)``."""
+    try:
+        entries = sorted(os.scandir(folder), key=lambda e: e.name)
+    except FileNotFoundError:
+        return []
+    try:
+        data = json.loads((folder / MANIFEST).read_text())
+        listed = data["files"] if isinstance(data, dict) and isinstance(data.get("files"), dict) else None
+    except (OSError, ValueError, UnicodeDecodeError):
+        listed = None
+    foreign = []
+    for e in entries:
+        if listed is not None and e.name == MANIFEST and e.is_file(follow_symlinks=False):
+            continue
+        if e.is_dir(follow_symlinks=False):
+            foreign.append(e.name + "/")
+        elif listed is None or e.name not in listed or not e.is_file(follow_symlinks=False):
+            foreign.append(e.name)
+        elif not isinstance(listed[e.name], dict) or e.stat(follow_symlinks=False).st_size != listed[e.name].get("bytes"):
+            foreign.append(f"{e.name} (changed)")
+    return foreign
+
+
+def refuse_foreign(flag: str, text: str | Path, path: Path) -> None:
+    """A UsageError when ``path`` holds anything vrbopt did not write (see :func:`foreign_entries`)."""
+    foreign = foreign_entries(path)
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise UsageError(f"{flag}: {text}: holds {len(foreign)} entr{'y' if len(foreign) == 1 else 'ies'} vrbopt "
+                         f"did not write ({shown}); nothing was changed: choose another folder, or --force to "
+                         "replace it")
 
 
 def check_free_space(flag: str, path: Path, need_bytes: float) -> None:
@@ -128,8 +188,9 @@ def _digest(path: Path) -> dict:
 
 
 def manifest(folder: Path) -> dict:
-    """Size and SHA-256 of every file of a folder (the manifest itself excluded)."""
-    return {"files": {p.name: _digest(p) for p in sorted(folder.iterdir()) if p.name != MANIFEST and p.is_file()}}
+    """Size and SHA-256 of every file of a folder (the manifest itself excluded), marked as ours."""
+    return {"written_by": "vrbopt",
+            "files": {p.name: _digest(p) for p in sorted(folder.iterdir()) if p.name != MANIFEST and p.is_file()}}
 
 
 def verify_folder(folder: str | Path) -> list[str]:
@@ -171,34 +232,100 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+#: The marker file inside a staging area: names the target, locked by the run that owns it.
+STAGING_MARK = ".vrbopt-staging"
+_TOKEN_HEX = 12
+
+
+def _staging_pattern(name: str) -> re.Pattern:
+    return re.compile(re.escape(f".{name}.vrbopt-") + f"[0-9a-f]{{{_TOKEN_HEX}}}")
+
+
+def _read_mark(area: Path, name: str) -> tuple[int, dict | None]:
+    """(fd, marker) of a staging area's marker (fd -1: none; marker None: not ours for ``name``)."""
+    try:
+        fd = os.open(area / STAGING_MARK, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return -1, None
+    try:
+        data = json.loads(os.read(fd, 4096).decode())
+        ok = isinstance(data, dict) and data.get("vrbopt") == "staging" and data.get("target") == name
+        return fd, data if ok else None
+    except (ValueError, UnicodeDecodeError, OSError):
+        return fd, None
+
+
+def _sweep(parent: Path, name: str, mine: Path) -> list[dict]:
+    """Remove the dead staging areas of target ``name`` in ``parent`` (proved ours: exact name,
+    a real folder, our marker naming this target, its lock free); return the markers of the live
+    ones (another run writing the same target)."""
+    pattern, live = _staging_pattern(name), []
+    for e in os.scandir(parent):
+        if not pattern.fullmatch(e.name) or e.path == str(mine) or not e.is_dir(follow_symlinks=False):
+            continue
+        fd, mark = _read_mark(Path(e.path), name)
+        if fd < 0:
+            continue  # no marker: not proved ours (a run between creating it and marking it)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                live.append(mark or {})  # a live run (its marker may still be being written)
+                continue
+            if mark is not None:
+                shutil.rmtree(e.path, ignore_errors=True)
+        finally:
+            os.close(fd)
+    return live
+
+
 class OutputFolder:
     """A result folder built aside and published whole (see the module docstring).
 
     Use as ``with OutputFolder(path) as out: write_atomic(out.path / "a.csv", text)``; the folder
-    is published when the block ends normally and discarded when it raises.
+    is published when the block ends normally and discarded when it raises. ``target`` is the
+    resolved path :func:`check_output_path` returns; ``force`` replaces a folder that holds files
+    vrbopt did not write.
     """
 
-    def __init__(self, target: Path):
+    def __init__(self, target: Path, force: bool = False):
         self.target = Path(target)
-        self.path: Path | None = None
-        self._lock = None
+        self.force = force
+        self._area: Path | None = None
+        self._mark_fd = -1
+
+    @property
+    def path(self) -> Path:
+        """The folder to write the new result's files into."""
+        if self._area is None:
+            raise RuntimeError("OutputFolder.path is only valid inside the with block")
+        return self._area / "result"
 
     def __enter__(self) -> OutputFolder:
-        parent = self.target.parent
+        parent, name = self.target.parent, self.target.name
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            self._lock = open(parent / f".{self.target.name}.lock", "a")  # noqa: SIM115 (held until __exit__)
+            area = parent / f".{name}.vrbopt-{secrets.token_hex(_TOKEN_HEX // 2)}"
+            area.mkdir(mode=0o700)
         except OSError as exc:
             raise UsageError(f"--out: {self.target}: cannot write there ({exc.strerror})") from None
+        self._area = area
         try:
-            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            self._lock.close()
-            raise UsageError(f"--out: {self.target}: another vrbopt run is writing this folder") from None
-        for stale in parent.glob(f".{self.target.name}.tmp-*"):  # left by a killed run
-            shutil.rmtree(stale, ignore_errors=True)
-        self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.tmp-", dir=parent))
-        os.chmod(self.path, 0o777 & ~_UMASK)
+            self._mark_fd = os.open(area / STAGING_MARK, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+            fcntl.flock(self._mark_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            mark = {"vrbopt": "staging", "target": name, "pid": os.getpid(), "started_ns": time.time_ns(),
+                    "token": area.name[-_TOKEN_HEX:]}
+            os.write(self._mark_fd, json.dumps(mark).encode())
+            os.fsync(self._mark_fd)
+            (area / "result").mkdir()
+            os.chmod(area / "result", 0o777 & ~_UMASK)
+            older = [m for m in _sweep(parent, name, area)
+                     if (m.get("started_ns", 0), m.get("token", "")) <= (mark["started_ns"], mark["token"])]
+            if older:
+                raise UsageError(f"--out: {self.target}: another vrbopt run is writing this folder")
+        except BaseException:
+            self._discard()
+            raise
         return self
 
     def __exit__(self, kind, value, traceback) -> None:
@@ -206,24 +333,39 @@ class OutputFolder:
             if kind is None:
                 self._publish()
         finally:
-            if self.path is not None and self.path.exists():
-                shutil.rmtree(self.path, ignore_errors=True)
-            if self._lock is not None:
-                fcntl.flock(self._lock, fcntl.LOCK_UN)
-                self._lock.close()
+            self._discard()
+
+    def _discard(self) -> None:
+        """Remove the staging area (the new files, or the previous result after publishing) and
+        release the lock: the marker goes last, so a kill midway leaves an area still proved ours."""
+        if self._area is not None:
+            for entry in os.scandir(self._area):
+                if entry.name != STAGING_MARK:
+                    if entry.is_dir(follow_symlinks=False):
+                        shutil.rmtree(entry.path, ignore_errors=True)
+                    else:
+                        os.unlink(entry.path)
+            shutil.rmtree(self._area, ignore_errors=True)
+            self._area = None
+        if self._mark_fd >= 0:
+            os.close(self._mark_fd)
+            self._mark_fd = -1
 
     def _publish(self) -> None:
-        write_atomic(self.path / MANIFEST, json.dumps(manifest(self.path), indent=2) + "\n")
-        for p in self.path.iterdir():
+        result = self.path
+        write_atomic(result / MANIFEST, json.dumps(manifest(result), indent=2) + "\n")
+        for p in result.iterdir():
             with open(p, "rb") as f:
                 os.fsync(f.fileno())
-        _fsync_dir(self.path)
+        _fsync_dir(result)
+        if not self.force:  # again: files may have been added while the show was solved
+            refuse_foreign("--out", self.target, self.target)
         if not self.target.exists():
-            os.rename(self.path, self.target)
-        elif not _exchange(self.path, self.target):
-            # no atomic exchange here: move the old result aside first (a short window without it)
-            old = self.target.with_name(f".{self.target.name}.tmp-old-{os.getpid()}")
-            os.rename(self.target, old)
-            os.rename(self.path, self.target)
-            self.path = old
+            os.rename(result, self.target)
+        elif not _exchange(result, self.target):
+            # no atomic exchange here: move the old result into the staging area first (a short
+            # window without it)
+            assert self._area is not None
+            os.rename(self.target, self._area / "previous")
+            os.rename(result, self.target)
         _fsync_dir(self.target.parent)

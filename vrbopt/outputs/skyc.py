@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..certificate import FlownSource
-from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
+from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance, tagged
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial
 from ..progress import progress
@@ -214,13 +214,14 @@ def export_skybrush(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0,
         warnings.append(f"Studio's linear interpolation of the {rate_hz:g} Hz CSV leaves the plan by {err * 1e3:.1f} mm, "
                         f"more than the tolerance {tol_m * 1e3:.1f} mm (choose a higher --rate)")
     report.update({
-        "tolerance_m": tol_m, "passed": not violations,
+        "tolerance_m": tol_m, "passed": not violations and result.diagnostics.passed,
+        "flown_passed": not violations,
+        "plan": {"passed": result.diagnostics.passed, "failed_transitions": [str(o) for _, o in result.diagnostics.failed_transitions.values()]},
         "skyc": {"file": "show.skyc", "flown_separation_m": clearance.certified_m if show.n_vehicles > 1 else None,
                  "pair": list(clearance.pair), "limit_m": clearance.limit_m},
         "csv": {"file": "skybrush.zip", "rate_hz": rate_hz, "samples": int(t.size),
                 "interpolation_error_m": err, "colour_space": "sRGB, 8 bits per channel"},
-        "violations": [{"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value,
-                        "limit": v.limit, "message": v.message()} for v in violations],
+        "violations": tagged(result.diagnostics.all_violations, violations),
         "warnings": warnings,
     })
     return SkybrushExport(data, zipped, report, clearance, violations)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..checks import TOLERANCE, Margin, distinct, limit_side, shown, tagged
 from ..pipeline import ShowResult
 from ..sim.closed_loop import SimulationSettings
 from .crazyflie import MEMORY_BYTES, PIECE_BYTES, FitReport
 from .crazyflie_export import CrazyflieExport
+from .tables import margin_dict
 
 #: Violations listed in a summary; diagnostics.json lists them all.
 LISTED_VIOLATIONS = 20
@@ -25,27 +27,28 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
         f"{result.output_grid.count} samples at {show.rate_hz:g} Hz; checks at {show.check_rate_hz:g} Hz"
     )
     if show.n_vehicles > 1:
+        apart, limit = distinct(c.certified_m, c.limit_m, 4)
         lines.append(
-            f"smallest clearance margin {c.margin_m:.4f} m: {c.pair[0]} and {c.pair[1]} {c.certified_m:.4f} m apart "
-            f"(certified) at t = {c.time_s:.3f} s, limit {c.limit_m:.4f} m"
+            f"smallest clearance margin {c.margin_m:.4g} m: {c.pair[0]} and {c.pair[1]} {apart} m apart "
+            f"(certified) at t = {c.time_s:.3f} s, limit {limit} m"
         )
     if d.transitions:
         kinds = sorted({f"{name}: {o.name}" for name, o in d.transitions.values()})
         lines.append(f"{len(d.transitions)} transitions: {'; '.join(kinds)}")
     for i, (name, o) in d.failed_transitions.items():
         lines.append(f"transition {i} ({name}): {o}")
-    worst = {}
+    worst: dict[str, Margin] = {}
     for qs in d.margins.values():
         for q, m in qs.items():
             if q not in worst or m.margin < worst[q].margin:
                 worst[q] = m
+    extremes = d.extremes
     for q, m in worst.items():
-        bound = d.limits.worst.get(q)
-        between = f"; certified {bound.value:.4g} between samples, margin {bound.margin:.4g}" if bound else ""
-        lines.append(f"worst {q}: {m.value:.4g} at t = {m.time_s:.3f} s (limit {m.limit:.4g}, margin {m.margin:.4g}{between})")
-    if "height_m" in d.limits.worst:
-        h = d.limits.worst["height_m"]
-        lines.append(f"lowest vehicle: {h.value:.4g} m at t = {h.time_s:.3f} s (certified; floor {h.limit:g} m)")
+        lines.append(f"worst {q}: {margin_text(m)} on the check grid"
+                     + (f"; between samples (certified) {margin_text(extremes[q])}" if q in extremes else ""))
+    if "height_m" in extremes:
+        h = extremes["height_m"]
+        lines.append(f"lowest vehicle: {shown(h.value, h.limit)} m at t = {h.time_s:.3f} s (certified; floor {h.limit:g} m)")
     for v in violations[:LISTED_VIOLATIONS]:
         lines.append("violation: " + v.message())
     extra = len(violations) - LISTED_VIOLATIONS
@@ -55,6 +58,20 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
         lines.append("warning: " + w)
     lines.append(f"solved in {sum(d.timings_s.values()):.3f} s ({elapsed_s:.3f} s with loading and writing)")
     return lines
+
+
+def margin_text(m: Margin) -> str:
+    """A worst value, when, and the side of its limit: "1.109 at t = 3.000 s (1.059 above the lower
+    limit 0.05)", "18.85 at t = 9.310 s (1.28 above the upper limit 17.57: BROKEN)"; figures are
+    never rounded onto their limit."""
+    side = limit_side(m.margin, m.value, m.limit)
+    value, limit = distinct(m.value, m.limit, 4)
+    if abs(m.margin) <= TOLERANCE:
+        return f"{value} at t = {m.time_s:.3f} s (at its {side} limit)"
+    inside = m.margin > 0
+    where = ("below" if side == "upper" else "above") if inside else ("above" if side == "upper" else "below")
+    return (f"{value} at t = {m.time_s:.3f} s ({abs(m.margin):.4g} {where} the {side} limit {limit}"
+            f"{'' if inside else ': BROKEN'})")
 
 
 def verdict_line(result: ShowResult) -> str:
@@ -109,8 +126,9 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
     lines = [f"fit tolerance {x.tolerance_m * 1e3:.3f} mm per vehicle; flown pieces (float32, as the firmware "
              f"evaluates them) certified for the {c.target} preset"]
     if result.show.n_vehicles > 1:
-        lines.append(f"flown separation {c.separation_m:.4f} m (certified) between {c.clearance.pair[0]} and "
-                     f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {c.clearance.limit_m:.4f} m")
+        apart, limit = distinct(c.separation_m, c.clearance.limit_m, 4)
+        lines.append(f"flown separation {apart} m (certified) between {c.clearance.pair[0]} and "
+                     f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {limit} m")
     if len(x.parts) > 1:
         lines.append(f"{len(x.parts)} upload parts, common to every vehicle, starting at "
                      + ", ".join(f"{p.start_s - result.vrb.start:.2f} s" for p in x.parts)
@@ -124,14 +142,13 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
     c = x.certificate
     return {
         "show": result.show.name, "tolerance_m": x.tolerance_m, "memory_bytes": MEMORY_BYTES, "piece_bytes": PIECE_BYTES,
-        "target_vehicle": c.target, "passed": c.passed,
+        "target_vehicle": c.target, "passed": c.passed and result.diagnostics.passed,
+        "plan": {"passed": result.diagnostics.passed, "failed_transitions": [str(o) for _, o in result.diagnostics.failed_transitions.values()]},
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
         "allowance_m": c.allowance_m,
-        "certified_between_samples": {q: {"margin": m.margin, "value": m.value, "limit": m.limit, "time_s": m.time_s}
-                                      for q, m in c.limits.worst.items()},
-        "violations": [{"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": v.value,
-                        "limit": v.limit, "bound": v.bound, "message": v.message()} for v in c.violations],
+        "certified_between_samples": {q: margin_dict(m) for q, m in c.limits.extremes.items()},
+        "violations": tagged(result.diagnostics.all_violations, c.violations),
         "parts": [{"part": p.index + 1, "start_s": p.start_s - result.vrb.start, "end_s": p.end_s - result.vrb.start,
                    "trajectory_id": p.trajectory_id, "piece_offset": p.piece_offset} for p in x.parts],
         "vehicles": [r.as_dict() for r in x.reports],

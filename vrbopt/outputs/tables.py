@@ -200,14 +200,8 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None  # a lone vehicle has no pair
 
 
-def _violation(v) -> dict:
-    return {"vehicle": v.vehicle, "quantity": v.quantity, "time_s": v.time_s, "value": _finite_or_none(v.value),
-            "limit": v.limit,
-            "start_s": v.start_s, "end_s": v.end_s, "bound": v.bound, "message": v.message()}
-
-
-def _margin(m) -> dict:
-    return {"margin": m.margin, "value": m.value, "limit": m.limit, "time_s": m.time_s}
+def margin_dict(m) -> dict:
+    return {"margin": _finite_or_none(m.margin), "value": _finite_or_none(m.value), "limit": m.limit, "time_s": m.time_s}
 
 
 def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
@@ -224,10 +218,10 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
             "time_s": c.time_s,
             "limit_m": c.limit_m,
         },
-        "worst_margins": {name: {q: _margin(m) for q, m in qs.items()} for name, qs in d.margins.items()},
-        "certified_between_samples": {q: _margin(m) for q, m in d.limits.worst.items()},
+        "worst_margins": {name: {q: margin_dict(m) for q, m in qs.items()} for name, qs in d.margins.items()},
+        "certified_between_samples": {q: margin_dict(m) for q, m in d.extremes.items()},
         "check_rate_hz": result.show.check_rate_hz,
-        "violations": [_violation(v) for v in d.all_violations],
+        "violations": [v.as_dict() for v in d.all_violations],
         "switch_continuity_max_relative_jump": d.switch_jump,
         "vrb_excursion_m": d.vrb_excursion_m,
         "vrb_spline": d.spline_status,

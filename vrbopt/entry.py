@@ -1,0 +1,52 @@
+"""The ``vrbopt`` command's entry point: signal handlers first, then the heavy imports.
+
+Loading numpy, SciPy and CasADi takes a second or two. A Ctrl-C or a SIGTERM in that time must
+end the command like one during the work: exit 130 (SIGINT) or 143 (SIGTERM), one line on stderr,
+nothing published, no traceback. So the handlers are installed here, before :mod:`vrbopt.cli` is
+imported; ``import vrbopt`` itself is light (its names load on first use).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM arrived; ``signum`` says which. A KeyboardInterrupt, so every ``with``
+    block unwinds (staging folders removed, workers stopped) as for Ctrl-C."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise(signum: int, frame) -> None:
+    raise Interrupted(signum)
+
+
+def install_handlers() -> None:
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread."""
+    signal.signal(signal.SIGINT, _raise)
+    signal.signal(signal.SIGTERM, _raise)
+
+
+def exit_code(exc: KeyboardInterrupt) -> int:
+    """128 + the signal's number, as shells report it (SIGINT when not told)."""
+    return 128 + getattr(exc, "signum", signal.SIGINT)
+
+
+def main(argv: list[str] | None = None) -> int:
+    install_handlers()
+    try:
+        from .cli import main as cli_main
+
+        return cli_main(argv)
+    except KeyboardInterrupt as exc:  # during the imports, or between the CLI's own handlers
+        print("interrupted: nothing was published", file=sys.stderr)
+        return exit_code(exc)
+
+
+def run() -> None:
+    """Console-script entry: exit with :func:`main`'s code."""
+    sys.exit(main())
