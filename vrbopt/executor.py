@@ -19,6 +19,7 @@ not yet consumed never pile up: memory stays bounded by the task size.
 from __future__ import annotations
 
 import ctypes
+import logging
 import multiprocessing
 import os
 import signal
@@ -314,6 +315,11 @@ class DaskCluster(Serial):
             except ImportError:
                 raise UsageError("--scheduler: Dask is not installed (pip install \"vrbopt[cluster]\")") from None
             full, host, port = _dask_address(address or "")
+            # the command's own lines say what happened; distributed's log would add tracebacks
+            # (a lost scheduler's reconnection attempts) to stderr
+            for name in ["distributed", *logging.root.manager.loggerDict]:
+                if name == "distributed" or name.startswith("distributed."):
+                    logging.getLogger(name).setLevel(logging.CRITICAL + 1)
             _probe_dask(address or "", host, port, DASK_CONNECT_S)
             try:
                 done, client = _in_thread(lambda: Client(full, timeout=f"{DASK_CONNECT_S:g}s"), DASK_CONNECT_S + 5)
@@ -371,7 +377,8 @@ class DaskCluster(Serial):
                 name = type(exc).__name__
                 if name in ("KilledWorker", "CancelledError", "CommClosedError", "FutureCancelledError") \
                         or isinstance(exc, OSError):
-                    raise ExecutionError(f"the Dask cluster lost the work ({name}: {exc})") from None
+                    first = (str(exc).splitlines() or [""])[0]
+                    raise ExecutionError(f"the Dask cluster lost the work ({name}: {first})") from None
                 raise
             now = time.monotonic()
             if self.client.status not in ("running", "connecting"):
