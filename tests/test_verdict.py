@@ -84,8 +84,9 @@ def test_a_dip_below_the_floor_between_samples_is_found():
 
 
 def test_a_one_millisecond_transition_is_a_named_violation(tmp_path, capsys):
-    def fast(d):  # 0.28 m in 1 ms, between two samples of the 500 Hz grid
+    def fast(d):  # 0.28 m in 1 ms: setpoints at 2 kHz (two samples in the phase, the least accepted)
         d["formations"]["turned"] = [[-1.0, 0, 0.28], [1.0, 0, 0.28]]
+        d["output"] = {"rate_hz": 2000, "check_rate_hz": 2000}
         d["sequence"] = [{"hold": "line", "duration_s": 5.0005}, {"transition": "turned", "duration_s": 0.001,
                                                                    "method": "straight"},
                          {"hold": "turned", "duration_s": 6.9985}]

@@ -153,6 +153,56 @@ def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray
     return np.minimum(lower, vals[rows, best]), vals[rows, best], tau[rows, best]
 
 
+#: Points of the grid on which a too-close pair's episodes are located, then bisected at their ends.
+EPISODE_GRID = 513
+#: Bisection steps at each end of an episode: its ends to 2^-40 of the piece.
+EPISODE_BISECTIONS = 40
+
+
+def _horner(q: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(tau)
+    for c in q[::-1]:
+        out = out * tau + c
+    return out
+
+
+def _too_close(q: np.ndarray, limit_sq: float, tau_min: float) -> list[tuple[float, float]]:
+    """The spans of tau in [0, 1] where the squared distance q (ascending coefficients) is below
+    ``limit_sq``: located on a grid (which holds the attained minimum ``tau_min``, so the worst
+    point's episode is never missed), each end bisected. The times a pair is actually too close,
+    not its whole polynomial piece."""
+    tau = np.union1d(np.linspace(0.0, 1.0, EPISODE_GRID), [tau_min])
+    bad = _horner(q, tau) < limit_sq
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    out = []
+    for a, b in zip(starts, ends):
+        lo = tau[a] if a == 0 else _bisect(q, limit_sq, tau[a - 1], tau[a])
+        hi = tau[b] if b == tau.size - 1 else _bisect(q, limit_sq, tau[b + 1], tau[b])
+        out.append((float(lo), float(hi)))
+    return out
+
+
+def _bisect(q: np.ndarray, limit_sq: float, good: float, bad: float) -> float:
+    """The boundary between a point outside the clearance and one inside it (the inside end)."""
+    for _ in range(EPISODE_BISECTIONS):
+        mid = 0.5 * (good + bad)
+        if _horner(q, np.array([mid]))[0] < limit_sq:
+            bad = mid
+        else:
+            good = mid
+    return bad
+
+
+def _bound_span(q: np.ndarray, limit_sq: float) -> list[tuple[float, float]]:
+    """Where only the Bernstein bound breaks the clearance: the span of the fine sub-intervals
+    whose bound is below ``limit_sq``."""
+    n_sub = CLEARANCE_SUBDIVISIONS[1]
+    b = np.einsum("qij,j->qi", subdivided_bernstein(q.size - 1, n_sub), q).min(axis=1)
+    low = np.flatnonzero(b < limit_sq)
+    return [(float(low[0] / n_sub), float((low[-1] + 1) / n_sub))] if low.size else [(0.0, 1.0)]
+
+
 def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:
     """Pairs whose Bernstein hull boxes on the piece come within ``threshold`` (m)."""
     n_veh = coeffs.shape[1]
@@ -225,11 +275,15 @@ def certify_clearance(
         for p in np.flatnonzero(lower_m < limit_pair - TOLERANCE):
             attained = achieved_m[p] < limit_pair[p] - TOLERANCE
             i, j = sorted(pairs[p])
-            violations.append(Violation(
-                f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]),
-                float(achieved_m[p] if attained else lower_m[p]), float(limit_pair[p]),
-                float(local.breaks[s]), float(local.breaks[s + 1]), (int(i), int(j)), bound=not attained,
-            ))
+            spans = (_too_close(q[p], (limit_pair[p] - TOLERANCE) ** 2, tau[p]) if attained
+                     else _bound_span(q[p], (limit_pair[p] - TOLERANCE) ** 2))
+            for a, b in spans:
+                violations.append(Violation(
+                    f"{names[i]}-{names[j]}", "separation_m", float(t_min[p]),
+                    float(achieved_m[p] if attained else lower_m[p]), float(limit_pair[p]),
+                    float(local.breaks[s] + a * h[s]), float(local.breaks[s] + b * h[s]), (int(i), int(j)),
+                    bound=not attained,
+                ))
     _, certified, achieved, (i, j), t_best = best
     violations = merge_episodes(violations)  # a pair's violations on consecutive pieces
     return ClearanceReport(certified, achieved, (names[i], names[j]), t_best, float(radii_m[i] + radii_m[j]), violations)

@@ -37,7 +37,7 @@ from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
-from .spec import MAX_OUTPUT_ROWS, SETPOINT_ROW_BYTES, load_show, output_rows
+from .spec import MAX_OUTPUT_ROWS, MAX_RATE_HZ, SETPOINT_ROW_BYTES, load_show, output_rows, phase_sampling
 from .transitions import METHOD_NAMES
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
@@ -176,11 +176,13 @@ def _load(args):
     rate = getattr(args, "rate", None) if args.command == "solve" else None
     check_rate = getattr(args, "check_rate", None)
     problems = [f"{flag}: {value:g} Hz must be in (0, {cap:g}]" for flag, value, cap in
-                (("--rate", rate, 10_000.0), ("--check-rate", check_rate, 100_000.0))
+                (("--rate", rate, MAX_RATE_HZ), ("--check-rate", check_rate, 100_000.0))
                 if value is not None and not (0 < value <= cap)]
     if problems:
         raise UsageError(problems)
     if rate is not None:
+        if problems := phase_sampling(show.phases, rate, "--rate"):
+            raise UsageError(problems)
         show = replace(show, rate_hz=rate, check_rate_hz=max(show.check_rate_hz, rate))
     if check_rate is not None:
         if check_rate < show.rate_hz:

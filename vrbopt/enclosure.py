@@ -24,9 +24,18 @@ _EPS = 4.0 * np.finfo(float).eps  # rounding allowance per operation, relative t
 
 
 def _widen(c: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Radius widened for rounding. (An unknown radius, inf * 0 upstream, is NaN: whoever reads
+    """Radius widened for rounding of one operation (an addition, a product), whose error is at
+    most half an ulp of its result. (An unknown radius, inf * 0 upstream, is NaN: whoever reads
     a bound treats NaN as unbounded.)"""
     return r * (1.0 + _EPS) + _EPS * np.abs(c)
+
+
+def _widen_sum(c: np.ndarray, r: np.ndarray, magnitude: np.ndarray, terms: int) -> np.ndarray:
+    """Radius widened for the rounding of a sum of ``terms`` products: that error is bounded by
+    gamma_n sum |a_j| |b_j| (n = 2 terms operations), the operands' magnitudes, not the result's,
+    which cancellation can make arbitrarily smaller (two products of 1 - 2^-54 summing to 0 in
+    floating point have the exact sum 2^-54)."""
+    return r * (1.0 + _EPS) + _EPS * (np.abs(c) + terms * magnitude)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,10 +99,12 @@ class IJet:
         for k in range(shape[0]):
             acc_c = a.c[0] * b.c[k]
             acc_r = am[0] * b.r[k] + a.r[0] * (bm[k] + b.r[k])
+            acc_m = am[0] * bm[k]
             for j in range(1, k + 1):
                 acc_c = acc_c + a.c[j] * b.c[k - j]
                 acc_r = acc_r + am[j] * b.r[k - j] + a.r[j] * (bm[k - j] + b.r[k - j])
-            c[k], r[k] = acc_c, _widen(acc_c, acc_r)
+                acc_m = acc_m + am[j] * bm[k - j]
+            c[k], r[k] = acc_c, _widen_sum(acc_c, acc_r, acc_m, k + 1)
         return IJet(c, r)
 
 
@@ -185,7 +196,8 @@ def matvec(m: IJet, v: IJet) -> IJet:
     order = m.c.shape[0]
     live = [k for k in range(order) if np.any(v.c[k]) or np.any(v.r[k])]
     shape = np.broadcast_shapes(m.c.shape[:-1], v.c.shape)
-    c, r = np.zeros(shape), np.zeros(shape)
+    c, r, mag = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    terms = np.zeros((order,) + (1,) * (len(shape) - 1))
     with np.errstate(invalid="ignore", over="ignore"):
         for k in range(order):
             for j in live:
@@ -194,7 +206,9 @@ def matvec(m: IJet, v: IJet) -> IJet:
                 mc, mr, vc, vr = m.c[k - j], m.r[k - j], v.c[j][..., None, :], v.r[j][..., None, :]
                 c[k] += np.sum(mc * vc, axis=-1)
                 r[k] += np.sum(np.abs(mc) * vr + mr * (np.abs(vc) + vr), axis=-1)
-        r = _widen(c, r)
+                mag[k] += np.sum(np.abs(mc) * np.abs(vc), axis=-1)
+                terms[k] += 3
+        r = _widen_sum(c, r, mag, terms)
     return IJet(c, r)
 
 

@@ -16,6 +16,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from math import comb
 
 import numpy as np
 
@@ -291,21 +292,59 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
 _ORDERS = ("position", "velocity", "acceleration", "jerk", "snap")
 
 
+#: Safety factor on the rounding bound of a one-sided derivative at a switch (see _rounding_at).
+SWITCH_ROUNDING_FACTOR = 4.0
+
+
+def _rounding_at(local: PiecewisePolynomial, t: np.ndarray, side: str) -> np.ndarray:
+    """(5, S, N) bounds of the rounding in r^(k)(t), k = 0..4, one-sided, on the pieces that own
+    ``t`` from ``side``. On a piece of length h with coefficients c_j in tau = (t - t0) / h,
+    r^(k) = h^-k sum_j c_j j!/(j-k)! tau^(j-k), a sum of terms up to |c_j| j!/(j-k)! whose exact
+    value at a rest end is 0: what floating point leaves of it is at most
+    (d + 2) eps h^-k sum_j |c_j| j!/(j-k)! (the evaluation's own rounding and that of the
+    coefficients, each within eps of their value, summed over the d + 1 terms). That grows like
+    distance / T^k: a 5 mm climb in 0.1 s leaves ~1e-7 m/s^4 of snap, far above a fixed 1e-9."""
+    idx = local.piece_index(t, side)
+    c = np.abs(local.coefficients[idx])  # (S, d+1, N, 3)
+    deg = c.shape[1] - 1
+    j = np.arange(deg + 1)
+    h = local.durations[idx]
+    eps = np.finfo(float).eps
+    out = np.zeros((5, t.size, c.shape[2]))
+    for k in range(5):
+        w = np.where(j >= k, np.array([float(np.prod(np.arange(x - k + 1, x + 1))) if x >= k else 0.0 for x in j]), 0.0)
+        total = np.einsum("j,sjna->sn", w, c)
+        out[k] = SWITCH_ROUNDING_FACTOR * (deg + 2) * eps * total * (h ** -float(k))[:, None]
+    return out
+
+
 def _switch_continuity(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: list[PlannedPhase],
                        names: list[str]) -> tuple[float, list[Violation]]:
     """Largest jump of any vehicle's p^(k), k = 0..4, across the switches, from the exact
-    one-sided limits of the local plan, relative to 1 + |p^(k)|; every jump beyond
-    :data:`~vrbopt.checks.TOLERANCE` is a violation (vehicle, switch time, derivative)."""
+    one-sided limits of the local plan, relative to 1 + |p^(k)|. A jump is a violation (vehicle,
+    switch time, derivative) when it exceeds :data:`~vrbopt.checks.TOLERANCE` (1 + |p^(k)|) plus
+    what rounding leaves at that order for that piece: p^(k) = sum_m binom(k, m) R^(k-m) r^(m), so
+    the allowance is sum_m binom(k, m) |R^(k-m)| (e_m left + e_m right) with e from
+    :func:`_rounding_at`."""
     switches = np.array([p.phase.start_s for p in phases[1:]])
     if switches.size == 0:
         return 0.0, []
     state = vrb.state(switches)
     left = vehicle_positions(state, local, side="left")
     right = vehicle_positions(state, local, side="right")
-    jump = np.linalg.norm(right - left, axis=-1) / (1.0 + np.linalg.norm(right, axis=-1))  # (5, S, N)
+    size = 1.0 + np.linalg.norm(right, axis=-1)
+    gap = np.linalg.norm(right - left, axis=-1)  # (5, S, N)
+    jump = gap / size
+    err = _rounding_at(local, switches, "left") + _rounding_at(local, switches, "right")
+    rot = np.linalg.norm(state.rotation, axis=(-2, -1))  # (5, S): Frobenius norms of R^(k)
+    allowance = np.zeros_like(gap)
+    for k in range(5):
+        for m in range(k + 1):
+            allowance[k] += comb(k, m) * rot[k - m][:, None] * err[m]
+    bad = gap > TOLERANCE * size + allowance
     violations = [Violation(names[n], f"switch_jump_{_ORDERS[k]}", float(switches[s]), float(jump[k, s, n]), TOLERANCE,
                             float(switches[s]), float(switches[s]))
-                  for k, s, n in zip(*np.nonzero(jump > TOLERANCE))]
+                  for k, s, n in zip(*np.nonzero(bad))]
     return float(jump.max()), violations
 
 

@@ -9,6 +9,7 @@ reject as bad data is reported by ``vrbopt validate`` with its place.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Literal
@@ -49,6 +50,12 @@ SETPOINT_ROW_BYTES = 500
 MAX_CHECK_SAMPLES = 200_000_000
 #: Problems listed; the rest are counted.
 MAX_PROBLEMS = 50
+#: Setpoint samples every phase must hold at least: a phase the table samples once or never is a
+#: phase the vehicles' setpoints cannot show (and a degenerate duration, 1e-9 s, is refused here
+#: instead of costing minutes of certification).
+MIN_PHASE_SAMPLES = 2
+#: Highest setpoint rate accepted (Hz).
+MAX_RATE_HZ = 10000.0
 #: Mixers worse conditioned than this cannot be inverted reliably: bad input.
 MAX_MIXER_CONDITION = 1e8
 #: A show farther than this from the origin draws a warning with the float32 resolution there.
@@ -163,7 +170,7 @@ class SplineSpec(_Strict):
 
 
 class OutputSpec(_Strict):
-    rate_hz: Annotated[float, Field(gt=0, le=10000, allow_inf_nan=False)] = 100.0
+    rate_hz: Annotated[float, Field(gt=0, le=MAX_RATE_HZ, allow_inf_nan=False)] = 100.0
     check_rate_hz: Annotated[float, Field(gt=0, le=100000, allow_inf_nan=False)] = 500.0
 
 
@@ -249,6 +256,16 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+# YAML 1.1 (PyYAML's default) reads yes/no/on/off/y/n as booleans, so a formation named "off"
+# became False. Booleans are only true and false here (YAML 1.2's core schema); every other word
+# stays the string the user typed (a boolean option still takes "yes": pydantic reads it as True).
+_UniqueKeyLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_UniqueKeyLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 
 
 def _is_branch_tag(part) -> bool:
@@ -386,6 +403,7 @@ def parse_show(data: dict) -> Show:
             f"output.check_rate_hz: {spec.output.check_rate_hz:g} Hz is below output.rate_hz = {spec.output.rate_hz:g} Hz"
         )
     problems += _resources(spec, times)
+    problems += phase_sampling(phases, spec.output.rate_hz, "output.rate_hz")
     if problems:
         raise SpecError(_capped(problems))
     return Show(
@@ -475,6 +493,15 @@ def _keyframe_arrays(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> 
     return values, derivs
 
 
+def _leaves_floor(vz: float, j: int, m: int) -> bool:
+    """Whether a vertical velocity ``vz`` pinned at keyframe ``j`` of ``m``, on the floor, takes
+    the trajectory below it: going up there means coming from below (unless it is the first
+    keyframe), going down means going below (unless it is the last)."""
+    if np.isnan(vz) or vz == 0:
+        return False
+    return (vz > 0 and j > 0) or (vz < 0 and j < m - 1)
+
+
 def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinSnapProblem | None:
     """The VRB's min-snap problem (six coordinates), or None with its problems reported."""
     n_before = len(problems)
@@ -485,12 +512,38 @@ def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinS
     lower = None
     if sp.floor_z_m is not None:
         lower = np.array([np.nan, np.nan, sp.floor_z_m, np.nan, np.nan, np.nan])
+        for j, z in enumerate(values[:, 2]):
+            if z < sp.floor_z_m - TOLERANCE:
+                problems.append(f"keyframes[{j}].position_m: z = {z:g} m is below spline.floor_z_m = "
+                                f"{sp.floor_z_m:g} m (no trajectory through it stays above the floor)")
+            elif z <= sp.floor_z_m + TOLERANCE and _leaves_floor(derivs[j, 0, 2], j, len(values)):
+                problems.append(f"keyframes[{j}].velocity.z: {derivs[j, 0, 2]:g} m/s at the floor "
+                                f"(spline.floor_z_m = {sp.floor_z_m:g} m) takes the trajectory below it")
+        if len(problems) > n_before:
+            return None
     try:
         return make_problem(times, values, derivs, cost_order=sp.cost_order,
                             rest_order=sp.cost_order if sp.rest_at_ends else 0, degree=sp.degree, lower=lower)
     except SpecError as exc:
         problems.extend(f"spline: {p}" for p in exc.problems)
         return None
+
+
+def phase_sampling(phases: list[Phase] | tuple[Phase, ...], rate_hz: float, where: str) -> list[str]:
+    """A problem naming the shortest phase when the setpoint rate leaves it fewer than
+    :data:`MIN_PHASE_SAMPLES` samples (duration x rate >= 2 puts two grid points in it wherever
+    the grid falls); empty otherwise."""
+    if not phases:
+        return []
+    i, short = min(enumerate(phases), key=lambda ip: ip[1].end_s - ip[1].start_s)
+    duration = short.end_s - short.start_s
+    if duration * rate_hz >= MIN_PHASE_SAMPLES:
+        return []
+    need = MIN_PHASE_SAMPLES / duration if duration > 0 else np.inf
+    fix = (f"raise the rate to at least {need:.4g} Hz or lengthen the phase" if need <= MAX_RATE_HZ
+           else f"lengthen the phase to at least {MIN_PHASE_SAMPLES / MAX_RATE_HZ:g} s (rates stop at {MAX_RATE_HZ:g} Hz)")
+    return [f"{where}: {rate_hz:g} Hz leaves fewer than {MIN_PHASE_SAMPLES} setpoint samples in sequence[{i}] "
+            f"({short.kind} {short.formation}, {duration:.6g} s): {fix}"]
 
 
 def output_rows(show: Show) -> float:

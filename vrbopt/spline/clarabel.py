@@ -15,11 +15,13 @@ meets every bound and equality to 1e-11 at no higher cost (problems of at most
 from __future__ import annotations
 
 import warnings
+from functools import lru_cache
+from math import comb
 
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import SolverError
+from ..errors import SolverError, SpecError
 from ..polynomial import subdivided_bernstein
 from .constraints import equality_system
 from .problem import MinSnapProblem, segment_cost_matrix, segment_weights
@@ -75,38 +77,64 @@ def _cost_factor(problem: MinSnapProblem) -> sp.csr_matrix:
     return sp.block_diag(blocks, format="csr")
 
 
+@lru_cache(maxsize=32)
+def bernstein_to_monomial(degree: int) -> np.ndarray:
+    """Matrix T with ``a = T @ b``: ascending monomial coefficients on [0, 1] from Bernstein ones
+    (exact integers: b_j's basis C(d, j) tau^j (1 - tau)^(d - j) has tau^i coefficient
+    C(d, j) C(d - j, i - j) (-1)^(i - j))."""
+    d = degree
+    t = np.zeros((d + 1, d + 1))
+    for j in range(d + 1):
+        for i in range(j, d + 1):
+            t[i, j] = comb(d, j) * comb(d - j, i - j) * (-1) ** (i - j)
+    t.setflags(write=False)
+    return t
+
+
 def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
-    """Solve every axis with cvxpy + Clarabel; returns x ``(S*(d+1), D)`` and the status."""
+    """Solve every axis with cvxpy + Clarabel; returns x ``(S*(d+1), D)`` and the status.
+
+    The QP's variables are each segment's Bernstein coefficients y (x = T y, T block-diagonal):
+    in the monomial basis the cost's Hessian is Hilbert-like (condition ~1e20 at degree 15, where
+    Clarabel failed on feasible problems), while the Bernstein basis is well conditioned and its
+    sub-interval hulls are averages of y. The polish runs on y too. An infeasible bound is bad
+    input (SpecError), not a solver failure."""
     import cvxpy as cp
 
     n_seg, d = problem.n_segments, problem.degree
     n_vars = n_seg * (d + 1)
-    g = _cost_factor(problem)
-    hull = subdivided_bernstein(d, BOUND_SUBDIVISIONS).reshape(-1, d + 1)
+    to_mono = sp.block_diag([bernstein_to_monomial(d)] * n_seg, format="csr")
+    g = _cost_factor(problem) @ to_mono
+    # hull of each sub-interval from the segment's Bernstein coefficients (de Casteljau: entries in [0, 1])
+    hull = (subdivided_bernstein(d, BOUND_SUBDIVISIONS).reshape(-1, d + 1) @ bernstein_to_monomial(d))
     hull_all = sp.block_diag([hull] * n_seg, format="csr")
     x_out = np.zeros((n_vars, problem.n_axes))
     statuses = []
     for a in range(problem.n_axes):
         eq = equality_system(problem, np.array([a]))
-        a_eq = sp.csr_matrix((eq.vals, (eq.rows, eq.cols)), shape=(eq.rhs.shape[0], n_vars))
-        x = cp.Variable(n_vars)
-        constraints = [a_eq @ x == eq.rhs[:, 0]]
+        a_eq = sp.csr_matrix((eq.vals, (eq.rows, eq.cols)), shape=(eq.rhs.shape[0], n_vars)) @ to_mono
+        y = cp.Variable(n_vars)
+        constraints = [a_eq @ y == eq.rhs[:, 0]]
         bounds = []
         if problem.lower is not None and np.isfinite(problem.lower[a]):
-            constraints.append(hull_all @ x >= problem.lower[a])
+            constraints.append(hull_all @ y >= problem.lower[a])
             bounds.append((hull_all, float(problem.lower[a]), 1.0))
         if problem.upper is not None and np.isfinite(problem.upper[a]):
-            constraints.append(hull_all @ x <= problem.upper[a])
+            constraints.append(hull_all @ y <= problem.upper[a])
             bounds.append((hull_all, float(problem.upper[a]), -1.0))
-        qp = cp.Problem(cp.Minimize(cp.sum_squares(g @ x)), constraints)
+        qp = cp.Problem(cp.Minimize(cp.sum_squares(g @ y)), constraints)
         try:
             with warnings.catch_warnings():  # the status is read below; cvxpy's own warning adds nothing
                 warnings.simplefilter("ignore", UserWarning)
                 qp.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as exc:
             raise SolverError(f"min-snap (clarabel), axis {a}: {exc}") from None
+        if qp.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            raise SpecError(f"axis {a}: no trajectory through the keyframes stays within its bounds "
+                            f"(Clarabel: {qp.status}): move the keyframes or their pinned derivatives off the bound")
         if qp.status not in (cp.OPTIMAL,):
             raise SolverError(f"min-snap (clarabel), axis {a}: solver status {qp.status}")
         statuses.append(qp.status)
-        x_out[:, a] = _polish(g, a_eq, eq.rhs[:, 0], bounds, x.value) if bounds else x.value
+        sol = _polish(g, a_eq, eq.rhs[:, 0], bounds, y.value) if bounds else y.value
+        x_out[:, a] = to_mono @ sol
     return x_out, ",".join(sorted(set(statuses)))

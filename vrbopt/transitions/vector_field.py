@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..checks import certify_clearance
 from ..polynomial import PiecewisePolynomial
 from ..spline import make_problem, solve
 from .base import PROGRESS, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, progress, straight_plan
@@ -142,7 +143,15 @@ class VectorFieldTransition:
         local = PiecewisePolynomial(times, coeffs)
         info = {"ode_evaluations": int(sol.nfev)}
         stall = _stall(request, tau, r)
-        outcome = Outcome(OutcomeKind.STALLED, reason=stall) if stall else Outcome(OutcomeKind.OK)
+        # the field's promise is separation: a plan that breaks it (certified) has failed
+        clearance = certify_clearance(local, request.clearance_m, request.vehicle_names())
+        if stall:
+            outcome = Outcome(OutcomeKind.STALLED, reason=stall)
+        elif clearance.violations:
+            worst = min(clearance.violations, key=lambda v: v.margin)
+            outcome = Outcome(OutcomeKind.FAILED, reason=f"the field's paths break the clearance: {worst.message()}")
+        else:
+            outcome = Outcome(OutcomeKind.OK)
         return TransitionPlan(local, self.name, outcome, time.perf_counter() - t_start, info)
 
 
