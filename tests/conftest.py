@@ -1,6 +1,15 @@
+import os
 from pathlib import Path
 
-import pytest
+# One BLAS thread, as the command line itself runs (and before numpy loads): a threaded BLAS
+# sums in another order from one run to the next, and two threads spin against the workers.
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import pytest  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+threadpool_limits(1)  # in case a plugin loaded numpy before this file
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -12,3 +21,41 @@ def paper_result():
     from vrbopt import load_show, solve_show
 
     return solve_show(load_show(PROBLEMS / "paper_airshow.yaml"))
+
+
+#: The promise across chunkings and vehicle orders: equal to within this many ulps (9.1e-13) of
+#: each quantity's largest magnitude. Matrix products of different row counts take different
+#: SIMD paths and blockings on different CPUs (AVX2, AVX-512), so bit-identity holds only for the
+#: same chunking; the monomial sums that evaluate a piece cancel (terms up to ~100x the value), so
+#: what differs is up to ~100 ulps of the value (1.1e-13 m on 6 m seen, one sample per call).
+ULPS = 4096
+
+
+def assert_ulp_close(got, want, name: str = "", ulps: int = ULPS) -> None:
+    """``got`` equals ``want`` to ``ulps`` ulps of ``want``'s largest magnitude (exactly where
+    that is zero), with the same shape and the same non-finite entries."""
+    import numpy as np
+
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape, (name, got.shape, want.shape)
+    finite = np.isfinite(want)
+    assert np.array_equal(np.isfinite(got), finite) and np.array_equal(got[~finite], want[~finite]), name
+    scale = float(np.max(np.abs(want[finite]), initial=0.0))
+    worst = float(np.max(np.abs(got[finite] - want[finite]), initial=0.0))
+    assert worst <= ulps * np.finfo(float).eps * scale, f"{name}: {worst:.3g} apart, scale {scale:.3g}"
+
+
+def assert_same_numbers(a: bytes, b: bytes, name: str = "", rel: float = 1e-9) -> None:
+    """Two text files (CSV, JSON) with the same text between their numbers and numbers that agree
+    to ``rel`` of max(1, |x|): a file printed from values a few ulps apart (10 significant digits
+    in the tables, so a last digit may flip) is the same file."""
+    import re
+
+    number = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+    ta, tb = number.split(a), number.split(b)
+    assert ta == tb, f"{name}: the text between the numbers differs"
+    na = [float(x) for x in number.findall(a)]
+    nb = [float(x) for x in number.findall(b)]
+    assert len(na) == len(nb), name
+    bad = [(x, y) for x, y in zip(na, nb) if abs(x - y) > rel * max(1.0, abs(x), abs(y))]
+    assert not bad, f"{name}: {len(bad)} numbers differ, e.g. {bad[:3]}"

@@ -1,6 +1,6 @@
 import numpy as np
 import yaml
-from conftest import PROBLEMS
+from conftest import PROBLEMS, assert_ulp_close
 
 from vrbopt import parse_show, solve_show
 from vrbopt.formation import assign_slots
@@ -80,4 +80,6 @@ def test_same_flight_with_vehicles_listed_in_another_order():
     b = solve_show(parse_show(data))
     names_a, names_b = a.show.vehicle_names, b.show.vehicle_names
     order = [names_b.index(n) for n in names_a]
-    assert np.array_equal(a.samples.position[:, :, :, :], b.samples.position[:, :, order, :])
+    # the same flight to a few ulps (conftest.ULPS), not bit for bit: the vehicles sit at other
+    # places of the arrays, and matrix products round by position on some CPUs
+    assert_ulp_close(a.samples.position[:, :, :, :], b.samples.position[:, :, order, :], "position")

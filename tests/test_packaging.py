@@ -11,6 +11,9 @@ PACKAGE = ROOT / "vrbopt"
 #: The only libraries that may be imported inside a function (heavy or optional extras: Dask
 #: and pyarrow are installed only for a cluster and for Parquet tables).
 LAZY = {"casadi", "cvxpy", "matplotlib", "distributed", "pyarrow", "numba"}
+#: Imports inside functions on purpose: the command's entry installs its signal handlers before
+#: the command line (and with it numpy, SciPy, CasADi) loads.
+ON_PURPOSE = {("entry.py", ".cli")}
 
 
 def module_name(path) -> str:
@@ -96,7 +99,7 @@ def test_only_heavy_libraries_are_imported_inside_functions():
                     else:
                         continue
                     hidden += [f"{path.relative_to(ROOT)}:{inner.lineno} {n}" for n in names
-                               if n.split(".")[0] not in LAZY]
+                               if n.split(".")[0] not in LAZY and (path.name, n) not in ON_PURPOSE]
     assert not hidden, hidden
 
 

@@ -27,7 +27,9 @@ def test_min_snap_meets_its_conditions(h, seed, cost_order):
         if t.size > 2:
             left, right = pp(t[1:-1], k, side="left"), pp(t[1:-1], k)
             assert np.max(np.abs(left - right)) <= 1e-6 * (1 + np.max(np.abs(right)))
-    assert np.allclose(sol.cost, pp.cost(cost_order), rtol=1e-8, atol=1e-12)
+    # the cost from monomial coefficients is a quadratic form as ill-conditioned as a Hilbert
+    # matrix (~1e10 at degree 7): two ways of computing it agree to ~eps * 1e10 at worst, so 1e-6
+    assert np.allclose(sol.cost, pp.cost(cost_order), rtol=1e-6, atol=1e-12)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
@@ -91,5 +93,5 @@ def test_reduced_and_banded_min_snap_agree(h, seed, order_degree, rest, pin):
     if auto.backend == "reduced":
         assert np.max(np.abs(auto.trajectory(tt) - banded.trajectory(tt))) <= 1e-10 * scale
     else:  # the certificate refused the reduced solve: auto is the banded one
-        assert "exceeded" in auto.status or "failed" in auto.status
+        assert "exceeded" in auto.status or "failed" in auto.status or "rounding could reach" in auto.status
         assert np.array_equal(auto.trajectory.coefficients, banded.trajectory.coefficients)

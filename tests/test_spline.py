@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from vrbopt import SolverError, make_problem, min_snap, solve
+from vrbopt.checks import TOLERANCE
 from vrbopt.spline.constraints import constraint_residual
 
 
@@ -209,7 +210,8 @@ def test_a_floor_that_holds_to_the_checks_tolerance():
     """Take off from the floor to 3 m with zero climb rate at 5 s and 15 s and land at 20 s: the
     unbounded spline sags through the floor between 5 and 15 s, the bounded one rests on it.
     Clarabel alone met the bound to ~1e-8 (a 4 nm dip that the 1e-9 checks fail); polished, the
-    bound holds to 1e-12 and the keyframes to 1e-11."""
+    bound holds to a tenth of the checks' tolerance (1e-12 here; -2e-12 seen on another CPU) and the
+    keyframes to 1e-11."""
     times = np.array([0.0, 5.0, 15.0, 20.0])
     values = np.array([[0.0], [3.0], [3.0], [0.0]])
     derivs = np.full((4, 1, 1), np.nan)
@@ -219,6 +221,6 @@ def test_a_floor_that_holds_to_the_checks_tolerance():
     bounded_problem = make_problem(times, values, derivs, lower=np.array([0.0]))
     bounded = solve(bounded_problem).trajectory
     assert unbounded.min() < -0.1  # the hold sags through the floor without the bound
-    assert bounded(t)[:, 0].min() >= -1e-12
+    assert bounded(t)[:, 0].min() >= -TOLERANCE / 10
     assert np.allclose(bounded(times)[:, 0], values[:, 0], rtol=0.0, atol=1e-11)
     assert np.allclose(bounded(times[1:3], 1)[:, 0], 0.0, rtol=0.0, atol=1e-11)

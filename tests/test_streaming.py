@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PROBLEMS
+from conftest import PROBLEMS, assert_same_numbers, assert_ulp_close
 
 from vrbopt import load_show, pipeline, solve_show
 from vrbopt.outputs.tables import write_outputs
@@ -27,18 +27,19 @@ def test_grid_parts_are_the_whole_grids_numbers():
 
 
 @pytest.mark.parametrize("chunk", [1, 2, 7, 640])
-def test_chunked_evaluation_is_bit_identical(paper, chunk):
+def test_chunked_evaluation_agrees_to_ulps(paper, chunk):
     """Every chunk size, down to one sample per call (a piece with a single sample in its call went
-    to BLAS's matrix-vector kernel, which rounds differently), gives the same bits."""
+    to BLAS's matrix-vector kernel, which rounds far differently), gives the same numbers to a few
+    ulps (conftest.ULPS: different row counts take different SIMD paths on some CPUs)."""
     grid = Grid(paper.vrb.start, 500.0, 3000, 7)  # crosses the first two transitions
     whole = evaluate(paper.vrb, paper.local, grid.times(), paper.show.vehicle)
     parts = list(evaluate_chunks(paper.vrb, paper.local, grid, paper.show.vehicle, chunk))
     assert sum(p.t.size for p in parts) == grid.count
     for name in ("position", "yaw"):
-        assert np.array_equal(np.concatenate([getattr(p, name) for p in parts], axis=1), getattr(whole, name))
+        assert_ulp_close(np.concatenate([getattr(p, name) for p in parts], axis=1), getattr(whole, name), name)
     for name in ("rotation", "body_rate_radps", "thrust_n", "torque_nm", "rotor_force_n", "tilt_rad"):
         got = np.concatenate([getattr(p.state, name) for p in parts])
-        assert np.array_equal(got, getattr(whole.state, name)), name
+        assert_ulp_close(got, getattr(whole.state, name), name)
 
 
 def _files(folder):
@@ -47,7 +48,8 @@ def _files(folder):
 
 @pytest.mark.parametrize("problem", ["paper_airshow", "grid_25"])
 def test_outputs_do_not_depend_on_the_chunk(tmp_path, monkeypatch, problem):
-    """Solving and writing in chunks of 60 vehicle-samples gives the bytes of one chunk per stage."""
+    """Solving and writing in chunks of 60 vehicle-samples gives the files of one chunk per stage,
+    to the ulp-level promise (a table's 10th digit may flip where a value lies on a rounding edge)."""
     show = load_show(PROBLEMS / f"{problem}.yaml")
     outputs = {}
     for chunk in (60, 10**9):
@@ -57,7 +59,7 @@ def test_outputs_do_not_depend_on_the_chunk(tmp_path, monkeypatch, problem):
         outputs[chunk] = _files(tmp_path / str(chunk))
     assert outputs[60].keys() == outputs[10**9].keys()
     for name in outputs[60]:
-        assert outputs[60][name] == outputs[10**9][name], name
+        assert_same_numbers(outputs[60][name], outputs[10**9][name], name)
     rows = outputs[60]["setpoints.csv"].count(b"\n") - 1
     assert rows == result.output_grid.count * show.n_vehicles
 

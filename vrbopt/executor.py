@@ -22,7 +22,10 @@ import ctypes
 import logging
 import multiprocessing
 import os
+import resource
 import signal
+import socket
+import struct
 import threading
 import time
 from collections import deque
@@ -32,6 +35,7 @@ from concurrent.futures.process import BrokenProcessPool
 from itertools import chain, islice
 from typing import Any
 
+from . import __version__
 from .errors import ExecutionError, UsageError
 
 #: BLAS thread settings the workers are started with (read when their numpy loads): one thread
@@ -228,9 +232,6 @@ def _probe_dask(address: str, host: str, port: int, timeout_s: float) -> None:
     deadline. distributed's own connect waits for that greeting without one, so a peer that
     accepts and stays silent would hang the command, and a peer of another protocol (an HTTP
     server) makes it read a garbage length ("Unable to allocate 3.07 EiB")."""
-    import socket
-    import struct
-
     try:
         sock = socket.create_connection((host, port), timeout=timeout_s)
     except OSError as exc:
@@ -342,8 +343,6 @@ class DaskCluster(Serial):
 
     def _check_workers(self, address: str) -> None:
         """At least one worker within :data:`DASK_FIRST_WORKER_S`, each able to import this vrbopt."""
-        import vrbopt
-
         try:
             self.client.wait_for_workers(1, timeout=DASK_FIRST_WORKER_S)
         except (TimeoutError, OSError) as exc:
@@ -351,7 +350,7 @@ class DaskCluster(Serial):
                              f"{DASK_FIRST_WORKER_S:g} s ({type(exc).__name__})") from None
         namespace: dict = {"__name__": "vrbopt_worker_probe"}
         exec(_version_probe_source(), namespace)  # noqa: S102 (our own constant source)
-        want = f"vrbopt {vrbopt.__version__}"
+        want = f"vrbopt {__version__}"
         for worker in sorted(self.client.nthreads()):
             future = self.client.submit(namespace["probe"], pure=False, workers=[worker], allow_other_workers=False)
             try:
@@ -441,12 +440,10 @@ def available_memory() -> float | None:
             found.append(float(int(limit) - int(used)))
         break
     try:  # an address-space limit (ulimit -v) applies to each process, not to the pool
-        import resource
-
         soft = resource.getrlimit(resource.RLIMIT_AS)[0]
         if soft != resource.RLIM_INFINITY:
             found.append(float(soft))
-    except (ImportError, OSError, ValueError):
+    except (OSError, ValueError):
         pass
     return min(found) if found else None
 
