@@ -43,7 +43,7 @@ CASES = {
     "20000 vehicles": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": 0.1, "slot": i}
                                                          for i in range(20000)])), [], "team: 20000 entries"),
     "alias bomb": (anchors(8, 10), [], "expands to more than"),
-    "deep nesting": ("a: " + "[" * 20000 + "]" * 20000 + "\n", [], "nested too deeply"),
+    "deep nesting": ("a: " + "[" * 20000 + "]" * 20000 + "\n", [], "nest"),  # libyaml: "exceeded maximum nesting depth"
     "one bad value 3000 times": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": "x", "slot": i}
                                                                  for i in range(3000)])), [], "more problems"),
     "optimized samples 2000": (changed(lambda d: d.update(transitions={"optimized": {"samples": 2000}})), [],

@@ -95,7 +95,10 @@ def test_a_one_millisecond_transition_is_a_named_violation(tmp_path, capsys):
     diag = json.loads((out / "diagnostics.json").read_text())
     inside = [v for v in diag["violations"] if 5.0005 - 1e-9 <= v["time_s"] <= 5.0015 + 1e-9]
     assert {v["vehicle"] for v in inside} == {"a", "b"}
-    assert {"thrust_n", "rotor_force_n"} <= {v["quantity"] for v in inside}
+    # thrust breaks its limit, and where the thrust direction passes through zero (free fall) the
+    # attitude and rotor forces are undefined: named as such
+    quantities = {v["quantity"] for v in inside}
+    assert "thrust_n" in quantities and quantities & {"rotor_force_n", "free_fall"}, quantities
 
 
 def test_a_stalled_transition_fails_the_show_and_is_named_first(tmp_path, capsys):

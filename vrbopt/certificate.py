@@ -40,6 +40,9 @@ MAX_REFINEMENTS = 20
 #: Most intervals refined per level: past it, what is still inconclusive is reported as a bound
 #: (the work stays bounded whatever the show).
 MAX_REFINED = 100_000
+#: Inconclusive intervals in one level from which a vehicle that already fails on an interval is
+#: not refined there (see _certify_part).
+SETTLE_ROWS = 2_000
 #: Attained violation episodes whose worst point is searched closer (the first ones in time), and
 #: the rounds of that search (each narrows the window four times).
 LOCALIZE_MAX, LOCALIZE_ROUNDS = 256, 10
@@ -283,17 +286,24 @@ def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo
         mid = 0.5 * (lo[rows] + hi[rows])
         points = _points(source, vehicle, floor_z_m, mid)
         unresolved = np.zeros(rows.size, dtype=bool)
-        attained = np.zeros(rows.size, dtype=bool)
+        # where many intervals are inconclusive (more than SETTLE_ROWS), a vehicle already failing
+        # at an interval's midpoint (any quantity) is not refined there: its other inconclusive
+        # bounds on that interval are reported as bounds. That vehicle's verdict is the same, and
+        # a show that breaks its limits everywhere (a 999,999 degree yaw) costs seconds, not
+        # 2^20 halvings of every interval; a local failure is still refined to what it is.
+        failing = np.zeros((rows.size, len(names)), dtype=bool)
+        if rows.size > SETTLE_ROWS:
+            for q, (margin, _, _) in checks.items():
+                failing |= (margin[rows] < -TOLERANCE) & (points[q][0] < -TOLERANCE)
         final = depth == MAX_REFINEMENTS or rows.size > MAX_REFINED
         for q, (margin, bound, limit) in checks.items():
             p_margin, value, p_limit = points[q]
             for m, n in zip(*np.nonzero(margin[rows] < -TOLERANCE)):
                 i = rows[m]
                 if p_margin[m, n] < -TOLERANCE:  # attained at the midpoint
-                    attained[m] = True
                     violations.append(Violation(names[n], q, float(mid[m]), float(value[m, n]), float(p_limit[m, n]),
                                                 float(lo[i]), float(hi[i])))
-                elif final:  # only the bound is known to break the limit
+                elif final or failing[m, n]:  # only the bound is known to break the limit
                     violations.append(Violation(names[n], q, float(mid[m]), float(bound[i, n]), float(limit[i, n]),
                                                 float(lo[i]), float(hi[i]), bound=True))
                 else:

@@ -8,6 +8,7 @@ reject as bad data is reported by ``vrbopt validate`` with its place.
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass, replace
@@ -17,6 +18,7 @@ from typing import Annotated, Literal
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from scipy.spatial import cKDTree
 
 from .checks import TOLERANCE
 from .errors import SpecError
@@ -33,8 +35,10 @@ PITCH_WARNING_DEG = 80.0
 
 # Caps on what a spec may ask for, checked before anything is allocated (README, "Limits").
 #: Largest spec file read (bytes), and the most values it may expand to (YAML aliases share nodes,
-#: which validation copies: a short file can otherwise describe millions of vehicles).
-MAX_SPEC_BYTES, MAX_SPEC_VALUES = 20_000_000, 2_000_000
+#: which validation copies: a short file can otherwise describe millions of vehicles). PyYAML
+#: parses ~0.35 MB/s here even with libyaml (a Python object per scalar): 6 MB of keyframes
+#: parse and validate in about 20 s (README, "Limits"); a spec written as JSON parses in a second.
+MAX_SPEC_BYTES, MAX_SPEC_VALUES = 6_000_000, 2_000_000
 MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 10_000, 100_000, 100_000
 #: Keyframe times beyond this (s) lose resolution as float64 seconds at the check rates: refused.
 MAX_ABS_TIME_S = 1e6
@@ -235,8 +239,9 @@ class Show:
 
 
 # ------------------------------------------------------------------------------------- loading
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate mapping keys instead of keeping the last one."""
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):  # type: ignore[misc]
+    """SafeLoader that refuses duplicate mapping keys instead of keeping the last one; libyaml's
+    parser where PyYAML has it (10x faster: a spec at the 20 MB cap parses in seconds, not minutes)."""
 
 
 def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False):
@@ -256,6 +261,54 @@ def _construct_mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode, deep: b
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+class _JsonError(ValueError):
+    def __init__(self, msg: str, lineno: int = 0, colno: int = 0):
+        super().__init__(msg)
+        self.msg, self.lineno, self.colno = msg, lineno, colno
+
+
+def _unique_pairs(pairs: list) -> dict:
+    out: dict = {}
+    for key, value in pairs:
+        if key in out:
+            raise _JsonError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def _json(text: str):
+    """A spec written as JSON (a YAML document too, parsed 20x faster by the json module), with
+    the YAML path's rules: duplicate keys refused, no NaN or Infinity."""
+    def no_constant(name: str):
+        raise _JsonError(f"{name} is not a number a spec may hold")
+
+    try:
+        return json.loads(text, object_pairs_hook=_unique_pairs, parse_constant=no_constant)
+    except json.JSONDecodeError as exc:
+        raise _JsonError(exc.msg, exc.lineno, exc.colno) from None
+    except RecursionError:
+        raise _JsonError("nested too deeply") from None
+
+
+def _resolve(self, kind, value, implicit):
+    """PyYAML's tag resolution, remembered per scalar text for the load: it tries up to a dozen
+    regular expressions per scalar in Python (half of the time of loading a 10 MB spec), and
+    specs repeat their scalars (keys, 0, 1, 0.5) a great deal."""
+    if kind is not yaml.ScalarNode or not implicit[0]:
+        return yaml.resolver.Resolver.resolve(self, kind, value, implicit)
+    cache = self.__dict__.setdefault("_tags", {})
+    key = (value, implicit[1])
+    tag = cache.get(key)
+    if tag is None:
+        tag = yaml.resolver.Resolver.resolve(self, kind, value, implicit)
+        if len(cache) < 200_000:
+            cache[key] = tag
+    return tag
+
+
+_UniqueKeyLoader.resolve = _resolve  # type: ignore[method-assign]
 
 # YAML 1.1 (PyYAML's default) reads yes/no/on/off/y/n as booleans, so a formation named "off"
 # became False. Booleans are only true and false here (YAML 1.2's core schema); every other word
@@ -345,7 +398,10 @@ def load_yaml(path: str | Path) -> dict:
     except UnicodeDecodeError as exc:
         raise SpecError([f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)
+        data = _json(text) if text.lstrip().startswith("{") else yaml.load(text, Loader=_UniqueKeyLoader)
+    except _JsonError as exc:
+        where = f"line {exc.lineno}, column {exc.colno}: " if exc.lineno else ""
+        raise SpecError([f"{path}: {where}{exc.msg}"]) from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
@@ -435,15 +491,20 @@ def _resolve_team(team: list[TeamMember], problems: list[str]) -> tuple[list[str
     """Names, clearance radii (N,) m and initial slots; unique names and slots in range."""
     n = len(team)
     names = [m.name for m in team]
-    for i, m in enumerate(team):
-        if names.index(m.name) != i:
-            problems.append(f"team[{i}].name: {m.name!r} is already used by team[{names.index(m.name)}]")
+    first_name: dict[str, int] = {}  # by the name in lower case: names become file names, and
+    for i, m in enumerate(team):    # case-insensitive file systems would merge UAV1 and uav1
+        j = first_name.setdefault(m.name.lower(), i)
+        if j != i:
+            same = "is already used by" if names[j] == m.name else f"differs only in case from {names[j]!r} of"
+            problems.append(f"team[{i}].name: {m.name!r} {same} team[{j}] (names become file names, which "
+                            "collide on case-insensitive file systems)")
     slots = [m.slot for m in team]
+    first_slot: dict[int, int] = {}
     for i, m in enumerate(team):
         if m.slot >= n:
             problems.append(f"team[{i}].slot: {m.slot} is out of range (the team has {n} vehicles: 0..{n - 1})")
-        elif slots.index(m.slot) != i:
-            problems.append(f"team[{i}].slot: {m.slot} is already taken by team[{slots.index(m.slot)}]")
+        elif (j := first_slot.setdefault(m.slot, i)) != i:
+            problems.append(f"team[{i}].slot: {m.slot} is already taken by team[{j}]")
     return names, np.array([m.clearance_m for m in team]), slots
 
 
@@ -459,13 +520,32 @@ def _resolve_formations(spec_formations: dict, radii: np.ndarray, problems: list
         if len(fslots) != n:
             problems.append(f"formations.{fname}: has {len(fslots)} slots, the team has {n} vehicles")
             continue
-        d = np.linalg.norm(arr[:, None] - arr[None, :], axis=-1)
-        for i, j in zip(*np.nonzero(np.triu(d < worst_pair - TOLERANCE, 1))):
+        for i, j, d in _close_slots(arr, worst_pair - TOLERANCE, MAX_PROBLEMS):
             problems.append(
-                f"formations.{fname}: slots {i} and {j} are {d[i, j]:.4g} m apart, "
+                f"formations.{fname}: slots {i} and {j} are {d:.4g} m apart, "
                 f"clearance needs {worst_pair:.4g} m"
             )
     return formations
+
+
+def _close_slots(slots: np.ndarray, reach: float, most: int) -> list[tuple[int, int, float]]:
+    """Up to ``most`` pairs (i < j, in order) of slots closer than ``reach`` (m), with their
+    distance: nearest neighbours from a k-d tree first (N log N, no N x N array: 10,000 slots
+    validate in a fraction of a second), then the neighbours of the offending slots only."""
+    if slots.shape[0] < 2 or reach <= 0:
+        return []
+    tree = cKDTree(slots)
+    nearest, _ = tree.query(slots, k=2)
+    out: list[tuple[int, int, float]] = []
+    for i in np.flatnonzero(nearest[:, 1] < reach):
+        for j in sorted(tree.query_ball_point(slots[i], np.nextafter(reach, 0.0))):
+            if j > i:
+                d = float(np.linalg.norm(slots[i] - slots[j]))
+                if d < reach:
+                    out.append((int(i), int(j), d))
+                    if len(out) >= most:
+                        return out
+    return out
 
 
 def _keyframe_arrays(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> tuple[np.ndarray, np.ndarray]:
