@@ -68,7 +68,11 @@ def write(tmp_path, data):
     return spec
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
+#: Cases that take seconds of parsing (a 20,000-vehicle spec): with the slow tests.
+SLOW_CASES = {"20000 vehicles"}
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES else c for c in sorted(CASES)])
 def test_bad_input_is_named_and_writes_nothing(case, tmp_path, capsys):
     data, extra, expected = CASES[case]
     spec = write(tmp_path, data)

@@ -35,6 +35,7 @@ def _failing_paper_show(tmp_path):
     return load_show(tmp_path / "fail.yaml")
 
 
+@pytest.mark.slow
 def test_one_process_local_processes_and_dask_agree_bit_for_bit(tmp_path, small_tasks):
     distributed = pytest.importorskip("distributed")
     shows = {"grid_25": load_show(PROBLEMS / "grid_25.yaml"), "failing": _failing_paper_show(tmp_path)}

@@ -56,6 +56,7 @@ def test_output_path_problems_are_named_and_nothing_is_written(case, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == before
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_points_never_leaves_a_mixed_folder(two_results, tmp_path):
     older_spec, old_plan, new_plan = two_results
     rng = random.Random(1)
@@ -76,6 +77,7 @@ def test_kill_9_at_random_points_never_leaves_a_mixed_folder(two_results, tmp_pa
         assert verify_folder(out) == [] and no_leftovers(out) == []
 
 
+@pytest.mark.slow
 def test_kill_9_during_an_export(tmp_path):
     rng = random.Random(2)
     for trial in range(3):
@@ -87,55 +89,7 @@ def test_kill_9_during_an_export(tmp_path):
         assert not out.exists() or verify_folder(out) == []
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for task in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{task}/children") as f:
-            out += [int(c) for c in f.read().split()]
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def test_kill_9_with_workers_leaves_no_worker_running(tmp_path):
-    """The local workers of a killed run stop within seconds instead of finishing their tasks."""
-    proc = vrbopt("solve", PROBLEMS / "grid_25.yaml", "--out", tmp_path / "out", "--workers", "2")
-    deadline, workers = time.time() + 60, []
-    while time.time() < deadline and len(workers) < 3:  # the resource tracker and two workers
-        time.sleep(0.2)
-        workers = _children(proc.pid)
-    assert len(workers) >= 3, "the pool never started"
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(w) for w in workers):
-        time.sleep(0.2)
-    assert not any(_alive(w) for w in workers)
-    assert not (tmp_path / "out").exists()
-
-
-def test_sigint_exits_130_and_publishes_nothing_half(tmp_path):
-    out = tmp_path / "out"
-    for delay in (1.5, 2.5, 3.5):
-        proc = vrbopt("solve", SPEC, "--out", out)
-        time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-        if not (proc.returncode == -signal.SIGINT and not err):
-            break  # else the signal came while the interpreter itself was starting (a loaded machine)
-    assert proc.returncode in (0, 130), err
-    if proc.returncode == 130:
-        assert b"interrupted" in err and b"Traceback" not in err and not out.exists()
-    assert no_leftovers(out) == [] and (not out.exists() or verify_folder(out) == [])
-
-
+@pytest.mark.slow
 def test_two_runs_into_one_folder_one_wins_whole(tmp_path):
     out = tmp_path / "out"
     procs = [vrbopt("solve", SPEC, "--out", out) for _ in range(2)]

@@ -21,6 +21,7 @@ def runs(paper_result):
     }
 
 
+@pytest.mark.slow  # three closed-loop flights of the paper show at 500 Hz
 def test_perfect_model_tracks_under_a_millimetre(runs):
     sim = runs["perfect"]
     assert sim.position_error_m.max() < 1e-3
@@ -28,11 +29,13 @@ def test_perfect_model_tracks_under_a_millimetre(runs):
     assert not sim.saturated.any()
 
 
+@pytest.mark.slow  # three closed-loop flights of the paper show at 500 Hz
 def test_feedforward_of_rates_and_torques_matters(runs):
     perfect, no_ff = runs["perfect"].position_error_m.max(), runs["no_ff"].position_error_m.max()
     assert no_ff > 10 * perfect and no_ff > 1e-3
 
 
+@pytest.mark.slow  # three closed-loop flights of the paper show at 500 Hz
 def test_standard_disturbances_hold_clearance_within_the_stated_bound(runs, paper_result):
     sim = runs["disturbed"]
     rep = summary(sim, paper_result.show)

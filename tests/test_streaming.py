@@ -46,7 +46,7 @@ def _files(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
-@pytest.mark.parametrize("problem", ["paper_airshow", "grid_25"])
+@pytest.mark.parametrize("problem", ["paper_airshow", pytest.param("grid_25", marks=pytest.mark.slow)])
 def test_outputs_do_not_depend_on_the_chunk(tmp_path, monkeypatch, problem):
     """Solving and writing in chunks of 60 vehicle-samples gives the files of one chunk per stage,
     to the ulp-level promise (a table's 10th digit may flip where a value lies on a rounding edge)."""

@@ -47,9 +47,27 @@ PARALLEL_SAMPLES = 1e6
 MAX_WORKERS = 256
 
 
+EPILOG = """exit codes:
+  0  every check passed
+  1  a solver or the machinery failed (nothing written)
+  2  bad input: a spec or an option, one line per problem naming its place (nothing written)
+  3  solved, but a check failed (outputs written; the first line says which)
+  130, 143  interrupted by SIGINT or SIGTERM (nothing published)
+
+example:
+  vrbopt solve problems/paper_airshow.yaml --out out/paper_airshow
+"""
+
+
+def _epilog(example: str) -> str:
+    """A command's --help footer: the exit codes and one example."""
+    return EPILOG.split("example:")[0] + "example:\n  " + example + "\n"
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vrbopt", description="Virtual-rigid-body formation flight design for quadrotor teams.")
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog="vrbopt", description="Virtual-rigid-body formation flight design for quadrotor teams.",
+                                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     quiet = argparse.ArgumentParser(add_help=False)
     quiet.add_argument("--quiet", action="store_true", help="no progress on stderr (shown only on a terminal anyway)")
     run = argparse.ArgumentParser(add_help=False)
@@ -64,9 +82,9 @@ def _parser() -> argparse.ArgumentParser:
                            "manifest lists every file); any other content is refused (exit 2) unless --force")
     outp.add_argument("--force", action="store_true",
                       help="replace the output folder even if it holds files vrbopt did not write (they are deleted)")
-    v = sub.add_parser("validate", parents=[quiet], help="check a show spec and report every problem")
+    v = sub.add_parser("validate", epilog=_epilog("vrbopt validate problems/paper_airshow.yaml"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet], help="check a show spec and report every problem")
     v.add_argument("spec", help="show spec (YAML)")
-    s = sub.add_parser("solve", parents=[quiet, outp, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s = sub.add_parser("solve", epilog=_epilog("vrbopt solve problems/paper_airshow.yaml --out out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
     s.add_argument("spec", help="show spec (YAML)")
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
@@ -74,24 +92,27 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
                    help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
                         "needs vrbopt[parquet])")
-    c = sub.add_parser("compare", parents=[quiet, outp], help="plan every transition with each method and compare them")
+    c = sub.add_parser("compare", epilog=_epilog("vrbopt compare problems/paper_airshow.yaml --out out/compare"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
     c.add_argument("--methods", default="straight,vector_field,optimized",
                    help="comma-separated methods (default: straight,vector_field,optimized)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
-    m = sub.add_parser("simulate", parents=[quiet, outp, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
+    m = sub.add_parser("simulate", epilog=_epilog("vrbopt simulate problems/paper_airshow.yaml --out out/flight --disturbances standard"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
     _simulation_options(m)
-    r = sub.add_parser("report", parents=[quiet, outp, run], help="figures and a summary page for a show (plan and closed-loop flight)")
+    r = sub.add_parser("report", epilog=_epilog("vrbopt report problems/paper_airshow.yaml --out out/report"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="figures and a summary page for a show (plan and closed-loop flight)")
     r.add_argument("spec", help="show spec (YAML)")
     _simulation_options(r)
-    e = sub.add_parser("export", parents=[quiet, outp, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
+    e = sub.add_parser("export", epilog=_epilog("vrbopt export problems/paper_airshow.yaml --format crazyflie --out out/crazyflie"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
-    e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"])
+    e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"],
+                   help="crazyflie: pieces for the firmware's high-level commander, upload plan and fly_show.py; "
+                        "skybrush: show.skyc for Skybrush Live and a CSV zip for Skybrush Studio")
     e.add_argument("--tolerance-m", type=float, default=None,
                    help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
                         "at most 0.01 m)")
-    e.add_argument("--yaw-tolerance-deg", type=float, default=1.0, help="Crazyflie: yaw fit tolerance (default 1 deg)")
+    e.add_argument("--yaw-tolerance-deg", type=float, default=1.0,
+                   help="yaw fit tolerance of the exported pieces or segments, both formats (default 1 deg)")
     e.add_argument("--local-origin", action="store_true",
                    help="export relative to the VRB's start (x, y): float32 keeps its resolution far from the origin")
     e.add_argument("--rate", type=float, default=None, metavar="HZ",
@@ -111,9 +132,11 @@ def _simulation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--offset", type=float, default=None, metavar="M", help="initial position offset (m)")
     p.add_argument("--position-noise", type=float, default=None, metavar="M", help="position noise std (m)")
     p.add_argument("--attitude-noise", type=float, default=None, metavar="DEG", help="attitude noise std (deg)")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the gusts and sensor noise (0..2^32-1; the same seed flies the same flight)")
     p.add_argument("--no-feedforward", action="store_true", help="no feed-forward of body rates and torques")
-    p.add_argument("--control-rate", type=float, default=500.0, metavar="HZ")
+    p.add_argument("--control-rate", type=float, default=500.0, metavar="HZ",
+                   help="controller and integration rate of the closed loop (default 500 Hz; 10..100000)")
 
 
 #: Documented ranges of the closed loop's disturbance options: (flag, field, argument, low, high).

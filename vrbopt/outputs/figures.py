@@ -16,6 +16,19 @@ from .files import write_atomic
 COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 
 
+#: Vehicles named in a figure's legend; beyond, the legend says how many are drawn.
+LEGEND_VEHICLES = 12
+
+
+def _vehicle_legend(fig, n: int, ax=None) -> None:
+    """The vehicles' colours by name (the first LEGEND_VEHICLES), below the panels."""
+    handles, labels = (ax or fig.axes[0]).get_legend_handles_labels()
+    if len(labels) < n:
+        handles = handles + [fig.axes[0].plot([], [], color="none")[0]]
+        labels = labels + [f"... {n} vehicles in all"]
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 7), fontsize=8, frameon=False)
+
+
 def _pyplot():
     import matplotlib
 
@@ -45,13 +58,14 @@ def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Pa
     all_r = np.concatenate([comparison.plans[name].local(t).reshape(-1, 3) for name in methods])
     centre = 0.5 * (all_r.min(axis=0) + all_r.max(axis=0))
     half = 0.55 * float(np.max(all_r.max(axis=0) - all_r.min(axis=0))) + 0.05  # one scale for all axes
-    fig = plt.figure(figsize=(4.2 * len(methods), 4.4))
+    fig = plt.figure(figsize=(4.4 * len(methods), 5.2))
     for m, name in enumerate(methods):
         ax = fig.add_subplot(1, len(methods), m + 1, projection="3d")
         r = comparison.plans[name].local(t)
         for i in range(n):
             c = COLOURS[i % len(COLOURS)]
-            ax.plot(r[:, i, 0], r[:, i, 1], r[:, i, 2], color=c, lw=1.4)
+            ax.plot(r[:, i, 0], r[:, i, 1], r[:, i, 2], color=c, lw=1.4,
+                    label=show.vehicle_names[i] if m == 0 and i < LEGEND_VEHICLES else None)
             ax.scatter(*comparison.start_local[i], color=c, marker="o", s=18)
             ax.scatter(*comparison.goal_local[i], color=c, marker="x", s=28)
         row = rows[name]
@@ -64,10 +78,11 @@ def transition_figures(show: Show, comparison: TransitionComparison, out_dir: Pa
         ax.set_xlim(centre[0] - half, centre[0] + half)
         ax.set_ylim(centre[1] - half, centre[1] + half)
         ax.set_zlim(centre[2] - half, centre[2] + half)
-        ax.set_box_aspect((1, 1, 1))
+        ax.set_box_aspect((1, 1, 1), zoom=0.85)  # zoomed out a little: the axis labels stay inside
     fig.suptitle(f"transition {comparison.index}: {comparison.rows[0].formation_from} -> "
                  f"{comparison.rows[0].formation_to}, paths in the VRB frame (o start, x goal)", fontsize=10)
-    fig.tight_layout()
+    _vehicle_legend(fig, n)
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.14, top=0.84, wspace=0.12)
     paths.append(_save(fig, out_dir / f"transition_{comparison.index:02d}_paths.png"))
     plt.close(fig)
 
@@ -112,7 +127,8 @@ def _paths_figure(plt, result, out_dir: Path) -> Path:
     fig = plt.figure(figsize=(7.5, 6.5))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     for i in range(n):
-        ax.plot(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=COLOURS[i % len(COLOURS)], lw=0.9 if n < 10 else 0.4)
+        ax.plot(p[:, i, 0], p[:, i, 1], p[:, i, 2], color=COLOURS[i % len(COLOURS)], lw=0.9 if n < 10 else 0.4,
+                label=show.vehicle_names[i] if i < LEGEND_VEHICLES else None)
     instants = [0.5 * (ph.phase.start_s + ph.phase.end_s) for ph in result.phases if ph.phase.kind == "hold"]
     for t_i in instants:
         k = int(np.argmin(np.abs(s.t - t_i)))
@@ -123,10 +139,13 @@ def _paths_figure(plt, result, out_dir: Path) -> Path:
         ax.scatter(q[:, 0], q[:, 1], q[:, 2], color="m", s=10)
     lo, hi = p.reshape(-1, 3).min(axis=0), p.reshape(-1, 3).max(axis=0)
     c, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) + 0.1
-    ax.set_xlim(c[0] - half, c[0] + half), ax.set_ylim(c[1] - half, c[1] + half), ax.set_zlim(max(0.0, c[2] - half), c[2] + half)
+    z0 = max(0.0, c[2] - half) if lo[2] >= 0.0 else c[2] - half  # the ground at the bottom, same scale
+    ax.set_xlim(c[0] - half, c[0] + half), ax.set_ylim(c[1] - half, c[1] + half), ax.set_zlim(z0, z0 + 2 * half)
+    ax.set_box_aspect((1, 1, 1), zoom=0.9)  # one metre is as long on every axis
     ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)"), ax.set_zlabel("z (m)")
     ax.set_title(f"{show.name}: planned paths, formations (magenta) at mid-hold", fontsize=10)
-    fig.tight_layout()
+    _vehicle_legend(fig, n, ax)
+    fig.subplots_adjust(left=0.0, right=0.98, bottom=0.06, top=0.93)
     path = _save(fig, out_dir / "paths.png")
     plt.close(fig)
     return path
