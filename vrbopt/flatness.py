@@ -1,6 +1,6 @@
 """Differential flatness: flat outputs (p, psi) -> attitude, body rates, thrust, torque, rotor forces.
 
-The construction (vrb-math.md section 4) is evaluated on jets of order 2, so the body rates
+The construction (docs/mathematics.md, section 4) is evaluated on jets of order 2, so the body rates
 ``[w]x = R^T R'`` and angular accelerations ``[w']x = R^T R'' - [w]x^2`` are exact derivatives of
 the very attitude that is output (no ``w_z = psi' z_W . z_B`` shortcut).
 """

@@ -3,7 +3,7 @@
 A method takes a :class:`TransitionRequest` (start and goal local positions, the time window, the
 clearance radii, the VRB and the vehicle model) and returns a :class:`TransitionPlan`: the local
 positions ``r_i(t)`` as a piecewise polynomial with value shape (N, 3) that starts and ends exactly
-at the slots with derivatives 1..4 zero at both ends (vrb-math.md eq. 4-6), so the vehicles'
+at the slots with derivatives 1..4 zero at both ends (docs/mathematics.md, "Switches"), so the vehicles'
 trajectories stay C^4 through both switches, and an :class:`Outcome` that says how it went.
 """
 
