@@ -237,7 +237,8 @@ def certify_clearance(
     if n_veh < 2:
         return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
     limit_max = 2.0 * float(np.max(radii_m))
-    best = (np.inf, np.inf, np.inf, (0, 1), local.start)  # margin, certified, achieved, pair, time
+    best: tuple[float, float, float, tuple[int, int], float] = (np.inf, np.inf, np.inf, (0, 1), float(local.start))
+    # margin, certified, achieved, pair, time
     violations: list[Violation] = []
     h = local.durations
     for s in range(local.n_pieces):
@@ -284,9 +285,10 @@ def certify_clearance(
                     float(local.breaks[s] + a * h[s]), float(local.breaks[s] + b * h[s]), (int(i), int(j)),
                     bound=not attained,
                 ))
-    _, certified, achieved, (i, j), t_best = best
+    _, certified_m, achieved_min, (i, j), t_best = best
     violations = merge_episodes(violations)  # a pair's violations on consecutive pieces
-    return ClearanceReport(certified, achieved, (names[i], names[j]), t_best, float(radii_m[i] + radii_m[j]), violations)
+    return ClearanceReport(certified_m, achieved_min, (names[i], names[j]), t_best, float(radii_m[i] + radii_m[j]),
+                           violations)
 
 
 def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Violation]:
@@ -323,7 +325,7 @@ def _episodes(bad: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
 
 
-def two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float):
+def two_sided(lo: np.ndarray, hi: np.ndarray, low: float, high: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(margin, value, limit) of values within [lo, hi] against the limits [low, high], judged on the
     nearer side (a point is lo == hi). The margin is how far inside the limit (negative: broken)."""
     below, above = lo - low, high - hi
@@ -341,11 +343,13 @@ def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_r
     time pass equal low and high; bounds over an interval give the margin of the worst value in it.
     The rotor entry is the worst rotor.
     """
-    rotor = two_sided(*rotor_n, vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)  # (..., N, 4) each
+    rotor = two_sided(rotor_n[0], rotor_n[1], vehicle.rotor_force_min_n, vehicle.rotor_force_max_n)  # (..., N, 4) each
     worst_rotor = np.argmin(rotor[0], axis=-1)[..., None]
     return {
-        "rotor_force_n": tuple(np.take_along_axis(x, worst_rotor, axis=-1)[..., 0] for x in rotor),
-        "thrust_n": two_sided(*thrust_n, vehicle.thrust_min_n, vehicle.thrust_max_n),
+        "rotor_force_n": (np.take_along_axis(rotor[0], worst_rotor, axis=-1)[..., 0],
+                          np.take_along_axis(rotor[1], worst_rotor, axis=-1)[..., 0],
+                          np.take_along_axis(rotor[2], worst_rotor, axis=-1)[..., 0]),
+        "thrust_n": two_sided(thrust_n[0], thrust_n[1], vehicle.thrust_min_n, vehicle.thrust_max_n),
         "tilt_rad": (vehicle.max_tilt_rad - tilt_rad, tilt_rad, np.broadcast_to(vehicle.max_tilt_rad, tilt_rad.shape)),
         "body_rate_radps": (vehicle.max_body_rate_radps - body_rate_radps, body_rate_radps,
                             np.broadcast_to(vehicle.max_body_rate_radps, body_rate_radps.shape)),

@@ -21,6 +21,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import progress as progress_settings
+from .checks import distinct
 from .compare import compare_show, table
 from .entry import exit_code
 from .errors import ExecutionError, InputError, SolverError, UsageError
@@ -304,23 +305,23 @@ def _export(args, show, t0: float) -> int:
                   + ["warning: " + w for w in x.warnings])
         return _export_verdict(show.name, "Crazyflie pieces", result, broken, lines)
     tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
-    x = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
+    sx = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
     with OutputFolder(args.out, args.force) as folder:
-        write_atomic(folder.path / "show.skyc", x.skyc)
-        write_atomic(folder.path / "skybrush.zip", x.csv_zip)
-        write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **x.report}))
-    if not x.passed:
+        write_atomic(folder.path / "show.skyc", sx.skyc)
+        write_atomic(folder.path / "skybrush.zip", sx.csv_zip)
+        write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **sx.report}))
+    if not sx.passed:
         broken.append("the .skyc trajectories break the plan's checks: "
-                      + ", ".join(sorted({v.quantity for v in x.violations})))
-    sky, csv_ = x.report["skyc"], x.report["csv"]
+                      + ", ".join(sorted({v.quantity for v in sx.violations})))
+    sky, csv_ = sx.report["skyc"], sx.report["csv"]
     if show.n_vehicles > 1:
+        apart, limit = distinct(sky["flown_separation_m"], sky["limit_m"], 4)
         lines.append(f"show.skyc (Skybrush Live): cubic Bezier segments, mm and ms; flown separation "
-                     f"{sky['flown_separation_m']:.4f} m (certified) between {sky['pair'][0]} and {sky['pair'][1]}, "
-                     f"limit {sky['limit_m']:.4f} m")
+                     f"{apart} m (certified) between {sky['pair'][0]} and {sky['pair'][1]}, limit {limit} m")
     lines.append(f"skybrush.zip (Skybrush Studio): {csv_['samples']} samples at {csv_['rate_hz']:g} Hz, linear "
                  f"interpolation within {csv_['interpolation_error_m'] * 1e3:.2f} mm of the plan; colours "
                  f"{csv_['colour_space']}")
-    lines += ["violation: " + v.message() for v in x.violations[:20]] + ["warning: " + w for w in x.report["warnings"]]
+    lines += ["violation: " + v.message() for v in sx.violations[:20]] + ["warning: " + w for w in sx.report["warnings"]]
     return _export_verdict(show.name, "Skybrush files", result, broken, lines)
 
 

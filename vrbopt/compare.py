@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .checks import certify_clearance
+from .checks import certify_clearance, distinct
 from .pipeline import PhaseStep, phase_walk, plan_transition, solve_vrb
 from .progress import progress
 from .sampling import evaluate, sample_times
@@ -77,7 +77,7 @@ def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> Comparis
     phase = step.phase
     rep = certify_clearance(plan.local, show.clearance_m, names)
     t = sample_times(phase.start_s, phase.end_s, show.check_rate_hz)
-    st = evaluate(vrb, plan.local, t, show.vehicle).state
+    st = evaluate(vrb, plan.local, t, show.vehicle).flat
     v = show.vehicle
     rate = np.linalg.norm(st.body_rate_radps, axis=-1)
     return ComparisonRow(
@@ -113,7 +113,9 @@ def table(comparisons: list[TransitionComparison]) -> list[str]:
     for c in comparisons:
         for r in c.rows:
             flag = "" if r.feasible else " *"
-            sep = f"{r.min_separation_m:9.4f}" if np.isfinite(r.min_separation_m) else f"{'-':>9}"  # lone vehicle
+            # a lone vehicle has no pair; a failing separation is never printed as its limit
+            sep = (f"{distinct(r.min_separation_m, r.clearance_limit_m, 4)[0]:>9}" if np.isfinite(r.min_separation_m)
+                   else f"{'-':>9}")
             lines.append(
                 f"{r.transition:>3} {r.formation_from + ' -> ' + r.formation_to:24.24} {r.method:13} "
                 f"{sep} {r.clearance_limit_m:6.3f} {r.snap_integral_m2ps7:11.4g} "

@@ -30,7 +30,7 @@ def _widen(c: np.ndarray, r: np.ndarray) -> np.ndarray:
     return r * (1.0 + _EPS) + _EPS * np.abs(c)
 
 
-def _widen_sum(c: np.ndarray, r: np.ndarray, magnitude: np.ndarray, terms: int) -> np.ndarray:
+def _widen_sum(c: np.ndarray, r: np.ndarray, magnitude: np.ndarray, terms: int | np.ndarray) -> np.ndarray:
     """Radius widened for the rounding of a sum of ``terms`` products: that error is bounded by
     gamma_n sum |a_j| |b_j| (n = 2 terms operations), the operands' magnitudes, not the result's,
     which cancellation can make arbitrarily smaller (two products of 1 - 2^-54 summing to 0 in

@@ -459,7 +459,7 @@ def worker_count(requested: int | None) -> tuple[int, str | None]:
     if requested is None or n >= requested:
         return n, None
     why = f"{n_cores} core{'s' if n_cores != 1 else ''}"
-    if by_memory < n_cores:
+    if memory is not None and by_memory < n_cores:
         why = f"{memory / 1e9:.2g} GB available at {WORKER_BYTES / 1e9:.2g} GB a worker"
     return n, f"--workers: {requested} capped to {n} ({why})"
 

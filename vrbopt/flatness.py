@@ -202,8 +202,8 @@ def _flat_bounds(position, yaw, vehicle: VehicleModel) -> FlatBounds:
     y_b = enc.div(y_raw, enc.IJet(y_norm.c[..., None], y_norm.r[..., None]))
     x_b = enc.cross(y_b, z_b)
     at, d1, d2 = ([enc.IJet(j.c[k : k + 1], j.r[k : k + 1]) for j in (x_b, y_b, z_b)] for k in range(3))
-    w = _vee_bound(*at, *d1, 1.0)  # (1, M, N, 3) intervals of the body rate
-    w_dot = _vee_bound(*at, *d2, 2.0)
+    w = _vee_bound(at[0], at[1], at[2], d1[0], d1[1], d1[2], 1.0)  # (1, M, N, 3) intervals of the body rate
+    w_dot = _vee_bound(at[0], at[1], at[2], d2[0], d2[1], d2[2], 2.0)
     j_mat = vehicle.inertia_kgm2
     jw = enc.IJet(w.c @ j_mat.T, w.r @ np.abs(j_mat).T)
     jwd = enc.IJet(w_dot.c @ j_mat.T, w_dot.r @ np.abs(j_mat).T)

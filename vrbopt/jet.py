@@ -125,9 +125,10 @@ def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
              for k in range(order)]
     for k in range(order):
         for j in range(k + 1):
-            if parts[k - j] is not None:
+            term = parts[k - j]
+            if term is not None:
                 mj = m[j]
-                v0, v1, v2 = parts[k - j]
+                v0, v1, v2 = term
                 for i in range(3):
                     out[k, i] += mj[..., i, 0] * v0 + mj[..., i, 1] * v1 + mj[..., i, 2] * v2
     return np.moveaxis(out, 1, -1)

@@ -372,6 +372,7 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
         kept_check += kept
     violations = merge_episodes(violations, 1.5 / show.check_rate_hz)  # split by the chunks
     check = Samples.concatenate(kept_check) if keep_check_samples else None
+    assert margins is not None  # the grid has at least two samples, so one task at least
     return margins.as_dict(names), violations, check
 
 
@@ -383,11 +384,12 @@ def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
     margins: MarginTable | None = None
     violations, kept = [], []
     for samples in evaluate_chunks(vrb, local, grid, vehicle, chunk, a, b):
-        m, v = check_actuators(samples.t, samples.state, vehicle, names)
+        m, v = check_actuators(samples.t, samples.flat, vehicle, names)
         margins = m if margins is None else margins.merge(m)
         violations += v
         if keep:
             kept.append(samples)
+    assert margins is not None  # a task holds at least one sample
     return margins, violations, kept
 
 
@@ -429,11 +431,11 @@ def solve_show(show: Show, keep_check_samples: bool = False, executor: Serial | 
     if excursion > max(EXCURSION_MIN_M, EXCURSION_SHARE * box):
         warnings.append(f"the VRB leaves its keyframes' bounding box by {excursion:.3g} m (more than "
                         f"max({EXCURSION_MIN_M:g} m, {EXCURSION_SHARE:g} x the box's {box:.3g} m)): check the spline")
-    transitions = {i: (p.method, p.outcome) for i, p in enumerate(phases) if p.outcome is not None}
+    transitions = {i: (p.method or "", p.outcome) for i, p in enumerate(phases) if p.outcome is not None}
     for i, (name, outcome) in transitions.items():
         if outcome.kind is OutcomeKind.FALLBACK:
             warnings.append(f"transition {i} ({name}) fell back: {outcome.reason}")
-    spline_status = f"{vrb.solution.backend}: {vrb.solution.status}"
+    spline_status = f"{vrb.solution.backend}: {vrb.solution.status}" if vrb.solution else "given"
     diagnostics = Diagnostics(clearance, margins, violations, limits, jump, spline_status, transitions, timings,
                               warnings, excursion)
     return ShowResult(show, vrb, phases, local, diagnostics, check_samples)

@@ -38,6 +38,13 @@ class Samples:
     yaw: np.ndarray
     state: FlatState | None
 
+    @property
+    def flat(self) -> FlatState:
+        """The flatness map's state (for samples taken with a vehicle model)."""
+        if self.state is None:
+            raise ValueError("these samples were taken without a vehicle model: no attitude, thrust or rotor forces")
+        return self.state
+
     def take(self, index) -> Samples:
         """Some of the samples: ``index`` selects along the time axis."""
         return Samples(self.t[index], self.vrb.take(index), self.position[:, index], self.yaw[:, index],
@@ -47,13 +54,14 @@ class Samples:
     def concatenate(parts: list[Samples]) -> Samples:
         """Join samples along the time axis."""
         states = [p.state for p in parts]
+        known = [s for s in states if s is not None]
         return Samples(np.concatenate([p.t for p in parts]), VrbState.concatenate([p.vrb for p in parts]),
                        np.concatenate([p.position for p in parts], axis=1), np.concatenate([p.yaw for p in parts], axis=1),
-                       None if any(s is None for s in states) else FlatState.concatenate(states))
+                       FlatState.concatenate(known) if len(known) == len(states) else None)
 
     def quaternions(self) -> np.ndarray:
         """(T, N, 4) body-to-world attitude, scalar-last, w >= 0."""
-        return quaternions(self.state.rotation)
+        return quaternions(self.flat.rotation)
 
 
 def sample_times(start: float, end: float, rate_hz: float) -> np.ndarray:

@@ -308,7 +308,7 @@ def _resolve(self, kind, value, implicit):
     return tag
 
 
-_UniqueKeyLoader.resolve = _resolve  # type: ignore[method-assign]
+_UniqueKeyLoader.resolve = _resolve
 
 # YAML 1.1 (PyYAML's default) reads yes/no/on/off/y/n as booleans, so a formation named "off"
 # became False. Booleans are only true and false here (YAML 1.2's core schema); every other word
@@ -439,8 +439,8 @@ def _sizes(data: dict) -> list[str]:
 
 def parse_show(data: dict) -> Show:
     """Validate plain spec data into a :class:`Show`. Raises :class:`SpecError` listing every problem."""
-    if problems := _sizes(data):
-        raise SpecError(problems)
+    if size_problems := _sizes(data):
+        raise SpecError(size_problems)
     try:
         spec = ShowSpec.model_validate(data)
     except ValidationError as exc:
@@ -460,7 +460,7 @@ def parse_show(data: dict) -> Show:
         )
     problems += _resources(spec, times)
     problems += phase_sampling(phases, spec.output.rate_hz, "output.rate_hz")
-    if problems:
+    if problems or vehicle is None or problem is None:
         raise SpecError(_capped(problems))
     return Show(
         name=spec.name,
@@ -700,7 +700,7 @@ def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | Non
             return None
     f_min = given.get("rotor_force_min_n", base.rotor_force_min_n if base else None)
     f_max = given.get("rotor_force_max_n", base.rotor_force_max_n if base else None)
-    if f_max <= f_min:
+    if f_max is not None and f_min is not None and f_max <= f_min:
         problems.append(f"vehicle.rotor_force_max_n: {f_max:g} N is not above rotor_force_min_n = {f_min:g} N")
     fields: dict = {}
     for key, value in given.items():
@@ -761,16 +761,19 @@ def _resolve_sequence(spec: ShowSpec, times: np.ndarray, formations: dict, probl
                 f"sequence[{i}].hold: formation {fname!r} follows {current!r} without a transition"
             )
         method = (step.method or spec.transitions.default_method) if kind == "transition" else None
-        assignment = None
+        assignment: str | tuple[int, ...] | None = None
         if kind == "transition":
-            assignment = step.assignment or "optimal"
-            if isinstance(assignment, list):
+            asked = step.assignment or "optimal"
+            if isinstance(asked, list):
                 n = len(spec.team)
-                if sorted(assignment) != list(range(n)):
-                    problems.append(f"sequence[{i}].assignment: {assignment} is not a permutation of the slots "
+                if sorted(asked) != list(range(n)):
+                    problems.append(f"sequence[{i}].assignment: {asked} is not a permutation of the slots "
                                     f"0..{n - 1} (one slot per vehicle, in team order)")
-                assignment = tuple(assignment)
-        phases.append(Phase(kind, fname, t, t + step.duration_s, method, assignment))
+                assignment = tuple(asked)
+            else:
+                assignment = asked
+        phases.append(Phase("hold" if kind == "hold" else "transition", fname or "", t, t + step.duration_s, method,
+                            assignment))
         t += step.duration_s
         current = fname
     span = float(times[-1] - times[0])

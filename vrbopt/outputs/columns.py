@@ -43,7 +43,7 @@ def setpoint_columns(s: Samples) -> list[np.ndarray]:
     n_t, n_v = s.t.size, s.position.shape[2]
     flat = lambda a: a.reshape(n_t * n_v, *a.shape[2:])  # noqa: E731  (T, N, ...) -> rows
     p = s.position
-    st = s.state
+    st = s.flat
     cols: list = []
     for k in range(5):
         for a in range(3):

@@ -69,11 +69,11 @@ def open_atomic(path: str | Path):
         raise
 
 
-def write_atomic(path: str | Path, data: str | bytes | Iterable[str | bytes]) -> Path:
+def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str | bytes | memoryview]) -> Path:
     """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
     written part by part so a file larger than memory never is in memory) to ``path`` through
     :func:`open_atomic`. Returns the path."""
-    parts = [data] if isinstance(data, (str, bytes, bytearray)) else data
+    parts = [data] if isinstance(data, (str, bytes, bytearray, memoryview)) else data
     with open_atomic(path) as f:
         for part in parts:
             f.write(part.encode("utf-8") if isinstance(part, str) else part)

@@ -18,6 +18,7 @@ The kernel is compiled at first use and cached beside its source (a few seconds,
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -86,8 +87,9 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
     failed = np.zeros(n, dtype=np.bool_)
     load_kernel()(values, layout_arr, pool, label_start, label_len, label_index, out, row_end, failed)
     if not failed.any():
-        return memoryview(out[: row_end[-1]])
-    parts, start = [], 0
+        return memoryview(out[: row_end[-1]])  # type: ignore[arg-type]  # numpy arrays are buffers
+    parts: list[Any] = []  # uint8 arrays and bytes, joined by their buffers
+    start = 0
     failed_rows = np.flatnonzero(failed)
     for i, text in zip(failed_rows, python_rows(values, layout, labels, failed_rows)):
         parts.append(out[start: row_end[i]])  # the failed row itself wrote nothing

@@ -28,6 +28,7 @@ import json
 import math
 import zipfile
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,9 @@ def _build(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0):
     fine = np.unique(np.concatenate([sample_times(start, end, VERIFY_FACTOR * FIT_RATE_HZ), t]))
     fit, ver = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, fine)
     t_ms = np.round((t - start) * 1000.0).astype(np.int64)  # whole milliseconds on the 200 Hz grid
-    drones, pieces, report = [], [], {"drones": {}}
+    drones: list[dict] = []
+    pieces: list = []
+    report: dict[str, Any] = {"drones": {}}
     for n, name in progress(list(enumerate(show.vehicle_names)), desc=".skyc segments"):
         keys = _fit_drone(t, fit.position[0, :, n], fit.position[1, :, n], fine, ver.position[0, :, n], tol_m,
                           show.ground_z_m)
@@ -184,7 +187,7 @@ class SkybrushExport:
 def _floor_violations(pieces, names, start_s: float, ground_z_m: float | None) -> list[Violation]:
     """A cubic Bézier stays within the hull of its control points: the lowest control point bounds
     the height from below (the landing at z = 0 is exact: control points are whole millimetres)."""
-    out = []
+    out: list[Violation] = []
     if ground_z_m is None:
         return out
     for name, (times, ctrl) in zip(names, pieces):

@@ -11,9 +11,10 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,12 +32,14 @@ from .numtext import COMPILED_MIN_ROWS, Labels, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
 
-def rows_to_bytes(columns: list[np.ndarray | list[str] | Labels], compiled: bool | None = None) -> memoryview:
+def rows_to_bytes(columns: Sequence[np.ndarray | list[str] | Labels], compiled: bool | None = None) -> memoryview:
     """CSV rows (UTF-8 bytes) from columns of equal length (float arrays, lists of strings or
     :class:`Labels`), numbers as ``"%.10g" % (x + 0.0)``; printed by the compiled kernel or by
     Python (the same bytes, see :mod:`.numtext`), by default the kernel from
     :data:`~.numtext.COMPILED_MIN_ROWS` rows."""
-    floats, labels, layout = [], [], []
+    floats: list[np.ndarray] = []
+    labels: list[Labels] = []
+    layout: list[int] = []
     for col in columns:
         if isinstance(col, np.ndarray) and col.dtype.kind == "f":
             layout.append(len(floats))
@@ -55,7 +58,7 @@ def rows_to_bytes(columns: list[np.ndarray | list[str] | Labels], compiled: bool
     return format_rows(values, layout, labels, n >= COMPILED_MIN_ROWS if compiled is None else compiled)
 
 
-def rows_to_text(header: list[str] | None, columns: list[np.ndarray | list[str] | Labels]) -> str:
+def rows_to_text(header: list[str] | None, columns: Sequence[Any]) -> str:
     """CSV text of :func:`rows_to_bytes`, the header line first unless ``header`` is None."""
     body = str(rows_to_bytes(columns), "utf-8")
     return body if header is None else ",".join(header) + "\n" + body
@@ -173,7 +176,7 @@ def plan_dict(result: ShowResult) -> dict:
             "degree": result.vrb.coordinates.degree,
             "cost_order": show.vrb_problem.cost_order,
             "segments": result.vrb.coordinates.n_pieces,
-            "cost_per_coordinate": _vec(result.vrb.solution.cost),
+            "cost_per_coordinate": _vec(result.vrb.solution.cost) if result.vrb.solution else None,
         },
         "phases": [
             {

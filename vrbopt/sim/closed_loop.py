@@ -71,7 +71,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     n, dt = result.show.n_vehicles, 1.0 / settings.control_rate_hz
     plan = plan_samples(result, settings.control_rate_hz)
     t, k_steps = plan.t, plan.t.size
-    pos, yaw, ff = plan.position, plan.yaw, plan.state
+    pos, yaw, ff = plan.position, plan.yaw, plan.flat
     p_d, v_d, a_d = pos[0], pos[1], pos[2]
     heading = np.stack([np.cos(yaw[0]), np.sin(yaw[0]), np.zeros_like(yaw[0])], axis=-1)  # (K, N, 3)
     w_ff = ff.body_rate_radps if settings.feedforward else np.zeros_like(ff.body_rate_radps)

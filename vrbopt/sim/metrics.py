@@ -37,31 +37,32 @@ def closed_loop_separation(sim: SimulationResult, radii_m: np.ndarray, names: li
         return SeparationReport(float("inf"), ("", ""), 0.0, 0.0, [])
     limits = radii_m[:, None] + radii_m[None, :]
     worst: dict[tuple[int, int], tuple[float, int]] = {}
-    best = (np.inf, 0, 1, 0)
+    best: tuple[float, int, int, int] = (np.inf, 0, 1, 0)
     if n <= DENSE_TEAM:
         iu, ju = np.triu_indices(n, 1)
         for a in range(0, k_steps, 4000):
             d = np.linalg.norm(pos[a : a + 4000, iu] - pos[a : a + 4000, ju], axis=-1)  # (K, P)
-            k, q = np.unravel_index(np.argmin(d), d.shape)
-            if d[k, q] < best[0]:
-                best = (float(d[k, q]), int(iu[q]), int(ju[q]), a + int(k))
+            kb, qb = np.unravel_index(np.argmin(d), d.shape)
+            if d[kb, qb] < best[0]:
+                best = (float(d[kb, qb]), int(iu[qb]), int(ju[qb]), a + int(kb))
             for q in np.flatnonzero((d < limits[iu, ju]).any(axis=0)):
                 kk = int(np.argmin(d[:, q]))
                 key = (int(iu[q]), int(ju[q]))
                 if key not in worst or d[kk, q] < worst[key][0]:
-                    worst[key] = (float(d[kk, q]), a + kk)
+                    worst[key] = (float(d[kk, q]), int(a + kk))
     else:
         reach = 2.0 * float(radii_m.max())
         for k in range(k_steps):
             tree = cKDTree(pos[k])
             d, idx = tree.query(pos[k], k=2)
-            i = int(np.argmin(d[:, 1]))
-            if d[i, 1] < best[0]:
-                best = (float(d[i, 1]), min(i, int(idx[i, 1])), max(i, int(idx[i, 1])), k)
-            for i, j in tree.query_pairs(reach, output_type="ndarray"):
-                dij = float(np.linalg.norm(pos[k, i] - pos[k, j]))
-                if dij < limits[i, j] and ((i, j) not in worst or dij < worst[(i, j)][0]):
-                    worst[(int(i), int(j))] = (dij, k)
+            c = int(np.argmin(d[:, 1]))
+            if d[c, 1] < best[0]:
+                best = (float(d[c, 1]), min(c, int(idx[c, 1])), max(c, int(idx[c, 1])), int(k))
+            for pi, pj in tree.query_pairs(reach, output_type="ndarray"):
+                dij = float(np.linalg.norm(pos[k, pi] - pos[k, pj]))
+                key = (int(pi), int(pj))
+                if dij < limits[pi, pj] and (key not in worst or dij < worst[key][0]):
+                    worst[key] = (dij, int(k))
     d, i, j, k = best
     breaches = [{"pair": [names[a], names[b]], "distance_m": dist, "time_s": float(sim.t[kk]), "limit_m": float(limits[a, b])}
                 for (a, b), (dist, kk) in sorted(worst.items())]

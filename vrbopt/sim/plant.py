@@ -12,7 +12,7 @@ after every step (a Newton step of the polar decomposition).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -64,6 +64,10 @@ class Plant:
     mixer: np.ndarray
     drag_nspm: float = 0.0
     rotor_lag_s: float = 0.0
+    # derived in __post_init__
+    inertia_diag: np.ndarray | None = field(init=False, default=None)
+    inertia_inv: np.ndarray = field(init=False, default_factory=lambda: np.eye(3))
+    torque_map: np.ndarray = field(init=False, default_factory=lambda: np.zeros((4, 3)))
 
     def __post_init__(self) -> None:
         j = self.inertia_kgm2

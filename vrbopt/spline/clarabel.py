@@ -135,6 +135,8 @@ def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
         if qp.status not in (cp.OPTIMAL,):
             raise SolverError(f"min-snap (clarabel), axis {a}: solver status {qp.status}")
         statuses.append(qp.status)
+        if y.value is None:
+            raise SolverError(f"min-snap (clarabel), axis {a}: status {qp.status} but no solution")
         sol = _polish(g, a_eq, eq.rhs[:, 0], bounds, y.value) if bounds else y.value
         x_out[:, a] = to_mono @ sol
     return x_out, ",".join(sorted(set(statuses)))

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from math import comb, factorial
+from typing import Any
 
 import numpy as np
 from scipy.sparse import csr_matrix
@@ -66,7 +67,7 @@ class Structure:
     fixed_knot: np.ndarray
     fixed_k: np.ndarray
     fixed_factorial: np.ndarray
-    matrix: object  # scipy CSR of A with data in the order of the entries (see ``csr_order``)
+    matrix: Any  # scipy CSR of A with data in the order of the entries (see ``csr_order``)
     csr_order: np.ndarray
     # banded KKT
     ki: np.ndarray
@@ -111,11 +112,16 @@ def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, patter
             add(np.repeat(r_k, i_k.size), ((knots - 1)[:, None] * n + i_k[None, :]).ravel(),
                 np.tile(binomials[k:, k], knots.size), k, np.repeat(knots, i_k.size), np.repeat(knots - 1, i_k.size))
             add(r_k, knots * n + k, -1.0, k, knots, knots)
-    fixed_rows, fixed_knot, fixed_k = [], [], []
+    fixed_rows: list[int] = []
+    fixed_knot: list[int] = []
+    fixed_k: list[int] = []
     for j in np.flatnonzero(n_fixed):
-        for q, k in enumerate(np.flatnonzero(pattern[j]) + 1):
-            row = row_start[j] + base_count[j] + q
-            fixed_rows.append(row), fixed_knot.append(j), fixed_k.append(k)
+        for q, k_np in enumerate(np.flatnonzero(pattern[j]) + 1):
+            k = int(k_np)
+            row = int(row_start[j] + base_count[j] + q)
+            fixed_rows.append(int(row))
+            fixed_knot.append(int(j))
+            fixed_k.append(int(k))
             if j < n_seg:
                 add(row, j * n + k, 1.0, 0, j, j)
             else:
@@ -137,7 +143,7 @@ def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, patter
     kj = np.concatenate([(var_off[:, None] + qj[None, :]).ravel(), var_pos, lam_pos])
     kl, ku = int(np.max(ki - kj)), int(np.max(kj - ki))
     q_vals = np.tile(qhat[qi, qj] / float(np.max(np.abs(qhat))), n_seg)
-    fixed_k = np.array(fixed_k, dtype=int)
+    fixed_k_arr = np.array(fixed_k, dtype=int)
     # the constraint matrix as CSR, filled later with each problem's values in the stored order
     order = np.lexsort((cols, rows))
     matrix = csr_matrix((np.ones(rows.size), (rows[order], cols[order])), shape=(n_rows, n_seg * n))
@@ -145,8 +151,8 @@ def _structure(n_seg: int, degree: int, cost_order: int, continuity: int, patter
         raise AssertionError("constraint entries must be unique")
     return Structure(
         rows, cols, base.astype(float), power, knot.astype(int), segs.astype(int), row_start, start_rows, end_rows,
-        np.array(fixed_rows, dtype=int), np.array(fixed_knot, dtype=int), fixed_k,
-        np.array([float(factorial(int(k))) for k in fixed_k]), matrix, order,
+        np.array(fixed_rows, dtype=int), np.array(fixed_knot, dtype=int), fixed_k_arr,
+        np.array([float(factorial(int(k))) for k in fixed_k_arr]), matrix, order,
         ki, kj, q_vals.size, q_vals, lam_rows, seg_rows, n_rows + n_seg * n, kl, ku, (kl + ku + ki - kj, kj),
     )
 

@@ -199,7 +199,7 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
     for axes in groups:
         g = axes.size
         if len(groups) == 1:
-            axes = slice(None)  # every axis: views below, not copies
+            axes = slice(None)  # type: ignore[assignment]  # every axis: views below, not copies
         # data per keyframe (M+1, r, G): the values, the fixed derivatives, zero at the unknowns
         data = np.zeros((n_knots, r, g))
         data[:, 0] = problem.values[:, axes]
@@ -220,7 +220,7 @@ def solve_reduced(problem: MinSnapProblem) -> tuple[np.ndarray, float]:
         hi = n_knots - 1 if known[-1].all() else n_knots
         n_sys = hi - lo
         if n_sys:  # else every unknown is fixed (two keyframes, rest at both)
-            rhs = -rhs[lo:hi].reshape(n_sys * m, g)
+            rhs = -rhs[lo:hi].reshape(n_sys * m, g)  # type: ignore[assignment]  # numpy stubs: the shape changes
             sys_known = known[lo:hi]
             # LAPACK's upper band (2m rows), column J*m + b in band[J, b] (C order, so ``ab`` is
             # Fortran-ordered): keyframe J's from pieces J-1 and J (see :class:`_Tables`)

@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from math import comb
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -153,9 +154,9 @@ class _Nlp:
     Lagrangian is block-diagonal: cheap for IPOPT's linear solver and for CasADi to build.
     """
 
-    solver: object
+    solver: Any  # a CasADi nlpsol
     n_coeff: int
-    lift_fn: object
+    lift_fn: Any  # a CasADi Function
     n_samples: int
     with_limits: bool
 
@@ -168,12 +169,13 @@ class _Nlp:
         k = tau.size
         limits = request.pair_limits()
         pair_lim = np.array([(limits[i, j] * (1.0 + faded_pad(request, i, j, pad, tau))) ** 2 for i, j in pairs])
-        parts = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
+        parts: list[Any] = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
         n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)
         lbg = [np.zeros(n_eq), pair_lim.ravel()]
         ubg = [np.zeros(n_eq), np.full(len(pairs) * k, np.inf)]
         if self.with_limits:
             veh = request.vehicle
+            assert veh is not None and request.vrb is not None  # with_limits needs both
             st = request.vrb.state(request.t0 + tau * request.duration_s)
             acc_v = st.position[2] + np.array([0.0, 0.0, GRAVITY_MPS2])
             parts += [st.rotation[0].reshape(k, 9), st.rotation[1].reshape(k, 9), st.rotation[2].reshape(k, 9),
@@ -286,7 +288,7 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
     problem = {"x": ca.vertcat(sym.c, d_var, a_var), "f": obj, "p": sym.par}
     if g:
         problem["g"] = ca.vertcat(*g)
-    options = {
+    options: dict[str, Any] = {
         "print_time": False,
         "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iterations, "max_cpu_time": max_time_s,
                   "tol": 1e-8},
@@ -353,7 +355,7 @@ class OptimizedTransition:
             violations = []
             for a in range(0, n_t, chunk):
                 t = t_all[a : a + chunk]
-                violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).state,
+                violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).flat,
                                               request.vehicle, names)[1]
             problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
         return problems

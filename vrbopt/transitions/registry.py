@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from ..errors import SpecError
 from .base import TransitionMethod
@@ -11,7 +12,7 @@ from .straight import StraightTransition
 from .vector_field import VectorFieldTransition
 
 #: Method name -> constructor taking the method's options (the spec's ``transitions.NAME`` keys).
-METHODS: dict[str, Callable[..., TransitionMethod]] = {
+METHODS: dict[str, Callable[..., Any]] = {  # each returns a TransitionMethod
     "straight": StraightTransition,
     "vector_field": VectorFieldTransition,
     "optimized": OptimizedTransition,

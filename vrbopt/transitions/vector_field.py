@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -72,7 +73,7 @@ class VectorFieldTransition:
         if n <= DENSE_TEAM:  # dense pair matrices are cheapest for small teams
             self_pairs = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
 
-            def field(r):
+            def dense(r):
                 diff = r[:, None, :] - r[None, :, :]
                 d = np.sqrt((diff * diff).sum(axis=-1)) + self_pairs
                 x = np.maximum((d_inf - d) * inv_band, 0.0)
@@ -82,7 +83,7 @@ class VectorFieldTransition:
                     v += swirl * np.einsum("ij,ija->ia", mag, _side(diff))
                 return v
 
-            return field
+            return dense
 
         def field(r):
             out = np.zeros_like(r)
@@ -103,7 +104,7 @@ class VectorFieldTransition:
 
         return field
 
-    def field_samples(self, request: TransitionRequest) -> tuple[np.ndarray, np.ndarray, object]:
+    def field_samples(self, request: TransitionRequest) -> tuple[np.ndarray, np.ndarray | None, Any]:
         """Integrate the field; returns tau (K,), r (K, N, 3) and the ODE solver's result."""
         a, b = request.start, request.goal
         n = request.n_vehicles
