@@ -21,25 +21,22 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from . import progress as progress_settings
-from .checks import distinct
 from .compare import compare_show, table
 from .entry import exit_code
 from .errors import ExecutionError, InputError, SolverError, UsageError
 from .executor import Serial, make_executor, worker_count
-from .outputs import crazyflie, write_atomic, write_outputs
+from .outputs import write_atomic, write_outputs
 from .outputs.columns import part_rows
-from .outputs.crazyflie_export import bundle as crazyflie_bundle
-from .outputs.crazyflie_export import default_tolerance, export_crazyflie
 from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
+from .outputs.formats import FORMATS
 from .outputs.parquet import require_pyarrow
-from .outputs.skyc import export_skybrush
-from .outputs.summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table, simulation_summary, solve_summary
+from .outputs.summary import simulation_summary, solve_summary
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import MAX_OUTPUT_ROWS, MAX_RATE_HZ, SETPOINT_ROW_BYTES, load_show, output_rows, phase_sampling
-from .transitions import METHOD_NAMES
+from .transitions import method_names
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
 #: Check samples x vehicles from which the local workers are started ahead (a few seconds of work).
@@ -95,8 +92,8 @@ def _parser() -> argparse.ArgumentParser:
                         "needs vrbopt[parquet])")
     c = sub.add_parser("compare", epilog=_epilog("vrbopt compare problems/paper_airshow.yaml --out out/compare"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
-    c.add_argument("--methods", default="straight,vector_field,optimized",
-                   help="comma-separated methods (default: straight,vector_field,optimized)")
+    c.add_argument("--methods", default=",".join(method_names()),
+                   help=f"comma-separated methods, of: {', '.join(method_names())} (default: all)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
     m = sub.add_parser("simulate", epilog=_epilog("vrbopt simulate problems/paper_airshow.yaml --out out/flight --disturbances standard"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
@@ -106,19 +103,21 @@ def _parser() -> argparse.ArgumentParser:
     _simulation_options(r)
     e = sub.add_parser("export", epilog=_epilog("vrbopt export problems/paper_airshow.yaml --format crazyflie --out out/crazyflie"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="export a solved show for real vehicles (Crazyflie or Skybrush)")
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
-    e.add_argument("--format", required=True, choices=["crazyflie", "skybrush"],
-                   help="crazyflie: pieces for the firmware's high-level commander, upload plan and fly_show.py; "
-                        "skybrush: show.skyc for Skybrush Live and a CSV zip for Skybrush Studio")
+    e.add_argument("--format", required=True, choices=list(FORMATS),
+                   help="; ".join(f"{f.name}: {f.summary}" for f in FORMATS.values()))
     e.add_argument("--tolerance-m", type=float, default=None,
-                   help="Crazyflie: position fit tolerance (default: a quarter of the plan's smallest clearance margin, "
-                        "at most 0.01 m)")
+                   help="position fit tolerance of the exported trajectories (default: a quarter of the plan's "
+                        "smallest clearance margin, at most 0.01 m)")
     e.add_argument("--yaw-tolerance-deg", type=float, default=1.0,
-                   help="yaw fit tolerance of the exported pieces or segments, both formats (default 1 deg)")
+                   help="yaw fit tolerance of the exported pieces or segments, every format (default 1 deg)")
     e.add_argument("--local-origin", action="store_true",
                    help="export relative to the VRB's start (x, y): float32 keeps its resolution far from the origin")
-    e.add_argument("--rate", type=float, default=None, metavar="HZ",
-                   help="Skybrush Studio CSV: sample rate (default: the lowest of 1..100 Hz whose linear "
-                        "interpolation stays within the tolerance)")
+    seen = {"--tolerance-m", "--yaw-tolerance-deg", "--local-origin"}
+    for fmt in FORMATS.values():  # each format's own options, once each
+        for option in fmt.options:
+            if option.flag not in seen:
+                seen.add(option.flag)
+                e.add_argument(option.flag, **option.kwargs)
     return p
 
 
@@ -280,9 +279,12 @@ def _simulate(args, show, t0: float) -> int:
 
 
 def _export(args, show, t0: float) -> int:
+    fmt = FORMATS[args.format]
     problems = [f"{flag}: {value:g} must be in {lo:g}..{hi:g}" for flag, value, lo, hi in
-                (("--tolerance-m", args.tolerance_m, 1e-6, 1.0), ("--yaw-tolerance-deg", args.yaw_tolerance_deg, 1e-6, 90.0),
-                 ("--rate", args.rate, 0.1, 1000.0)) if value is not None and not (lo <= value <= hi)]
+                (("--tolerance-m", args.tolerance_m, 1e-6, 1.0), ("--yaw-tolerance-deg", args.yaw_tolerance_deg, 1e-6, 90.0))
+                if value is not None and not (lo <= value <= hi)]
+    for option in fmt.options:
+        problems += option.problems(getattr(args, option.flag.lstrip("-").replace("-", "_"), None))
     if problems:
         raise UsageError(problems)
     result = solve_show(show, executor=args.executor)
@@ -291,38 +293,15 @@ def _export(args, show, t0: float) -> int:
         result, offset = in_local_frame(result)
         lines.append(f"local frame: every exported position is relative to ({offset[0]:.3f}, {offset[1]:.3f}, 0) m "
                      "(the VRB's start); add it back to place the show")
-    if args.format == "crazyflie":
-        x = export_crazyflie(result, args.tolerance_m, args.yaw_tolerance_deg)
-        files = crazyflie_bundle(result, x, show.uris)
-        with OutputFolder(args.out, args.force) as folder:
-            for name, text in files.items():
-                write_atomic(folder.path / name, text)
-            write_atomic(folder.path / "crazyflie_report.json", json_text(crazyflie_report(result, x)))
-        if not x.certificate.passed:
-            broken.append("the flown Crazyflie pieces break the plan's checks: "
-                          + ", ".join(sorted({v.quantity for v in x.certificate.violations})))
-        lines += (crazyflie_flown_lines(result, x) + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES)
-                  + ["warning: " + w for w in x.warnings])
-        return _export_verdict(show.name, "Crazyflie pieces", result, broken, lines)
-    tol = default_tolerance(result) if args.tolerance_m is None else args.tolerance_m
-    sx = export_skybrush(result, tol, args.yaw_tolerance_deg, args.rate)
+    x = fmt.export(result, args.tolerance_m, args.yaw_tolerance_deg, args)
     with OutputFolder(args.out, args.force) as folder:
-        write_atomic(folder.path / "show.skyc", sx.skyc)
-        write_atomic(folder.path / "skybrush.zip", sx.csv_zip)
-        write_atomic(folder.path / "skybrush_report.json", json_text({"show": show.name, **sx.report}))
-    if not sx.passed:
-        broken.append("the .skyc trajectories break the plan's checks: "
-                      + ", ".join(sorted({v.quantity for v in sx.violations})))
-    sky, csv_ = sx.report["skyc"], sx.report["csv"]
-    if show.n_vehicles > 1:
-        apart, limit = distinct(sky["flown_separation_m"], sky["limit_m"], 4)
-        lines.append(f"show.skyc (Skybrush Live): cubic Bezier segments, mm and ms; flown separation "
-                     f"{apart} m (certified) between {sky['pair'][0]} and {sky['pair'][1]}, limit {limit} m")
-    lines.append(f"skybrush.zip (Skybrush Studio): {csv_['samples']} samples at {csv_['rate_hz']:g} Hz, linear "
-                 f"interpolation within {csv_['interpolation_error_m'] * 1e3:.2f} mm of the plan; colours "
-                 f"{csv_['colour_space']}")
-    lines += ["violation: " + v.message() for v in sx.violations[:20]] + ["warning: " + w for w in sx.report["warnings"]]
-    return _export_verdict(show.name, "Skybrush files", result, broken, lines)
+        for name, data in x.files.items():
+            write_atomic(folder.path / name, data)
+        write_atomic(folder.path / x.report_name, json_text(x.report))
+    if x.flown_violations:
+        broken.append(f"the {x.flown} break the plan's checks: "
+                      + ", ".join(sorted({v.quantity for v in x.flown_violations})))
+    return _export_verdict(show.name, x.what, result, broken, lines + x.lines)
 
 
 def _export_verdict(name: str, what: str, result, broken: list[str], lines: list[str]) -> int:
@@ -337,9 +316,9 @@ def _export_verdict(name: str, what: str, result, broken: list[str], lines: list
 
 def _compare(args, show, t0: float) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
-    unknown = [m for m in methods if m not in METHOD_NAMES]
+    unknown = [m for m in methods if m not in method_names()]
     if unknown or not methods:
-        raise UsageError([f"--methods: unknown method {m!r} (use {', '.join(METHOD_NAMES)})" for m in unknown] or
+        raise UsageError([f"--methods: unknown method {m!r} (use {', '.join(method_names())})" for m in unknown] or
                          ["--methods: name at least one method"])
     comparisons = compare_show(show, methods)
     rows = [r.as_dict() for c in comparisons for r in c.rows]

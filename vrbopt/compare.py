@@ -17,7 +17,7 @@ from .pipeline import PhaseStep, phase_walk, plan_transition, solve_vrb
 from .progress import progress
 from .sampling import evaluate, sample_times
 from .spec import Show
-from .transitions import METHOD_NAMES, TransitionPlan
+from .transitions import TransitionPlan, method_names
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,10 @@ def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> Comparis
     )
 
 
-def compare_show(show: Show, methods: tuple[str, ...] = METHOD_NAMES) -> list[TransitionComparison]:
+def compare_show(show: Show, methods: tuple[str, ...] | None = None) -> list[TransitionComparison]:
     """Plan every transition of the show with every method (the pipeline's own phase walk, so
     every method starts from the slots the show flies) and measure each."""
+    methods = method_names() if methods is None else methods
     vrb, _ = solve_vrb(show)
     out = []
     for step in progress(list(phase_walk(show)), desc="transitions x methods"):

@@ -282,7 +282,7 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
     names = tuple(show.vehicle_names[i] for i in order)
     request = TransitionRequest(start[order], goal[order], phase.start_s, phase.end_s,
                                 show.clearance_m[order], names, vrb, show.vehicle, show.check_rate_hz)
-    plan = method(method_name, show.method_options[method_name]).plan(request)
+    plan = method(method_name, show.method_options).plan(request)
     inverse = np.argsort(order)
     local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
     return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, plan.info)

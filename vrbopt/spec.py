@@ -13,17 +13,19 @@ import math
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 from scipy.spatial import cKDTree
 
 from .checks import TOLERANCE
 from .errors import SpecError
 from .spline import MinSnapProblem, make_problem
-from .vehicle import PRESETS, ControllerGains, VehicleModel
+from .transitions.registry import REGISTRY
+from .transitions.registry import VERSION as REGISTRY_VERSION
+from .vehicle import PRESETS, ControllerGains, VehicleModel, check_layout
 
 FORMAT = "vrbopt-show/1"
 COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -85,11 +87,11 @@ class GainsSpec(_Strict):
 
 
 class VehicleSpec(_Strict):
-    preset: Literal["crazyflie", "hummingbird"] | None = None
+    preset: str | None = None  # a registered preset (vrbopt.vehicle.PRESETS)
     mass_kg: Positive | None = None
     inertia_kgm2: list[Finite] | list[list[Finite]] | None = None  # shape checked with the vehicle
     arm_length_m: Positive | None = None
-    layout: Literal["x", "plus"] | None = None
+    layout: str | None = None  # a quadrotor layout (vrbopt.vehicle.LAYOUTS); others refused by check_layout
     spins: Annotated[list[Literal[1, -1]], Field(min_length=4, max_length=4)] | None = None
     torque_to_thrust_m: Positive | None = None
     rotor_force_min_n: NonNegative | None = None
@@ -99,6 +101,9 @@ class VehicleSpec(_Strict):
     rotor_lag_s: NonNegative | None = None
     drag_nspm: NonNegative | None = None
     gains: GainsSpec | None = None
+
+    _known_preset = field_validator("preset")(classmethod(lambda cls, v: _registered_preset(v)))
+    _known_layout = field_validator("layout")(classmethod(lambda cls, v: _quadrotor_layout(v)))
 
 
 class TeamMember(_Strict):
@@ -132,8 +137,10 @@ class Step(_Strict):
     hold: str | None = None
     transition: str | None = None
     duration_s: Positive
-    method: Literal["straight", "vector_field", "optimized"] | None = None
+    method: str | None = None  # a registered transition method (vrbopt.transitions.registry)
     assignment: Literal["optimal", "keep"] | list[Annotated[int, Field(ge=0)]] | None = None
+
+    _known_method = field_validator("method")(classmethod(lambda cls, v: _registered_method(v)))
 
     @model_validator(mode="after")
     def _one_kind(self) -> Step:
@@ -144,26 +151,22 @@ class Step(_Strict):
         return self
 
 
-class VectorFieldSpec(_Strict):
-    influence_m: Positive | None = None
-    repulsion_gain_mps: Positive = 1.0
-    swirl: NonNegative = 0.0
-    knots: Annotated[int, Field(ge=3, le=1000)] = 33
+def _registered_method(name: str | None) -> str | None:
+    if name is not None and name not in REGISTRY:
+        raise ValueError(f"unknown transition method {name!r} (choose from {', '.join(REGISTRY)})")
+    return name
 
 
-class OptimizedSpec(_Strict):
-    basis_degree: Annotated[int, Field(ge=1, le=12)] = 6
-    samples: Annotated[int, Field(ge=4, le=200)] = 16
-    max_iterations: Annotated[int, Field(ge=1, le=10000)] = 300
-    max_time_s: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 60.0
-    limits: bool = True
-    clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
+def _quadrotor_layout(layout: str | None) -> str | None:
+    if layout is not None and (why := check_layout(layout)):
+        raise ValueError(why)
+    return layout
 
 
-class TransitionsSpec(_Strict):
-    default_method: Literal["straight", "vector_field", "optimized"] = "optimized"
-    vector_field: VectorFieldSpec = VectorFieldSpec()
-    optimized: OptimizedSpec = OptimizedSpec()
+def _registered_preset(name: str | None) -> str | None:
+    if name is not None and name not in PRESETS:
+        raise ValueError(f"unknown vehicle preset {name!r} (choose from {', '.join(PRESETS)})")
+    return name
 
 
 class SplineSpec(_Strict):
@@ -179,6 +182,9 @@ class OutputSpec(_Strict):
 
 
 class ShowSpec(_Strict):
+    """The spec's top level; ``transitions`` is added from the method registry
+    (:func:`show_model`), so a registered method's options are validated like the rest."""
+
     format: Literal["vrbopt-show/1"]
     name: Annotated[str, Field(min_length=1, max_length=200)]
     description: str | None = None
@@ -190,8 +196,26 @@ class ShowSpec(_Strict):
     sequence: Annotated[list[Step], Field(min_length=1)]
     ground_z_m: Finite | None = 0.0  # every vehicle stays above it (null: no floor)
     spline: SplineSpec = SplineSpec()
-    transitions: TransitionsSpec = TransitionsSpec()
     output: OutputSpec = OutputSpec()
+    transitions: Any = None  # the registry's blocks: see show_model()
+
+
+_MODELS: dict[int, type[ShowSpec]] = {}
+
+
+def show_model() -> type[ShowSpec]:
+    """The spec's model with a ``transitions`` block made of ``default_method`` and one block per
+    registered method (its options model), rebuilt when a method registers."""
+    version = REGISTRY_VERSION[0]
+    if version not in _MODELS:
+        fields: dict[str, Any] = {"default_method": (str, "optimized")}
+        fields.update({name: (entry.options, entry.options()) for name, entry in REGISTRY.items()})
+        checks: dict[str, Any] = {
+            "_known_default": field_validator("default_method")(classmethod(lambda cls, v: _registered_method(v)))}
+        transitions = create_model("TransitionsSpec", __base__=_Strict, __validators__=checks, **fields)
+        _MODELS.clear()
+        _MODELS[version] = create_model("ShowSpec", __base__=ShowSpec, transitions=(transitions, transitions()))
+    return _MODELS[version]
 
 
 # ------------------------------------------------------------------------------------ the result
@@ -346,7 +370,7 @@ def _pydantic_problems(exc: ValidationError) -> list[str]:
         elif err["type"] == "missing":
             msg = "missing"
         else:
-            msg = err["msg"]
+            msg = err["msg"].removeprefix("Value error, ")
             if "input" in err and err["type"] != "value_error" and not isinstance(err["input"], (dict, list)):
                 msg += f" (got {err['input']!r})"
                 if isinstance(err["input"], str) and _reads_as_number(err["input"]):
@@ -442,7 +466,7 @@ def parse_show(data: dict) -> Show:
     if size_problems := _sizes(data):
         raise SpecError(size_problems)
     try:
-        spec = ShowSpec.model_validate(data)
+        spec = show_model().model_validate(data)
     except ValidationError as exc:
         raise SpecError(_capped(_pydantic_problems(exc))) from None
     except RecursionError:
@@ -479,11 +503,7 @@ def parse_show(data: dict) -> Show:
         warnings=tuple(_keyframe_warnings(spec.keyframes) + _far_from_origin(spec, formations)),
         colours={m.name: tuple(m.color) for m in spec.team if m.color is not None},
         uris={m.name: m.uri for m in spec.team if m.uri is not None},
-        method_options={
-            "straight": {},
-            "vector_field": spec.transitions.vector_field.model_dump(),
-            "optimized": {**spec.transitions.optimized.model_dump(), "seed": spec.transitions.vector_field.model_dump()},
-        },
+        method_options={name: getattr(spec.transitions, name).model_dump() for name in REGISTRY},
     )
 
 

@@ -28,6 +28,28 @@ class ControllerGains:
     damping: float = 0.9
 
 
+#: Rotor layouts of a quadrotor (the only vehicles vrbopt flies, see ``check_layout``).
+LAYOUTS = ("x", "plus")
+#: Rotor counts of multirotor layouts that are refused by name, with the reason.
+NOT_QUADROTORS = {"hex": 6, "hexa": 6, "hexarotor": 6, "y6": 6, "octo": 8, "octa": 8, "octorotor": 8, "x8": 8,
+                  "tri": 3, "y3": 3}
+
+
+def check_layout(layout: str) -> str | None:
+    """Why a rotor layout cannot be flown (None: it can). vrbopt's rotor allocation inverts the
+    4 x 4 mixer (collective thrust and three torques from four rotor forces): with six or eight
+    rotors the allocation is underdetermined and needs a choice (least squares, a QP with the
+    rotor limits) that changes what the limit checks certify; with three it is overdetermined.
+    Neither is implemented, so such a vehicle is refused, not flown wrongly."""
+    if layout in LAYOUTS:
+        return None
+    rotors = NOT_QUADROTORS.get(layout.lower())
+    if rotors is not None:
+        return (f"a {rotors}-rotor layout: vrbopt flies quadrotors only (its rotor allocation inverts the 4 x 4 "
+                f"mixer; a {rotors}-rotor allocation is not implemented); use one of {', '.join(LAYOUTS)}")
+    return f"unknown rotor layout {layout!r} (use one of {', '.join(LAYOUTS)})"
+
+
 def rotor_positions(layout: str, arm_length_m: float) -> np.ndarray:
     """(4, 2) rotor positions (m) for an 'x' or 'plus' layout, clockwise from front(-left) seen
     from above."""

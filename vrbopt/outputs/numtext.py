@@ -17,7 +17,9 @@ The kernel is compiled at first use and cached beside its source (a few seconds,
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -41,6 +43,13 @@ _kernel = None
 #: Tables of fewer rows are printed by Python's ``%`` (about 7 us a row): loading the kernel costs
 #: about a second per process (Numba's import and its cached machine code).
 COMPILED_MIN_ROWS = 150_000
+
+
+@lru_cache(maxsize=1)
+def compiled_available() -> bool:
+    """Whether Numba is installed (the ``fast-csv`` extra); without it every table is printed by
+    Python's ``%`` (the same bytes, about five times slower on big tables)."""
+    return importlib.util.find_spec("numba") is not None
 
 
 def load_kernel():
@@ -70,7 +79,7 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
         raise ValueError("columns of unequal length")
     if n == 0:
         return memoryview(b"")
-    if not compiled:
+    if not compiled or not compiled_available():
         return memoryview(b"".join(python_rows(values, layout, labels, np.arange(n))))
     # every label column's labels in one pool: label j of column c is entry first[c] + j
     encoded = [s.encode() for lab in labels for s in lab.labels]

@@ -28,7 +28,7 @@ from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
 from .files import append_file, open_atomic, write_atomic
-from .numtext import COMPILED_MIN_ROWS, Labels, format_rows, load_kernel
+from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
 
@@ -126,13 +126,13 @@ def warm_worker(printer: bool = True) -> None:
     """Run by each worker as it starts, for a large show, while the parent solves the spline:
     this module's imports (the pipeline, sampling, flatness) and, with ``printer``, the compiled
     CSV printer (about 100 MB in each process, so only when a big CSV table is coming)."""
-    if printer:
+    if printer and compiled_available():
         load_kernel()
 
 
 def is_big(show: Show) -> bool:
     """Whether a show's setpoint table is long enough to pay for loading the compiled printer."""
-    return output_rows(show) >= COMPILED_MIN_ROWS
+    return compiled_available() and output_rows(show) >= COMPILED_MIN_ROWS
 
 
 def _part_rows(task, compiled: bool) -> Iterator[memoryview]:

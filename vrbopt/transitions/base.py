@@ -10,10 +10,12 @@ trajectories stay C^4 through both switches, and an :class:`Outcome` that says h
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from ..polynomial import PiecewisePolynomial, smoothstep_coefficients
 from ..vehicle import VehicleModel
@@ -117,7 +119,8 @@ class TransitionPlan:
 
 
 class TransitionMethod(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def plan(self, request: TransitionRequest) -> TransitionPlan: ...
 
@@ -128,3 +131,20 @@ def straight_plan(request: TransitionRequest) -> PiecewisePolynomial:
     coeffs = PROGRESS[:, None, None] * (b - a)[None, :, :]
     coeffs[0] += a
     return PiecewisePolynomial(np.array([request.t0, request.t1]), coeffs[None])
+
+
+# ------------------------------------------------------------------ registration (see registry.py)
+class MethodOptions(BaseModel):
+    """Base of a method's options model: strict, unknown keys refused, immutable."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A registered transition method."""
+
+    name: str
+    options: type[MethodOptions]
+    build: Callable[[dict[str, dict[str, Any]]], TransitionMethod]  # every method's options -> method
+    summary: str

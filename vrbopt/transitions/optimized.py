@@ -27,16 +27,26 @@ import time
 from dataclasses import dataclass, field
 from functools import lru_cache
 from math import comb
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..checks import certify_clearance, check_actuators, merge_episodes
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
-from .base import PROGRESS, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, straight_plan
+from .base import (
+    PROGRESS,
+    MethodEntry,
+    MethodOptions,
+    Outcome,
+    OutcomeKind,
+    TransitionPlan,
+    TransitionRequest,
+    straight_plan,
+)
 from .vector_field import VectorFieldTransition
 
 P = np.polynomial.polynomial
@@ -493,3 +503,22 @@ class OptimizedTransition:
         return TransitionPlan(result if result is not None else seed, self.name,
                               Outcome(OutcomeKind.FAILED, reason=f"{why}; the vector field fails too: {seed_why}",
                                       solver_status=f"IPOPT {status_text}"), elapsed, info)
+
+
+class OptimizedOptions(MethodOptions):
+    """``transitions.optimized``: the basis degree of each vehicle's local path, the clearance
+    samples, IPOPT's iteration and time caps, whether the actuator limits enter the NLP, and the
+    relative clearance pad at the samples. The seed is the vector field with its own options."""
+
+    basis_degree: Annotated[int, Field(ge=1, le=12)] = 6
+    samples: Annotated[int, Field(ge=4, le=200)] = 16
+    max_iterations: Annotated[int, Field(ge=1, le=10000)] = 300
+    max_time_s: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 60.0
+    limits: bool = True
+    clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
+
+
+ENTRY = MethodEntry(
+    "optimized", OptimizedOptions,
+    lambda options: OptimizedTransition(**options["optimized"], seed=dict(options.get("vector_field", {}))),
+    "CasADi/IPOPT NLP seeded by the vector field: pairwise clearance, actuator limits, least snap")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from .base import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, straight_plan
+from .base import MethodEntry, MethodOptions, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, straight_plan
 
 
 class StraightTransition:
@@ -17,3 +17,11 @@ class StraightTransition:
         t0 = time.perf_counter()
         local = straight_plan(request)
         return TransitionPlan(local, self.name, Outcome(OutcomeKind.OK), time.perf_counter() - t0)
+
+
+class StraightOptions(MethodOptions):
+    """``straight`` takes no options."""
+
+
+ENTRY = MethodEntry("straight", StraightOptions, lambda options: StraightTransition(),
+                    "straight lines in the VRB frame on a rest-to-rest profile; no clearance enforced")

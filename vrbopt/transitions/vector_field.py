@@ -4,15 +4,26 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..checks import certify_clearance
 from ..polynomial import PiecewisePolynomial
 from ..spline import make_problem, solve
-from .base import PROGRESS, Outcome, OutcomeKind, TransitionPlan, TransitionRequest, progress, straight_plan
+from .base import (
+    PROGRESS,
+    MethodEntry,
+    MethodOptions,
+    Outcome,
+    OutcomeKind,
+    TransitionPlan,
+    TransitionRequest,
+    progress,
+    straight_plan,
+)
 from .ode import integrate_to_knots
 
 #: A vehicle whose progress along its way falls behind s(tau) by more than this is stalled.
@@ -185,3 +196,20 @@ def _stall(request: TransitionRequest, tau: np.ndarray, r: np.ndarray) -> str:
     name = request.names[i] if request.names else f"vehicle {i}"
     t = request.t0 + tau[k] * request.duration_s
     return f"{name} held back by {lag[k, i]:.2f} of its way at t = {t:.3f} s"
+
+
+Positive = Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]
+
+
+class VectorFieldOptions(MethodOptions):
+    """``transitions.vector_field``: the field's influence distance D (m; default 1.25 x the
+    largest s_i + s_j), the repulsion gain B (m/s), the swirl c, and the knots of the flown spline."""
+
+    influence_m: Positive | None = None
+    repulsion_gain_mps: Positive = 1.0
+    swirl: Annotated[float, Field(ge=0, le=1e6, allow_inf_nan=False)] = 0.0
+    knots: Annotated[int, Field(ge=3, le=1000)] = 33
+
+
+ENTRY = MethodEntry("vector_field", VectorFieldOptions, lambda options: VectorFieldTransition(**options["vector_field"]),
+                    "the paper's joint vector field (eq. 7-9), rest to snap at both ends")
