@@ -11,24 +11,9 @@ from __future__ import annotations
 import signal
 import sys
 
+from .signals import Interrupted, install_handlers
 
-class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM arrived; ``signum`` says which. A KeyboardInterrupt, so every ``with``
-    block unwinds (staging folders removed, workers stopped) as for Ctrl-C."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _raise(signum: int, frame) -> None:
-    raise Interrupted(signum)
-
-
-def install_handlers() -> None:
-    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread."""
-    signal.signal(signal.SIGINT, _raise)
-    signal.signal(signal.SIGTERM, _raise)
+__all__ = ["Interrupted", "exit_code", "install_handlers", "main", "run"]
 
 
 def exit_code(exc: KeyboardInterrupt) -> int:

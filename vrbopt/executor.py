@@ -37,6 +37,7 @@ from typing import Any
 
 from . import __version__
 from .errors import ExecutionError, UsageError
+from .signals import deferred
 
 #: BLAS thread settings the workers are started with (read when their numpy loads): one thread
 #: each, the workers are the parallelism (more would spin against each other on the cores).
@@ -154,9 +155,15 @@ class LocalProcesses(Serial):
         """Start the workers now, each running ``warm`` (a function of a module that imports what
         the tasks need) in the background while this process goes on: for work known to be large
         enough to be spread."""
-        pool = self._get_pool()
         for _ in range(self.workers):
-            pool.submit(warm)
+            self._submit(warm)
+
+    def _submit(self, fn: Callable, *args: Any):
+        """Submit a task, with SIGINT and SIGTERM deferred to its end (:mod:`vrbopt.signals`): a
+        submit may spawn a worker, and a spawn cut half-way left the child reading a truncated
+        start-up message (a traceback on the command's stderr)."""
+        with deferred():
+            return self._get_pool().submit(fn, *args)
 
     def _get_pool(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -173,7 +180,7 @@ class LocalProcesses(Serial):
             return
         tasks = chain(first, tasks)
         try:
-            yield from _windowed(self._get_pool().submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
+            yield from _windowed(self._submit, lambda f: f.result(), fn, tasks, window or 2 * self.workers)
         except BrokenProcessPool:
             raise ExecutionError(f"a local worker process died during the run ({self._deaths()})") from None
 
