@@ -35,11 +35,11 @@ NAME_PATTERN = r"^[A-Za-z0-9_.-]*[A-Za-z0-9_-][A-Za-z0-9_.-]*$"  # not only dots
 #: Keyframe pitch within this of +-90 degrees draws a warning (Euler angles are singular there).
 PITCH_WARNING_DEG = 80.0
 
-# Caps on what a spec may ask for, checked before anything is allocated (README, "Limits").
+# Caps on what a spec may ask for, checked before anything is allocated (docs/command-line.md, "Limits").
 #: Largest spec file read (bytes), and the most values it may expand to (YAML aliases share nodes,
 #: which validation copies: a short file can otherwise describe millions of vehicles). PyYAML
 #: parses ~0.35 MB/s here even with libyaml (a Python object per scalar): 6 MB of keyframes
-#: parse and validate in about 20 s (README, "Limits"); a spec written as JSON parses in a second.
+#: parse and validate in about 20 s (docs/command-line.md, "Limits"); a spec written as JSON parses in a second.
 MAX_SPEC_BYTES, MAX_SPEC_VALUES = 6_000_000, 2_000_000
 MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 10_000, 100_000, 100_000
 #: Keyframe times beyond this (s) lose resolution as float64 seconds at the check rates: refused.

@@ -139,7 +139,7 @@ class VehicleModel:
         }
 
 
-#: Named presets, in SI. Sources and assumptions are in the README ("Vehicle presets").
+#: Named presets, in SI. Sources and assumptions: docs/spec.md ("Vehicle presets").
 PRESETS: dict[str, VehicleModel] = {
     # Crazyflie 2.x: mass, inertia and arm from Förster (ETH 2015) and the rotorpy parameter
     # file; per-rotor maximum thrust 0.144 N (rotorpy: k_eta 2.3e-8 N/(rad/s)^2 at 2500 rad/s);
