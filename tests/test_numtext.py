@@ -119,3 +119,20 @@ def test_a_shows_tables_are_the_same_printed_either_way(tmp_path, monkeypatch, p
         out[name] = {f: (tmp_path / name / f).read_bytes() for f in ("setpoints.csv", "vrb.csv")}
     assert out["kernel"] == out["python"]
     assert out["kernel"]["setpoints.csv"].count(b"\n") > 10_000
+
+
+def test_without_numba_every_table_is_printed_by_python(tmp_path, monkeypatch, paper_result):
+    """The fast-csv extra is optional: without Numba a table asked of the kernel is printed by
+    Python, the same bytes, and no worker is started ahead to load it."""
+    from vrbopt.outputs import numtext, tables
+
+    values = np.random.default_rng(3).normal(size=(500, 4)) * 10.0 ** np.random.default_rng(4).integers(-30, 30, (500, 4))
+    kernel = bytes(format_rows(values, [0, 1, 2, 3], [], compiled=True))
+    monkeypatch.setattr(numtext, "compiled_available", lambda: False)
+    monkeypatch.setattr(tables, "compiled_available", lambda: False)
+    monkeypatch.setattr(numtext, "load_kernel", lambda: (_ for _ in ()).throw(AssertionError("numba is not here")))
+    assert bytes(format_rows(values, [0, 1, 2, 3], [], compiled=True)) == kernel
+    monkeypatch.setattr(tables, "COMPILED_MIN_ROWS", 0)  # a table the kernel would print
+    assert not tables.is_big(paper_result.show)
+    tables.write_outputs(paper_result, tmp_path / "out", timings=False)
+    assert (tmp_path / "out" / "setpoints.csv").stat().st_size > 1_000_000

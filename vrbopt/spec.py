@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from .checks import TOLERANCE
 from .errors import SpecError
 from .spline import MinSnapProblem, make_problem
-from .transitions.registry import REGISTRY
+from .transitions.registry import DEFAULT_METHOD, REGISTRY
 from .transitions.registry import VERSION as REGISTRY_VERSION
 from .vehicle import PRESETS, ControllerGains, VehicleModel, check_layout
 
@@ -208,7 +208,7 @@ def show_model() -> type[ShowSpec]:
     registered method (its options model), rebuilt when a method registers."""
     version = REGISTRY_VERSION[0]
     if version not in _MODELS:
-        fields: dict[str, Any] = {"default_method": (str, "optimized")}
+        fields: dict[str, Any] = {"default_method": (str, DEFAULT_METHOD)}
         fields.update({name: (entry.options, entry.options()) for name, entry in REGISTRY.items()})
         checks: dict[str, Any] = {
             "_known_default": field_validator("default_method")(classmethod(lambda cls, v: _registered_method(v)))}

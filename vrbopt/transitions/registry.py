@@ -17,9 +17,11 @@ from ..errors import SpecError
 from . import optimized, straight, vector_field
 from .base import MethodEntry, MethodOptions, TransitionMethod
 
-__all__ = ["REGISTRY", "MethodEntry", "MethodOptions", "method", "method_names", "register"]
+__all__ = ["DEFAULT_METHOD", "REGISTRY", "MethodEntry", "MethodOptions", "method", "method_names", "register"]
 
 
+#: The method a transition flies when neither it nor ``transitions.default_method`` names one.
+DEFAULT_METHOD = "optimized"
 #: Name -> entry, in registration order (the order the command line and the docs list them).
 REGISTRY: dict[str, MethodEntry] = {}
 #: Bumped at every registration (the spec's models are rebuilt when it changes).
