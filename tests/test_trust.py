@@ -292,3 +292,19 @@ def test_a_spec_at_the_size_cap_parses_and_validates_in_30_s(tmp_path):
     t0 = time.perf_counter()
     assert main(["validate", str(path)]) == 0
     assert time.perf_counter() - t0 < 30.0
+
+
+def test_only_the_bounded_axes_go_through_the_qp_solver():
+    """With a floor on z that binds, x keeps the exact banded optimum (Clarabel meets equalities
+    only to ~1e-9), and z holds the floor."""
+    t = np.array([0.0, 5.0, 15.0, 20.0])
+    values = np.array([[0.0, 0.0], [1.0, 3.0], [2.0, 3.0], [0.0, 0.0]])
+    derivs = np.full((4, 1, 2), np.nan)
+    derivs[1, 0, 1] = derivs[2, 0, 1] = 0.0  # level at 5 and 15 s: the unbounded z sags below 0
+    lower = np.array([np.nan, 0.0])
+    bounded = solve(make_problem(t, values, derivs, lower=lower))
+    free = solve(make_problem(t, values, derivs), "banded")
+    assert bounded.backend == "clarabel"
+    assert np.array_equal(bounded.trajectory.coefficients[..., 0], free.trajectory.coefficients[..., 0])
+    tt = np.linspace(0.0, 20.0, 20001)
+    assert free.trajectory(tt)[:, 1].min() < -0.1 and bounded.trajectory(tt)[:, 1].min() >= -TOLERANCE

@@ -91,8 +91,9 @@ def bernstein_to_monomial(degree: int) -> np.ndarray:
     return t
 
 
-def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
-    """Solve every axis with cvxpy + Clarabel; returns x ``(S*(d+1), D)`` and the status.
+def solve_clarabel(problem: MinSnapProblem, axes: list[int] | None = None) -> tuple[np.ndarray, str]:
+    """Solve every axis (or those of ``axes``; the others are left zero) with cvxpy + Clarabel;
+    returns x ``(S*(d+1), D)`` and the status.
 
     The QP's variables are each segment's Bernstein coefficients y (x = T y, T block-diagonal):
     in the monomial basis the cost's Hessian is Hilbert-like (condition ~1e20 at degree 15, where
@@ -110,7 +111,7 @@ def solve_clarabel(problem: MinSnapProblem) -> tuple[np.ndarray, str]:
     hull_all = sp.block_diag([hull] * n_seg, format="csr")
     x_out = np.zeros((n_vars, problem.n_axes))
     statuses = []
-    for a in range(problem.n_axes):
+    for a in range(problem.n_axes) if axes is None else axes:
         eq = equality_system(problem, np.array([a]))
         a_eq = sp.csr_matrix((eq.vals, (eq.rows, eq.cols)), shape=(eq.rhs.shape[0], n_vars)) @ to_mono
         y = cp.Variable(n_vars)

@@ -92,7 +92,16 @@ def _auto(problem: MinSnapProblem) -> tuple[np.ndarray, str, str, float]:
         return x, used, status, res
     if bounds_certified(problem, x):
         return x, used, status + " (bounds inactive, certified)", res
-    return _clarabel(problem)
+    # only the bounded axes need the QP solver; the others keep the exact banded optimum (Clarabel
+    # meets equalities only to its own tolerance, ~1e-9)
+    bounded = [a for a in range(problem.n_axes)
+               if (problem.lower is not None and np.isfinite(problem.lower[a]))
+               or (problem.upper is not None and np.isfinite(problem.upper[a]))]
+    xc, qp_status = solve_clarabel(problem, bounded)
+    x = x.copy()
+    x[:, bounded] = xc[:, bounded]
+    return x, "clarabel", f"{qp_status} (axes {', '.join(map(str, bounded))}; the others {used})", \
+        constraint_residual(problem, x)
 
 
 #: Back-end name -> function returning (x, back-end used, status, relative residual).
