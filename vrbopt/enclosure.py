@@ -30,12 +30,10 @@ def _widen(c: np.ndarray, r: np.ndarray) -> np.ndarray:
     return r * (1.0 + _EPS) + _EPS * np.abs(c)
 
 
-def _widen_sum(c: np.ndarray, r: np.ndarray, magnitude: np.ndarray, terms: int | np.ndarray) -> np.ndarray:
-    """Radius widened for the rounding of a sum of ``terms`` products: that error is bounded by
-    gamma_n sum |a_j| |b_j| (n = 2 terms operations), the operands' magnitudes, not the result's,
-    which cancellation can make arbitrarily smaller (two products of 1 - 2^-54 summing to 0 in
-    floating point have the exact sum 2^-54)."""
-    return r * (1.0 + _EPS) + _EPS * (np.abs(c) + terms * magnitude)
+# The rounding of a sum of n products is bounded by gamma_n sum |a_j| |b_j|: the operands'
+# magnitudes, not the result's, which cancellation can make arbitrarily smaller (two products of
+# 1 - 2^-54 summing to 0 in floating point have the exact sum 2^-54). The products below fold
+# that term into one operand's radius: |a| (r_b + gamma |b|) = |a| r_b + gamma |a| |b|.
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,15 +94,16 @@ class IJet:
         shape = np.broadcast_shapes(a.c.shape, b.c.shape)
         c, r = np.empty(shape), np.empty(shape)
         am, bm = np.abs(a.c), np.abs(b.c)
+        # the rounding of the sum of up to K+1 products, gamma sum |a_j| |b_j| (_widen_sum), folded
+        # into b's radius once: the inner loop costs what it did without it
+        b_rw = b.r + (_EPS * shape[0]) * bm
         for k in range(shape[0]):
             acc_c = a.c[0] * b.c[k]
-            acc_r = am[0] * b.r[k] + a.r[0] * (bm[k] + b.r[k])
-            acc_m = am[0] * bm[k]
+            acc_r = am[0] * b_rw[k] + a.r[0] * (bm[k] + b.r[k])
             for j in range(1, k + 1):
                 acc_c = acc_c + a.c[j] * b.c[k - j]
-                acc_r = acc_r + am[j] * b.r[k - j] + a.r[j] * (bm[k - j] + b.r[k - j])
-                acc_m = acc_m + am[j] * bm[k - j]
-            c[k], r[k] = acc_c, _widen_sum(acc_c, acc_r, acc_m, k + 1)
+                acc_r = acc_r + am[j] * b_rw[k - j] + a.r[j] * (bm[k - j] + b.r[k - j])
+            c[k], r[k] = acc_c, _widen(acc_c, acc_r)
         return IJet(c, r)
 
 
@@ -196,19 +195,20 @@ def matvec(m: IJet, v: IJet) -> IJet:
     order = m.c.shape[0]
     live = [k for k in range(order) if np.any(v.c[k]) or np.any(v.r[k])]
     shape = np.broadcast_shapes(m.c.shape[:-1], v.c.shape)
-    c, r, mag = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    terms = np.zeros((order,) + (1,) * (len(shape) - 1))
+    c, r = np.zeros(shape), np.zeros(shape)
+    # the rounding of the sum of products (3 per live term), gamma sum |m| |v| (_widen_sum), folded
+    # into v's radius once per term
+    gamma = _EPS * 3 * len(live)
     with np.errstate(invalid="ignore", over="ignore"):
+        wide = {j: v.r[j] + gamma * np.abs(v.c[j]) for j in live}
         for k in range(order):
             for j in live:
                 if j > k:
                     break
                 mc, mr, vc, vr = m.c[k - j], m.r[k - j], v.c[j][..., None, :], v.r[j][..., None, :]
                 c[k] += np.sum(mc * vc, axis=-1)
-                r[k] += np.sum(np.abs(mc) * vr + mr * (np.abs(vc) + vr), axis=-1)
-                mag[k] += np.sum(np.abs(mc) * np.abs(vc), axis=-1)
-                terms[k] += 3
-        r = _widen_sum(c, r, mag, terms)
+                r[k] += np.sum(np.abs(mc) * wide[j][..., None, :] + mr * (np.abs(vc) + vr), axis=-1)
+        r = _widen(c, r)
     return IJet(c, r)
 
 
