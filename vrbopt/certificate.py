@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import enclosure as enc
-from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes
+from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes, with_violations
 from .executor import Serial
 from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
@@ -63,13 +63,7 @@ class LimitCertificate:
     def extremes(self) -> dict[str, Margin]:
         """Per quantity, the worst certified value: :attr:`worst`, or the worst violation where
         one is worse (what a report shows; it never passes while a violation is listed)."""
-        out = dict(self.worst)
-        for v in self.violations:
-            if v.quantity in ("free_fall", "heading_singular"):
-                continue
-            if v.quantity not in out or v.margin < out[v.quantity].margin:
-                out[v.quantity] = Margin(v.margin, v.value, v.limit, v.time_s)
-        return out
+        return with_violations(self.worst, self.violations)
 
 
 def intervals(start: float, end: float, step: float, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

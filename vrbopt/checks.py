@@ -63,6 +63,22 @@ class Violation:
                 "start_s": self.start_s, "end_s": self.end_s, "bound": self.bound, "message": self.message()}
 
 
+#: Violations that are states (no value beyond a limit) or jumps, not extremes of a quantity.
+_NOT_EXTREMES = ("free_fall", "heading_singular", "switch_jump_")
+
+
+def with_violations(worst: dict[str, Margin], violations: list[Violation]) -> dict[str, Margin]:
+    """Per quantity, the worse of ``worst`` (the certified bound of what passed) and the worst
+    violation: a reported extreme never passes while a violation of it is listed."""
+    out = dict(worst)
+    for v in violations:
+        if v.quantity.startswith(_NOT_EXTREMES):
+            continue
+        if v.quantity not in out or v.margin < out[v.quantity].margin:
+            out[v.quantity] = Margin(v.margin, v.value, v.limit, v.time_s)
+    return out
+
+
 def tagged(plan: list[Violation], flown: list[Violation]) -> list[dict]:
     """An export report's violations: the plan's and the flown trajectories', each saying which."""
     return [{**v.as_dict(), "source": "plan"} for v in plan] + [{**v.as_dict(), "source": "flown"} for v in flown]

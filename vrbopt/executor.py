@@ -295,15 +295,14 @@ def _in_thread(call: Callable[[], Any], timeout_s: float) -> tuple[bool, Any]:
     return True, value
 
 
-def _version_probe_source() -> str:
-    """A function, compiled outside any importable module so that it is sent by value, that says
-    whether a worker can import vrbopt and which version it has."""
-    return ("def probe():\n"
-            "    try:\n"
-            "        import vrbopt\n"
-            "    except Exception as exc:\n"
-            "        return 'cannot import vrbopt: ' + type(exc).__name__ + ': ' + str(exc)\n"
-            "    return 'vrbopt ' + vrbopt.__version__\n")
+#: A function, compiled outside any importable module so that it is sent by value, that says
+#: whether a worker can import vrbopt and which version it has.
+_VERSION_PROBE = ("def probe():\n"
+                  "    try:\n"
+                  "        import vrbopt\n"
+                  "    except Exception as exc:\n"
+                  "        return 'cannot import vrbopt: ' + type(exc).__name__ + ': ' + str(exc)\n"
+                  "    return 'vrbopt ' + vrbopt.__version__\n")
 
 
 class DaskCluster(Serial):
@@ -356,7 +355,7 @@ class DaskCluster(Serial):
             raise UsageError(f"--scheduler: {address}: no worker joined the scheduler within "
                              f"{DASK_FIRST_WORKER_S:g} s ({type(exc).__name__})") from None
         namespace: dict = {"__name__": "vrbopt_worker_probe"}
-        exec(_version_probe_source(), namespace)  # noqa: S102 (our own constant source)
+        exec(_VERSION_PROBE, namespace)  # noqa: S102 (our own constant source)
         want = f"vrbopt {__version__}"
         for worker in sorted(self.client.nthreads()):
             future = self.client.submit(namespace["probe"], pure=False, workers=[worker], allow_other_workers=False)

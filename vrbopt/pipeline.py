@@ -30,11 +30,12 @@ from .checks import (
     certify_clearance,
     check_actuators,
     merge_episodes,
+    with_violations,
 )
 from .errors import SolverError
 from .executor import Serial
 from .formation import assign_slots, hold, vehicle_positions
-from .polynomial import PiecewisePolynomial
+from .polynomial import PiecewisePolynomial, _falling
 from .progress import progress
 from .sampling import Grid, Samples, evaluate_chunks, plan_part
 from .spec import Phase, Show
@@ -116,18 +117,17 @@ class Diagnostics:
     def passed(self) -> bool:
         return not self.all_violations and not self.failed_transitions
 
+    def verdict(self) -> dict:
+        """The plan's verdict as an export report carries it beside the flown trajectories'."""
+        return {"passed": self.passed, "failed_transitions": [str(o) for _, o in self.failed_transitions.values()]}
+
     @property
     def extremes(self) -> dict[str, Margin]:
         """Per quantity, the worst certified value over the whole plan: the worst bound of the
         intervals that passed, or the worst violation (on the grid or between samples) where one is
-        worse, so that a reported extreme never passes while a violation of it is listed."""
-        out = dict(self.limits.worst)
-        for v in self.violations + self.limits.violations:
-            if v.quantity in ("free_fall", "heading_singular") or v.quantity.startswith("switch_jump"):
-                continue
-            if v.quantity not in out or v.margin < out[v.quantity].margin:
-                out[v.quantity] = Margin(v.margin, v.value, v.limit, v.time_s)
-        return out
+        worse, so that a reported extreme never passes while a violation of it is listed
+        (:attr:`violations` holds the certificate's too)."""
+        return with_violations(self.limits.worst, self.violations)
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,8 +312,7 @@ def _rounding_at(local: PiecewisePolynomial, t: np.ndarray, side: str) -> np.nda
     eps = np.finfo(float).eps
     out = np.zeros((5, t.size, c.shape[2]))
     for k in range(5):
-        w = np.where(j >= k, np.array([float(np.prod(np.arange(x - k + 1, x + 1))) if x >= k else 0.0 for x in j]), 0.0)
-        total = np.einsum("j,sjna->sn", w, c)
+        total = np.einsum("j,sjna->sn", _falling(j, k), c)  # j!/(j-k)!, zero for j < k
         out[k] = SWITCH_ROUNDING_FACTOR * (deg + 2) * eps * total * (h ** -float(k))[:, None]
     return out
 

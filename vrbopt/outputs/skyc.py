@@ -219,7 +219,7 @@ def export_skybrush(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0,
     report.update({
         "tolerance_m": tol_m, "passed": not violations and result.diagnostics.passed,
         "flown_passed": not violations,
-        "plan": {"passed": result.diagnostics.passed, "failed_transitions": [str(o) for _, o in result.diagnostics.failed_transitions.values()]},
+        "plan": result.diagnostics.verdict(),
         "skyc": {"file": "show.skyc", "flown_separation_m": clearance.certified_m if show.n_vehicles > 1 else None,
                  "pair": list(clearance.pair), "limit_m": clearance.limit_m},
         "csv": {"file": "skybrush.zip", "rate_hz": rate_hz, "samples": int(t.size),

@@ -69,7 +69,7 @@ def margin_text(m: Margin) -> str:
     if abs(m.margin) <= TOLERANCE:
         return f"{value} at t = {m.time_s:.3f} s (at its {side} limit)"
     inside = m.margin > 0
-    where = ("below" if side == "upper" else "above") if inside else ("above" if side == "upper" else "below")
+    where = "below" if (side == "upper") == inside else "above"
     return (f"{value} at t = {m.time_s:.3f} s ({abs(m.margin):.4g} {where} the {side} limit {limit}"
             f"{'' if inside else ': BROKEN'})")
 
@@ -143,7 +143,7 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
     return {
         "show": result.show.name, "tolerance_m": x.tolerance_m, "memory_bytes": MEMORY_BYTES, "piece_bytes": PIECE_BYTES,
         "target_vehicle": c.target, "passed": c.passed and result.diagnostics.passed,
-        "plan": {"passed": result.diagnostics.passed, "failed_transitions": [str(o) for _, o in result.diagnostics.failed_transitions.values()]},
+        "plan": result.diagnostics.verdict(),
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
         "allowance_m": c.allowance_m,
