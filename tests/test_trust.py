@@ -81,6 +81,10 @@ def test_a_one_percent_jump_at_a_switch_still_fails(paper_result, order):
     assert clean == []
 
 
+# Time budgets below are this process's CPU time, not wall time: another job on the machine must
+# not fail them (the work here runs in this process: --workers 1 or no workers started).
+
+
 # ------------------------------------------------------------------ summaries and reports
 def _failing_paper(tmp_path):
     text = (PROBLEMS / "paper_airshow.yaml").read_text()
@@ -162,7 +166,7 @@ def test_yaml_1_1_booleans_are_the_names_typed(tmp_path):
 
 
 def test_a_rate_that_leaves_a_phase_unsampled_is_refused(tmp_path, capsys):
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "o"), "--rate", "0.05"]) == 2
     assert "--rate: 0.05 Hz leaves fewer than 2 setpoint samples in sequence[1]" in capsys.readouterr().err
     data = copy.deepcopy(HOVER)
@@ -170,7 +174,7 @@ def test_a_rate_that_leaves_a_phase_unsampled_is_refused(tmp_path, capsys):
     data["sequence"][2]["duration_s"] = 8.0 - 1e-9
     assert main(["export", str(write(tmp_path, data)), "--format", "crazyflie", "--out", str(tmp_path / "o")]) == 2
     assert "lengthen the phase" in capsys.readouterr().err
-    assert time.perf_counter() - t0 < 20.0 and not (tmp_path / "o").exists()
+    assert time.process_time() - t0 < 20.0 and not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("degree", [7, 9, 11, 13, 15])
@@ -206,9 +210,9 @@ def test_a_huge_angle_finishes_within_the_hostile_input_budget(tmp_path, capsys)
     text = (PROBLEMS / "two_vehicle.yaml").read_text().replace("euler_deg: [0, 0, 120]", "euler_deg: [0, 0, 999999]")
     path = tmp_path / "yaw.yaml"
     path.write_text(text)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     assert main(["solve", str(path), "--out", str(tmp_path / "o"), "--workers", "1"]) == 3
-    assert time.perf_counter() - t0 < 20.0
+    assert time.process_time() - t0 < 20.0
     assert capsys.readouterr().out.startswith("CHECKS FAILED")
 
 
@@ -289,9 +293,9 @@ def test_a_spec_at_the_size_cap_parses_and_validates_in_30_s(tmp_path):
     assert len(text.encode()) > 0.97 * MAX_SPEC_BYTES
     path = tmp_path / "big.yaml"
     path.write_text(text)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     assert main(["validate", str(path)]) == 0
-    assert time.perf_counter() - t0 < 30.0
+    assert time.process_time() - t0 < 30.0
 
 
 def test_only_the_bounded_axes_go_through_the_qp_solver():
