@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the timing helper be
 
 from timing import median_time  # noqa: E402
 
-from vrbopt.checks import certify_clearance  # noqa: E402
+from vrbopt.clearance import certify_clearance  # noqa: E402
 from vrbopt.formation import assign_slots  # noqa: E402
 from vrbopt.polynomial import PiecewisePolynomial  # noqa: E402
 from vrbopt.transitions import (  # noqa: E402

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
-from vrbopt.checks import certify_clearance
+from vrbopt.clearance import certify_clearance
 from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transitions import StraightTransition, TransitionRequest
 

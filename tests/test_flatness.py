@@ -71,7 +71,9 @@ def test_body_z_follows_the_acceleration_and_heading():
     t = np.linspace(0, 2, 11)
     d = pp.derivatives(t, 4)
     st = state_at(pp, t)
-    acc = d[2, :, :3] + [0, 0, GRAVITY_MPS2]
+    # the rotors push against gravity and the linear drag: m (p'' + g e_z) + d p'
+    acc = d[2, :, :3] + [0, 0, GRAVITY_MPS2] + VEHICLE.drag_nspm / VEHICLE.mass_kg * d[1, :, :3]
+    assert VEHICLE.drag_nspm > 0
     z_b = st.rotation[..., :, 2]
     assert np.allclose(z_b, acc / np.linalg.norm(acc, axis=1)[:, None])
     x_b = st.rotation[..., :, 0]
@@ -82,7 +84,8 @@ def test_body_z_follows_the_acceleration_and_heading():
 
 
 def test_open_loop_integration_follows_the_plan():
-    """Integrate m p'' = f z_B - m g e_z, R' = R [w]x, J w' = tau - w x J w with the feed-forward."""
+    """Integrate m p'' = f z_B - m g e_z - d p', R' = R [w]x, J w' = tau - w x J w with the
+    feed-forward: the planned thrust carries the drag, so the vehicle flies the plan."""
     pp = flat_trajectory(3, scale=0.5)
     m, j = VEHICLE.mass_kg, VEHICLE.inertia_kgm2
     j_inv = np.linalg.inv(j)
@@ -94,7 +97,7 @@ def test_open_loop_integration_follows_the_plan():
     def rhs(t, y):
         v, r, w = y[3:6], y[6:15].reshape(3, 3), y[15:18]
         f, tau = inputs(min(max(t, 0.0), 2.0))
-        acc = f / m * r[:, 2] - [0, 0, GRAVITY_MPS2]
+        acc = f / m * r[:, 2] - [0, 0, GRAVITY_MPS2] - VEHICLE.drag_nspm / m * v
         wx = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
         return np.concatenate([v, acc, (r @ wx).ravel(), j_inv @ (tau - np.cross(w, j @ w))])
 

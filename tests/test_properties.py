@@ -5,7 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vrbopt import make_problem, solve
-from vrbopt.checks import certify_clearance
+from vrbopt.clearance import certify_clearance
 from vrbopt.transitions import StraightTransition, TransitionRequest, VectorFieldTransition
 
 durations = st.lists(st.floats(0.1, 10.0), min_size=1, max_size=10)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vrbopt.checks import certify_clearance
+from vrbopt.clearance import certify_clearance
 from vrbopt.formation import assign_slots
 from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transitions import (

@@ -16,13 +16,14 @@ import yaml
 from conftest import PROBLEMS, ROOT
 
 from vrbopt import make_problem, pipeline, solve
-from vrbopt.checks import TOLERANCE, certify_clearance, distinct
+from vrbopt.checks import TOLERANCE, distinct
+from vrbopt.clearance import certify_clearance
 from vrbopt.cli import _parser, main
 from vrbopt.enclosure import IJet
 from vrbopt.polynomial import PiecewisePolynomial
 
 HOVER = {  # two vehicles hovering at 1.5 m: every limit is far, so only what a test adds can fail
-    "format": "vrbopt-show/1", "name": "hover", "vehicle": {"preset": "hummingbird"},
+    "format": "vrbopt-show/1", "name": "hover", "vehicle": {"preset": "hummingbird", "max_acceleration_mps2": 20.0},
     "team": [{"name": "a", "clearance_m": 0.1, "slot": 0}, {"name": "b", "clearance_m": 0.1, "slot": 1}],
     "formations": {"low": [[0, -0.3, 0], [0, 0.3, 0]], "high": [[0, -0.3, 0.005], [0, 0.3, 0.005]]},
     "keyframes": [{"t_s": 0, "position_m": [0, 0, 1.5], "euler_deg": [0, 0, 0]},

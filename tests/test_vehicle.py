@@ -19,6 +19,8 @@ CRAZYFLIE_BY_HAND = {
     "mass_kg": 0.027, "inertia_kgm2": [1.395e-5, 1.436e-5, 2.173e-5], "arm_length_m": 0.046, "layout": "x",
     "spins": [1, -1, 1, -1], "torque_to_thrust_m": 0.005964, "rotor_force_min_n": 0.0, "rotor_force_max_n": 0.144,
     "max_body_rate_dps": 1000.0, "max_tilt_deg": 60.0, "rotor_lag_s": 0.015, "drag_nspm": 0.01,
+    "vertical_radius_m": 0.15, "max_speed_xy_mps": 3.0, "max_climb_mps": 2.0, "max_descent_mps": 1.5,
+    "max_acceleration_mps2": 5.0,
     "gains": {"position_rad_s": 5.0, "attitude_rad_s": 30.0, "damping": 0.9},
 }
 

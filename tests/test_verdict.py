@@ -4,6 +4,7 @@ Each test is a case that used to pass or fail wrongly."""
 
 import copy
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,12 +13,17 @@ from conftest import PROBLEMS
 
 from vrbopt import parse_show, solve_show
 from vrbopt.certificate import certify_limits
-from vrbopt.checks import TOLERANCE, certify_clearance
+from vrbopt.checks import TOLERANCE
+from vrbopt.clearance import certify_clearance
 from vrbopt.cli import main
 from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.sampling import sample_times
-from vrbopt.vehicle import preset
+from vrbopt.vehicle import MotionLimits, preset
 from vrbopt.vrb import VrbTrajectory
+
+#: The hummingbird without motion limits or drag: the synthetic flights below fall and dip on
+#: purpose, built where the thrust without drag vanishes.
+STILL = replace(preset("hummingbird"), motion=MotionLimits(), drag_nspm=0.0)
 
 #: Two 0.5 kg vehicles on a line, 0.6 m clearance, a hover at 1.5 m between take-off and landing.
 PAIR = {
@@ -77,7 +83,7 @@ def test_a_dip_below_the_floor_between_samples_is_found():
     local = PiecewisePolynomial(np.array([0.0, h]), np.zeros((1, 1, 1, 3)))
     t = sample_times(0.0, h, 500.0)
     assert vrb.state(t).position[0][:, 2].min() >= depth * 0.99  # the grid sees no problem
-    cert = certify_limits(vrb, local, preset("hummingbird"), ["a"], 500.0, 0.0)
+    cert = certify_limits(vrb, local, STILL, ["a"], 500.0, 0.0)
     assert [v.quantity for v in cert.violations] == ["height_m"] and cert.violations[0].vehicle == "a"
     dip = cert.violations[0]
     assert dip.value == pytest.approx(-depth, rel=1e-3) and abs(dip.time_s - t_star) < 1e-5
@@ -184,7 +190,7 @@ def test_a_flip_in_free_fall_between_samples_is_named():
     coeffs[0, : z.size, 2] = z * h ** np.arange(z.size)
     vrb = VrbTrajectory(PiecewisePolynomial(np.array([0.0, h]), coeffs))
     local = PiecewisePolynomial(np.array([0.0, h]), np.zeros((1, 1, 1, 3)))
-    cert = certify_limits(vrb, local, preset("hummingbird"), ["a"], 500.0, None)
+    cert = certify_limits(vrb, local, STILL, ["a"], 500.0, None)
     near = [v for v in cert.violations if abs(v.time_s - t_star) < 2e-3]
     assert near and {v.quantity for v in near} & {"free_fall", "body_rate_radps"}
 

@@ -1,5 +1,6 @@
-"""Limits certified between samples: thrust, rotor forces, tilt, body rate and height above the
-floor hold at every instant, not only on the check grid.
+"""Limits certified between samples: thrust, rotor forces, tilt, body rate, the motion limits
+(speeds, accelerations, ceiling, geofence) and height above the floor hold at every instant, not
+only on the check grid.
 
 The show is cut into intervals that never straddle a break of the VRB spline or of the local
 plan (so a phase shorter than the check period is an interval of its own), ``CERTIFY_STRIDE``
@@ -24,7 +25,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import enclosure as enc
-from .checks import TOLERANCE, Margin, Violation, actuator_quantities, limit_margins, merge_episodes, with_violations
+from .checks import (
+    TOLERANCE,
+    Margin,
+    Violation,
+    actuator_quantities,
+    limit_margins,
+    merge_episodes,
+    motion_margins,
+    with_violations,
+)
 from .executor import Serial
 from .flatness import flat_bounds, flat_to_state
 from .polynomial import PiecewisePolynomial
@@ -148,15 +158,19 @@ class FlownSource:
 
 
 def _bounds(source, vehicle: VehicleModel, lo: np.ndarray, hi: np.ndarray):
-    """The flatness map's bounds over each interval, and the lowest height (M, N)."""
+    """The flatness map's bounds over each interval, and the position jets' (M, N, 3) bounds of
+    the position, velocity and acceleration ((low, high) each)."""
     pos, yaw = source.enclosures(lo, hi)
-    return flat_bounds(pos, yaw, vehicle), pos.lo[0][..., 2]
+    motion = ((pos.lo[0], pos.hi[0]), (pos.lo[1], pos.hi[1]), (2.0 * pos.lo[2], 2.0 * pos.hi[2]))
+    return flat_bounds(pos, yaw, vehicle), motion
 
 
-def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float | None) -> dict:
+def _checks(fb, motion: tuple, vehicle: VehicleModel, floor_z_m: float | None) -> dict:
     """quantity -> (margin, bound, limit), each (M, N): the margin is how far the bound stays inside
     the limit (negative: broken), the bound and limit those of the nearer side."""
+    height_lo = motion[0][0][..., 2]
     out = limit_margins(vehicle, fb.rotor_force_n, fb.thrust_n, fb.tilt_rad, fb.body_rate_radps)
+    out.update(motion_margins(vehicle, *motion))
     # where the attitude may be undefined the flag carries the violation; what depends on the
     # attitude is judged on the refined intervals that are clear of it
     undefined = fb.free_fall | fb.heading_singular
@@ -170,7 +184,7 @@ def _checks(fb, height_lo: np.ndarray, vehicle: VehicleModel, floor_z_m: float |
 def _points(source, vehicle, floor_z_m, t: np.ndarray) -> dict:
     """quantity -> (margin, value, limit), each (T, N), at the times t (T,): the attained values."""
     position, state = source.points(t, vehicle)
-    return _flags_and_floor(actuator_quantities(state, vehicle), state.free_fall, state.heading_singular,
+    return _flags_and_floor(actuator_quantities(state, vehicle, position), state.free_fall, state.heading_singular,
                             position[0][..., 2], floor_z_m)
 
 
@@ -213,8 +227,8 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
     for n, v, w in parts:
         evaluated += n
         violations += v
-        for q, m in w.items():  # the earlier part wins a tie, as one pass in order would
-            if q not in worst or m.margin < worst[q].margin:
+        for q, m in w.items():  # the earlier time wins a tie, as within a part
+            if q not in worst or (m.margin, m.time_s) < (worst[q].margin, worst[q].time_s):
                 worst[q] = m
     episodes = _localized(source, vehicle, names, floor_z_m, merge_episodes(violations), CERTIFY_STRIDE / check_rate_hz)
     return LimitCertificate(merge_episodes(episodes), worst, evaluated)
@@ -271,8 +285,8 @@ def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo
         if lo.size == 0:
             break
         evaluated += lo.size
-        fb, height = _bounds(source, vehicle, lo, hi)
-        checks = _checks(fb, height, vehicle, floor_z_m)
+        fb, motion = _bounds(source, vehicle, lo, hi)
+        checks = _checks(fb, motion, vehicle, floor_z_m)
         _update_worst(worst, checks, lo, hi)
         rows = np.flatnonzero(np.any([c[0] < -TOLERANCE for c in checks.values()], axis=(0, 2)))
         if rows.size == 0:
@@ -314,6 +328,11 @@ def _update_worst(worst: dict[str, Margin], checks: dict, lo: np.ndarray, hi: np
         passed = np.where(margin >= -TOLERANCE, margin, np.inf)
         if q in ("free_fall", "heading_singular") or not np.isfinite(passed).any():
             continue
-        m, n = np.unravel_index(np.argmin(passed), passed.shape)
-        if q not in worst or passed[m, n] < worst[q].margin:
-            worst[q] = Margin(float(passed[m, n]), float(bound[m, n]), float(limit[m, n]), float(0.5 * (lo[m] + hi[m])))
+        # the earliest of equal margins (a hold at one height ties on every interval): the same
+        # choice whatever order the parts and refinements come in
+        rows, cols = np.nonzero(passed == passed.min())
+        mid = 0.5 * (lo[rows] + hi[rows])
+        k = np.lexsort((cols, mid))[0]
+        m, n = rows[k], cols[k]
+        if q not in worst or (passed[m, n], mid[k]) < (worst[q].margin, worst[q].time_s):
+            worst[q] = Margin(float(passed[m, n]), float(bound[m, n]), float(limit[m, n]), float(mid[k]))

@@ -41,6 +41,8 @@ class Violation:
     end_s: float
     indices: tuple = ()  # the vehicle indices of a pair (clearance violations)
     bound: bool = False  # the value is a certified bound between samples, not an attained value
+    offsets_m: tuple = ()  # a clearance ellipsoid's pair: (horizontal, vertical) offsets at time_s, m
+    binds: str = ""  # ... and which of its radii binds there: "horizontal" or "vertical"
 
     @property
     def margin(self) -> float:
@@ -54,13 +56,18 @@ class Violation:
             return f"{self.vehicle}: {self.quantity} at t = {self.time_s:.3f} s{span}"
         side = "above the upper" if self.value > self.limit else "below the lower"
         value, limit = distinct(self.value, self.limit)
-        return f"{self.vehicle}: {self.quantity} {what}= {value} at t = {self.time_s:.3f} s, {side} limit {limit}{span}"
+        shape = (f" (offsets {self.offsets_m[0]:.4g} m horizontal, {self.offsets_m[1]:.4g} m vertical: the "
+                 f"{self.binds} radius binds)" if self.offsets_m else "")
+        return (f"{self.vehicle}: {self.quantity} {what}= {value} at t = {self.time_s:.3f} s, {side} limit {limit}"
+                f"{shape}{span}")
 
     def as_dict(self) -> dict:
         """The violation as diagnostics and reports list it."""
         return {"vehicle": self.vehicle, "quantity": self.quantity, "time_s": self.time_s,
                 "value": float(self.value) if np.isfinite(self.value) else None, "limit": self.limit,
-                "start_s": self.start_s, "end_s": self.end_s, "bound": self.bound, "message": self.message()}
+                "start_s": self.start_s, "end_s": self.end_s, "bound": self.bound, "message": self.message(),
+                **({"horizontal_offset_m": self.offsets_m[0], "vertical_offset_m": self.offsets_m[1],
+                    "binding_radius": self.binds} if self.offsets_m else {})}
 
 
 #: Violations that are states (no value beyond a limit) or jumps, not extremes of a quantity.
@@ -125,6 +132,8 @@ class ClearanceReport:
     time_s: float
     limit_m: float
     violations: list[Violation] = field(default_factory=list)
+    offsets_m: tuple = ()  # clearance ellipsoids: the pair's (horizontal, vertical) offsets at time_s, m
+    binds: str = ""  # ... and the radius that binds there
 
     @property
     def margin_m(self) -> float:
@@ -182,13 +191,13 @@ def _horner(q: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return out
 
 
-def _too_close(q: np.ndarray, limit_sq: float, tau_min: float) -> list[tuple[float, float]]:
-    """The spans of tau in [0, 1] where the squared distance q (ascending coefficients) is below
-    ``limit_sq``: located on a grid (which holds the attained minimum ``tau_min``, so the worst
-    point's episode is never missed), each end bisected. The times a pair is actually too close,
-    not its whole polynomial piece."""
+def _too_close(q, limit_sq: float, tau_min: float) -> list[tuple[float, float]]:
+    """The spans of tau in [0, 1] where the squared distance q (ascending coefficients, or a
+    function of tau arrays) is below ``limit_sq``: located on a grid (which holds the attained
+    minimum ``tau_min``, so the worst point's episode is never missed), each end bisected. The
+    times a pair is actually too close, not its whole polynomial piece."""
     tau = np.union1d(np.linspace(0.0, 1.0, EPISODE_GRID), [tau_min])
-    bad = _horner(q, tau) < limit_sq
+    bad = _value(q, tau) < limit_sq
     edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
     out = []
@@ -199,11 +208,15 @@ def _too_close(q: np.ndarray, limit_sq: float, tau_min: float) -> list[tuple[flo
     return out
 
 
-def _bisect(q: np.ndarray, limit_sq: float, good: float, bad: float) -> float:
+def _value(q, tau: np.ndarray) -> np.ndarray:
+    return q(tau) if callable(q) else _horner(q, tau)
+
+
+def _bisect(q, limit_sq: float, good: float, bad: float) -> float:
     """The boundary between a point outside the clearance and one inside it (the inside end)."""
     for _ in range(EPISODE_BISECTIONS):
         mid = 0.5 * (good + bad)
-        if _horner(q, np.array([mid]))[0] < limit_sq:
+        if _value(q, np.array([mid]))[0] < limit_sq:
             bad = mid
         else:
             good = mid
@@ -238,9 +251,7 @@ def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:
     return pairs[keep]
 
 
-def certify_clearance(
-    local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str]
-) -> ClearanceReport:
+def certify_spheres(local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str]) -> ClearanceReport:
     """Certified separation of a local plan (value shape (N, 3)) over its whole span.
 
     The report names the pair with the smallest margin (certified distance minus its own
@@ -316,7 +327,8 @@ def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Viol
         if last and (last.vehicle, last.quantity) == (v.vehicle, v.quantity) and v.start_s - last.end_s <= gap_s + 1e-9:
             worst = v if abs(v.value - v.limit) > abs(last.value - last.limit) else last
             merged[-1] = Violation(v.vehicle, v.quantity, worst.time_s, worst.value, worst.limit,
-                                   last.start_s, max(last.end_s, v.end_s), v.indices, worst.bound)
+                                   last.start_s, max(last.end_s, v.end_s), v.indices, worst.bound,
+                                   worst.offsets_m, worst.binds)
         else:
             merged.append(v)
     return sorted(merged, key=lambda v: (v.time_s, v.vehicle, v.quantity))
@@ -372,10 +384,51 @@ def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_r
     }
 
 
-def actuator_quantities(state: FlatState, vehicle: VehicleModel) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Per quantity: (margin, value, limit) arrays of shape (T, N) at the sampled states."""
+def motion_margins(vehicle: VehicleModel, position: tuple, velocity: tuple, acceleration: tuple) -> dict:
+    """Per motion limit of ``vehicle`` that is set: (margin, value, limit), each (..., N).
+
+    ``position``, ``velocity`` and ``acceleration`` are (low, high) bounds (..., N, 3) of the world
+    position (m), velocity (m/s) and acceleration (m/s^2), equal at a point. The horizontal
+    speed and acceleration are bounded by the norm of the larger magnitudes of x and y; the
+    vertical ones (climb = up, descent = down, |a_z|) and the ceiling and geofence by the bounds.
+    """
+    lim = vehicle.motion
+    out: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def upper(q: str, value: np.ndarray, limit: float | None) -> None:
+        if limit is not None:
+            out[q] = (limit - value, value, np.broadcast_to(limit, value.shape))
+
+    def peak(b: tuple) -> np.ndarray:
+        return b[0] if b[0] is b[1] else np.maximum(np.abs(b[0]), np.abs(b[1]))
+
+    def norm_xy(b: tuple) -> np.ndarray:
+        m = peak(b)
+        return np.sqrt(m[..., 0] * m[..., 0] + m[..., 1] * m[..., 1])
+
+    upper("speed_xy_mps", norm_xy(velocity), lim.max_speed_xy_mps)
+    upper("climb_mps", velocity[1][..., 2], lim.max_climb_mps)
+    upper("descent_mps", -velocity[0][..., 2], lim.max_descent_mps)
+    upper("acceleration_xy_mps2", norm_xy(acceleration), lim.max_acceleration_mps2)
+    upper("acceleration_z_mps2", np.abs(peak(acceleration)[..., 2]), lim.max_acceleration_mps2)
+    upper("altitude_m", position[1][..., 2], lim.ceiling_m)
+    if lim.geofence_m is not None:
+        for a, axis in enumerate("xyz"):
+            out[f"geofence_{axis}_m"] = two_sided(position[0][..., a], position[1][..., a], lim.geofence_m[0][a],
+                                                  lim.geofence_m[1][a])
+    return out
+
+
+def actuator_quantities(state: FlatState, vehicle: VehicleModel,
+                        position: np.ndarray | None = None) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per quantity: (margin, value, limit) arrays of shape (T, N) at the sampled states, and the
+    motion limits when ``position`` (5, T, N, 3) (position and its derivatives) is given."""
     u, f = state.rotor_force_n, state.thrust_n
-    return limit_margins(vehicle, (u, u), (f, f), state.tilt_rad, np.linalg.norm(state.body_rate_radps, axis=-1))
+    out = limit_margins(vehicle, (u, u), (f, f), state.tilt_rad, np.linalg.norm(state.body_rate_radps, axis=-1))
+    if position is not None:
+        out.update(motion_margins(vehicle, (position[0], position[0]), (position[1], position[1]),
+                                  (position[2], position[2])))
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -404,17 +457,18 @@ class MarginTable:
 
 
 def check_actuators(
-    t: np.ndarray, state: FlatState, vehicle: VehicleModel, names: list[str]
+    t: np.ndarray, state: FlatState, vehicle: VehicleModel, names: list[str], position: np.ndarray | None = None
 ) -> tuple[MarginTable, list[Violation]]:
     """Worst margins per vehicle and quantity, and every violation as an episode.
 
-    ``t`` (T,) and ``state`` with leading shape (T, N). Free fall and heading singularities are
-    violations too (quantities ``free_fall`` and ``heading_singular``).
+    ``t`` (T,) and ``state`` with leading shape (T, N); with ``position`` (5, T, N, 3) the motion
+    limits too. Free fall and heading singularities are violations too (quantities
+    ``free_fall`` and ``heading_singular``).
     """
     violations: list[Violation] = []
     cols = np.arange(len(names))
     quantities, table = [], []
-    for quantity, (margin, value, limit) in actuator_quantities(state, vehicle).items():
+    for quantity, (margin, value, limit) in actuator_quantities(state, vehicle, position).items():
         k = np.argmin(margin, axis=0)  # worst sample of every vehicle at once
         worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
         quantities.append(quantity)

@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .checks import certify_clearance, distinct
+from .checks import distinct
+from .clearance import certify_clearance
 from .pipeline import PhaseStep, phase_walk, plan_transition, solve_vrb
 from .progress import progress
 from .sampling import evaluate, sample_times
@@ -75,7 +76,7 @@ class TransitionComparison:
 def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> ComparisonRow:
     names = list(show.vehicle_names)
     phase = step.phase
-    rep = certify_clearance(plan.local, show.clearance_m, names)
+    rep = certify_clearance(plan.local, show.clearance_m, names, show.clearance_vertical_m, vrb)
     t = sample_times(phase.start_s, phase.end_s, show.check_rate_hz)
     st = evaluate(vrb, plan.local, t, show.vehicle).flat
     v = show.vehicle

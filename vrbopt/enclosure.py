@@ -196,9 +196,10 @@ def matvec(m: IJet, v: IJet) -> IJet:
     live = [k for k in range(order) if np.any(v.c[k]) or np.any(v.r[k])]
     shape = np.broadcast_shapes(m.c.shape[:-1], v.c.shape)
     c, r = np.zeros(shape), np.zeros(shape)
-    # the rounding of the sum of products (3 per live term), gamma sum |m| |v| (_widen_sum), folded
-    # into v's radius once per term
-    gamma = _EPS * 3 * len(live)
+    # the rounding of the sum of products (3 per term), gamma sum |m| |v| (_widen_sum), folded
+    # into v's radius once per term; gamma counts every order, live or not, so that the bound of
+    # an interval does not depend on which other intervals share the call
+    gamma = _EPS * 3 * order
     with np.errstate(invalid="ignore", over="ignore"):
         wide = {j: v.r[j] + gamma * np.abs(v.c[j]) for j in live}
         for k in range(order):

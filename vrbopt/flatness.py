@@ -1,6 +1,7 @@
 """Differential flatness: flat outputs (p, psi) -> attitude, body rates, thrust, torque, rotor forces.
 
-The construction (docs/mathematics.md, section 4) is evaluated on jets of order 2, so the body rates
+The construction (docs/mathematics.md, section 4), with the vehicle's linear drag in the thrust
+(``m (p'' + g e_z) + d p'``, so the feed-forward is what the vehicle needs at speed), is evaluated on jets of order 2, so the body rates
 ``[w]x = R^T R'`` and angular accelerations ``[w']x = R^T R'' - [w]x^2`` are exact derivatives of
 the very attitude that is output (no ``w_z = psi' z_W . z_B`` shortcut).
 """
@@ -113,6 +114,12 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     # after scaling is the same bits as before)
     t_jet = tuple(position[2:5, ..., i] * scale for i in range(3))
     t_jet[2][0] += GRAVITY_MPS2
+    if vehicle.drag_nspm:
+        # linear drag -d v: the rotors also push against it, thrust = m (p'' + g e_z) + d p'
+        # (a vehicle without drag skips this, so its numbers are the same bits as without it)
+        k_drag = vehicle.drag_nspm / vehicle.mass_kg
+        for i in range(3):
+            t_jet[i][...] += k_drag * (position[1:4, ..., i] * scale)
     free_fall = _norm0(t_jet) < FREE_FALL_MPS2
     if np.any(free_fall):
         # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)
@@ -191,6 +198,9 @@ def _flat_bounds(position, yaw, vehicle: VehicleModel) -> FlatBounds:
     k = np.arange(3)
     factor = ((k + 2) * (k + 1)).reshape(-1, 1, 1, 1).astype(float)  # p'' jet from p's jet
     acc = enc.IJet(position.c[2:5] * factor, position.r[2:5] * factor).shift(np.array([0.0, 0.0, GRAVITY_MPS2]))
+    if vehicle.drag_nspm:  # + (d / m) p', as in flat_to_state
+        vel = (k + 1).reshape(-1, 1, 1, 1).astype(float)  # p' jet from p's jet
+        acc = acc + enc.IJet(position.c[1:4] * vel, position.r[1:4] * vel).scale(vehicle.drag_nspm / vehicle.mass_kg)
     norm = enc.sqrt(enc.dot(acc, acc))
     free_fall = norm.lo[0] <= FREE_FALL_MPS2
     z_b = enc.div(acc, enc.IJet(norm.c[..., None], norm.r[..., None]))

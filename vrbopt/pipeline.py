@@ -27,11 +27,11 @@ from .checks import (
     Margin,
     MarginTable,
     Violation,
-    certify_clearance,
     check_actuators,
     merge_episodes,
     with_violations,
 )
+from .clearance import certify_clearance
 from .errors import SolverError
 from .executor import Serial
 from .formation import assign_slots, hold, vehicle_positions
@@ -281,7 +281,8 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
     order = np.lexsort(start.T[::-1])
     names = tuple(show.vehicle_names[i] for i in order)
     request = TransitionRequest(start[order], goal[order], phase.start_s, phase.end_s,
-                                show.clearance_m[order], names, vrb, show.vehicle, show.check_rate_hz)
+                                show.clearance_m[order], names, vrb, show.vehicle, show.check_rate_hz,
+                                None if show.clearance_vertical_m is None else show.clearance_vertical_m[order])
     plan = method(method_name, show.method_options).plan(request)
     inverse = np.argsort(order)
     local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
@@ -383,7 +384,7 @@ def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
     margins: MarginTable | None = None
     violations, kept = [], []
     for samples in evaluate_chunks(vrb, local, grid, vehicle, chunk, a, b):
-        m, v = check_actuators(samples.t, samples.flat, vehicle, names)
+        m, v = check_actuators(samples.t, samples.flat, vehicle, names, samples.position)
         margins = m if margins is None else margins.merge(m)
         violations += v
         if keep:
@@ -415,7 +416,7 @@ def solve_show(show: Show, keep_check_samples: bool = False, executor: Serial | 
 
     names = list(show.vehicle_names)
     t0 = time.perf_counter()
-    clearance = certify_clearance(local, show.clearance_m, names)
+    clearance = certify_clearance(local, show.clearance_m, names, show.clearance_vertical_m, vrb)
     timings["clearance_certificate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

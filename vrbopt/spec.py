@@ -25,7 +25,7 @@ from .errors import SpecError
 from .spline import MinSnapProblem, make_problem
 from .transitions.registry import DEFAULT_METHOD, REGISTRY
 from .transitions.registry import VERSION as REGISTRY_VERSION
-from .vehicle import PRESETS, ControllerGains, VehicleModel, check_layout
+from .vehicle import PRESETS, ControllerGains, MotionLimits, VehicleModel, check_layout
 
 FORMAT = "vrbopt-show/1"
 COORDINATES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -100,18 +100,52 @@ class VehicleSpec(_Strict):
     max_tilt_deg: Annotated[float, Field(gt=0, le=180, allow_inf_nan=False)] | None = None
     rotor_lag_s: NonNegative | None = None
     drag_nspm: NonNegative | None = None
+    vertical_radius_m: Positive | None = None  # least vertical (downwash) clearance radius per vehicle
+    max_speed_xy_mps: Positive | None = None
+    max_climb_mps: Positive | None = None
+    max_descent_mps: Positive | None = None
+    max_acceleration_mps2: Positive | None = None
+    ceiling_m: Finite | None = None
     gains: GainsSpec | None = None
 
     _known_preset = field_validator("preset")(classmethod(lambda cls, v: _registered_preset(v)))
     _known_layout = field_validator("layout")(classmethod(lambda cls, v: _quadrotor_layout(v)))
 
 
+class ClearanceSpec(_Strict):
+    horizontal_m: Positive
+    vertical_m: Positive | None = None  # None: the preset's vertical radius or horizontal_m, the larger
+
+
+class GeofenceSpec(_Strict):
+    min_m: Vec3
+    max_m: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GeofenceSpec:
+        for axis, lo, hi in zip("xyz", self.min_m, self.max_m):
+            if not lo < hi:
+                raise ValueError(f"min_m.{axis} = {lo:g} m is not below max_m.{axis} = {hi:g} m")
+        return self
+
+
 class TeamMember(_Strict):
     name: Annotated[str, Field(pattern=NAME_PATTERN, max_length=64)]
-    clearance_m: Positive
+    clearance_m: Positive | None = None  # the horizontal radius (and the vertical one unless set)
+    clearance: ClearanceSpec | None = None
     slot: Annotated[int, Field(ge=0)]
     color: Annotated[list[Annotated[int, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)] | None = None
     uri: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^\S+$")] | None = None  # e.g. radio://0/80/2M/E7E7E7E701
+
+    @model_validator(mode="after")
+    def _one_clearance(self) -> TeamMember:
+        if (self.clearance_m is None) == (self.clearance is None):
+            raise ValueError("give exactly one of 'clearance_m' or 'clearance: {horizontal_m, vertical_m}'")
+        return self
+
+    @property
+    def horizontal_m(self) -> float:
+        return self.clearance.horizontal_m if self.clearance is not None else float(self.clearance_m)  # type: ignore[arg-type]
 
 
 class Derivative(_Strict):
@@ -174,6 +208,7 @@ class SplineSpec(_Strict):
     cost_order: Annotated[int, Field(ge=1, le=6)] = 4
     rest_at_ends: bool = True
     floor_z_m: Finite | None = None
+    box_m: GeofenceSpec | None = None  # keep the VRB origin inside this box (Bernstein bounds)
 
 
 class OutputSpec(_Strict):
@@ -195,6 +230,7 @@ class ShowSpec(_Strict):
     keyframes: Annotated[list[Keyframe], Field(min_length=2)]
     sequence: Annotated[list[Step], Field(min_length=1)]
     ground_z_m: Finite | None = 0.0  # every vehicle stays above it (null: no floor)
+    geofence: GeofenceSpec | None = None  # every vehicle's centre stays inside it
     spline: SplineSpec = SplineSpec()
     output: OutputSpec = OutputSpec()
     transitions: Any = None  # the registry's blocks: see show_model()
@@ -242,7 +278,7 @@ class Show:
     name: str
     vehicle: VehicleModel
     vehicle_names: tuple[str, ...]
-    clearance_m: np.ndarray  # (N,)
+    clearance_m: np.ndarray  # (N,) horizontal clearance radii, m
     initial_slots: np.ndarray  # (N,) slot of each vehicle in the first formation
     formations: dict[str, np.ndarray]  # name -> (N, 3) m
     keyframe_times_s: np.ndarray  # (M,)
@@ -256,6 +292,8 @@ class Show:
     method_options: dict  # transition method name -> options
     colours: dict  # vehicle name -> (r, g, b) 0..255, for the vehicles that give one
     uris: dict  # vehicle name -> the vehicle's link address (Crazyflie URI), for the vehicles that give one
+    clearance_vertical_m: np.ndarray | None = None  # (N,) vertical radii, m (None: spheres)
+    box_m: tuple | None = None  # spline.box_m as (min (3,), max (3,)), m
 
     @property
     def n_vehicles(self) -> int:
@@ -474,6 +512,10 @@ def parse_show(data: dict) -> Show:
     problems: list[str] = []
     vehicle = _resolve_vehicle(spec.vehicle, problems)
     names, radii, slots = _resolve_team(spec.team, problems)
+    vertical = _vertical_radii(spec.team, vehicle)
+    if vehicle is not None and spec.geofence is not None:
+        vehicle = replace(vehicle, motion=replace(vehicle.motion, geofence_m=(tuple(spec.geofence.min_m),
+                                                                              tuple(spec.geofence.max_m))))
     formations = _resolve_formations(spec.formations, radii, problems)
     times = np.array([k.t_s for k in spec.keyframes])
     problem = _vrb_problem(spec, times, problems)
@@ -504,7 +546,24 @@ def parse_show(data: dict) -> Show:
         colours={m.name: tuple(m.color) for m in spec.team if m.color is not None},
         uris={m.name: m.uri for m in spec.team if m.uri is not None},
         method_options={name: getattr(spec.transitions, name).model_dump() for name in REGISTRY},
+        clearance_vertical_m=vertical,
+        box_m=None if spec.spline.box_m is None else (tuple(spec.spline.box_m.min_m), tuple(spec.spline.box_m.max_m)),
     )
+
+
+def _vertical_radii(team: list[TeamMember], vehicle: VehicleModel | None) -> np.ndarray | None:
+    """(N,) vertical clearance radii, m: a member's ``clearance.vertical_m``, else the larger of its
+    horizontal radius and the preset's ``vertical_radius_m``; None when every one equals its
+    horizontal radius (the clearance is a sphere: the checks are those of spheres, same bits)."""
+    preset_v = vehicle.vertical_radius_m if vehicle is not None else None
+    out = []
+    for m in team:
+        h = m.horizontal_m
+        given = m.clearance.vertical_m if m.clearance is not None else None
+        out.append(given if given is not None else max(h, preset_v) if preset_v is not None else h)
+    radii = np.array(out, dtype=float)
+    horizontal = np.array([m.horizontal_m for m in team], dtype=float)
+    return None if np.array_equal(radii, horizontal) else radii
 
 
 def _resolve_team(team: list[TeamMember], problems: list[str]) -> tuple[list[str], np.ndarray, list[int]]:
@@ -525,7 +584,7 @@ def _resolve_team(team: list[TeamMember], problems: list[str]) -> tuple[list[str
             problems.append(f"team[{i}].slot: {m.slot} is out of range (the team has {n} vehicles: 0..{n - 1})")
         elif (j := first_slot.setdefault(m.slot, i)) != i:
             problems.append(f"team[{i}].slot: {m.slot} is already taken by team[{j}]")
-    return names, np.array([m.clearance_m for m in team]), slots
+    return names, np.array([m.horizontal_m for m in team]), slots
 
 
 def _resolve_formations(spec_formations: dict, radii: np.ndarray, problems: list[str]) -> dict[str, np.ndarray]:
@@ -703,6 +762,8 @@ _VEHICLE_KEYS = {
 }
 #: Scalar keys stored as floats as they are (their unit is SI already).
 _SI_SUFFIXES = ("_kg", "_m", "_n", "_s", "_nspm")
+#: The vehicle's motion limits (vrbopt.vehicle.MotionLimits), SI as given.
+_MOTION_KEYS = ("max_speed_xy_mps", "max_climb_mps", "max_descent_mps", "max_acceleration_mps2", "ceiling_m")
 #: Keys a vehicle without a preset must give.
 _VEHICLE_REQUIRED = ["mass_kg", "inertia_kgm2", "arm_length_m", "layout", "spins", "torque_to_thrust_m",
                      "rotor_force_min_n", "rotor_force_max_n", "max_body_rate_dps", "max_tilt_deg"]
@@ -710,7 +771,8 @@ _VEHICLE_REQUIRED = ["mass_kg", "inertia_kgm2", "arm_length_m", "layout", "spins
 
 def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | None:
     """The vehicle model: a preset with the spec's keys over it, or every key given (SI from here)."""
-    given = vs.model_dump(exclude_none=True, exclude={"preset", "gains"})
+    given = vs.model_dump(exclude_none=True, exclude={"preset", "gains", *_MOTION_KEYS})
+    motion: dict[str, Any] = {k: float(v) for k, v in vs.model_dump(include=set(_MOTION_KEYS), exclude_none=True).items()}
     base = PRESETS[vs.preset] if vs.preset else None
     if base is None:
         missing = [k for k in _VEHICLE_REQUIRED if k not in given]
@@ -735,6 +797,8 @@ def _resolve_vehicle(vs: VehicleSpec, problems: list[str]) -> VehicleModel | Non
         problems.append("vehicle.spins: needs two rotors of each spin direction")
         return None
     gains = base.gains if base else ControllerGains()
+    if motion:
+        fields["motion"] = replace(base.motion if base else MotionLimits(), **motion)
     if vs.gains is not None:
         fields["gains"] = replace(gains, **vs.gains.model_dump(exclude_none=True))
     try:

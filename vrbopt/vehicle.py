@@ -63,6 +63,30 @@ def rotor_positions(layout: str, arm_length_m: float) -> np.ndarray:
     return np.where(np.abs(pos) < 1e-15, 0.0, pos)
 
 
+@dataclass(frozen=True)
+class MotionLimits:
+    """Limits on how a vehicle moves (SI; None: not checked), with the meaning of Skybrush's
+    validation settings (``maxVelocityXY``, ``maxVelocityZUp``, ``maxVelocityZ``,
+    ``maxAccelerationXY`` and ``maxAccelerationZ``, ``maxAltitude``): the horizontal speed, the
+    climb and descent speeds, the horizontal and the vertical acceleration (each at most
+    ``max_acceleration_mps2``), the height above z = 0, and a geofence box (min corner, max
+    corner) the vehicle's centre stays in. Certified between samples like the actuator limits."""
+
+    max_speed_xy_mps: float | None = None
+    max_climb_mps: float | None = None
+    max_descent_mps: float | None = None
+    max_acceleration_mps2: float | None = None
+    ceiling_m: float | None = None
+    geofence_m: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # (min (3,), max (3,)), m
+
+    def as_dict(self) -> dict:
+        return {"max_speed_xy_mps": self.max_speed_xy_mps, "max_climb_mps": self.max_climb_mps,
+                "max_descent_mps": self.max_descent_mps, "max_acceleration_mps2": self.max_acceleration_mps2,
+                "ceiling_m": self.ceiling_m,
+                "geofence_m": None if self.geofence_m is None else {"min": list(self.geofence_m[0]),
+                                                                      "max": list(self.geofence_m[1])}}
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleModel:
     """A quadrotor model with its actuator limits and closed-loop parameters (SI units).
@@ -70,7 +94,13 @@ class VehicleModel:
     inertia_kgm2 : (3, 3) body-frame inertia.
     rotor_spins : (4,) +1 or -1, sign of each rotor's drag torque about body z (f1..f4).
     rotor_lag_s : first-order time constant of the rotor forces (closed loop only).
-    drag_nspm : linear drag, N per m/s of air speed (closed loop, wind model).
+    drag_nspm : linear drag, N per m/s of air speed: in the flatness map's thrust (the planned
+        thrust, attitude and rotor forces are what the vehicle needs at that speed) and in the
+        closed loop's plant.
+    vertical_radius_m : the least vertical clearance radius (downwash) of each vehicle; a team
+        member's vertical radius is the larger of it and its horizontal ``clearance_m`` unless the
+        spec gives one (None: the clearance is a sphere).
+    motion : :class:`MotionLimits`.
     gains : the closed loop's controller gains.
     rotor_positions_m : (4, 2) rotor centres (x, y), derived from ``layout`` and the arm length.
     """
@@ -89,6 +119,8 @@ class VehicleModel:
     rotor_lag_s: float = 0.005
     drag_nspm: float = 0.1
     gains: ControllerGains = ControllerGains()
+    vertical_radius_m: float | None = None
+    motion: MotionLimits = MotionLimits()
     rotor_positions_m: np.ndarray = field(init=False, repr=False)
     mixer: np.ndarray = field(init=False, repr=False)
     mixer_inverse: np.ndarray = field(init=False, repr=False)
@@ -136,6 +168,9 @@ class VehicleModel:
                 "max_body_rate_radps": self.max_body_rate_radps,
                 "max_tilt_rad": self.max_tilt_rad,
             },
+            "drag_nspm": self.drag_nspm,
+            "vertical_radius_m": self.vertical_radius_m,
+            "motion_limits": self.motion.as_dict(),
         }
 
 
@@ -144,6 +179,12 @@ PRESETS: dict[str, VehicleModel] = {
     # Crazyflie 2.x: mass, inertia and arm from Förster (ETH 2015) and the rotorpy parameter
     # file; per-rotor maximum thrust 0.144 N (rotorpy: k_eta 2.3e-8 N/(rad/s)^2 at 2500 rad/s);
     # kappa = k_m / k_f = 0.005964 m (Förster). Rotor lag 15 ms, drag 0.01 N s/m (assumed).
+    # Vertical (downwash) radius 0.15 m per vehicle, 0.30 m for a pair: the z radius of the
+    # Crazyflie's collision ellipsoid in Hoenig et al. (T-RO 2018); the firmware's buffered
+    # Voronoi avoidance (collision_avoidance.c) defaults to a far more cautious 0.9 m. Motion
+    # limits (assumed, for indoor flight under motion capture or Lighthouse): 3 m/s horizontal,
+    # 2 m/s climb, 1.5 m/s descent (a vehicle sinking into its own downwash loses lift), 5 m/s^2;
+    # no ceiling (the room sets it: give vehicle.ceiling_m or a geofence).
     "crazyflie": VehicleModel(
         name="crazyflie",
         mass_kg=0.027,
@@ -159,11 +200,16 @@ PRESETS: dict[str, VehicleModel] = {
         rotor_lag_s=0.015,
         drag_nspm=0.01,
         gains=ControllerGains(5.0, 30.0, 0.9),
+        vertical_radius_m=0.15,
+        motion=MotionLimits(max_speed_xy_mps=3.0, max_climb_mps=2.0, max_descent_mps=1.5, max_acceleration_mps2=5.0),
     ),
     # 0.5 kg Hummingbird class (the paper's KMel K500 is of this size; its parameters are not
     # published): mass, inertia, arm and kappa = k_m / k_eta from rotorpy's AscTec Hummingbird
     # file; rotor force limits assumed 0.05..5 N (thrust-to-weight 4). Rotor lag 5 ms, drag
-    # 0.15 N s/m (assumed).
+    # 0.15 N s/m (assumed). Motion limits: Skybrush Studio's default safety settings for outdoor
+    # shows (8 m/s horizontal, 3 m/s vertical, 4 m/s^2: studio-blender, SafetyCheckParams) and a
+    # 120 m ceiling (the open-category height limit of EU regulation 2019/947; 400 ft in FAA part
+    # 107). No downwash radius (a sphere): give team[i].clearance.vertical_m where it matters.
     "hummingbird": VehicleModel(
         name="hummingbird",
         mass_kg=0.5,
@@ -179,6 +225,8 @@ PRESETS: dict[str, VehicleModel] = {
         rotor_lag_s=0.005,
         drag_nspm=0.15,
         gains=ControllerGains(5.0, 25.0, 0.9),
+        motion=MotionLimits(max_speed_xy_mps=8.0, max_climb_mps=3.0, max_descent_mps=3.0, max_acceleration_mps2=4.0,
+                            ceiling_m=120.0),
     ),
 }
 

@@ -30,7 +30,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..certificate import FlownSource, LimitCertificate, certify
-from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance
+from ..checks import TOLERANCE, ClearanceReport, Violation
+from ..clearance import certify_clearance
 from ..errors import SpecError
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial

@@ -33,7 +33,8 @@ from typing import Any
 import numpy as np
 
 from ..certificate import FlownSource
-from ..checks import TOLERANCE, ClearanceReport, Violation, certify_clearance, tagged
+from ..checks import TOLERANCE, ClearanceReport, Violation, tagged
+from ..clearance import certify_clearance
 from ..pipeline import ShowResult
 from ..polynomial import PiecewisePolynomial
 from ..progress import progress

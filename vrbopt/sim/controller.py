@@ -30,6 +30,7 @@ class GeometricController:
         self.k_r = self.inertia * gains.attitude_rad_s**2
         self.k_w = 2 * gains.damping * self.inertia * gains.attitude_rad_s
         self.mix_inv = vehicle.mixer_inverse
+        self.drag = vehicle.drag_nspm
         self.lead = lead
         self.gravity = np.array([0.0, 0.0, GRAVITY_MPS2])
 
@@ -46,6 +47,8 @@ class GeometricController:
         m, j_model = self.mass_kg, self.inertia
         # position loop -> desired force, thrust and attitude
         force = -self.kp * (p_m - p_d) - self.kv * (v_m - v_d) + m * (a_d + self.gravity)
+        if self.drag:  # the model's drag at the planned velocity, as the flatness map plans it
+            force = force + self.drag * v_d
         b3 = force / np.sqrt((force * force).sum(axis=1))[:, None]
         b2 = cross(b3, heading)
         b2 /= np.sqrt((b2 * b2).sum(axis=1))[:, None]

@@ -14,7 +14,8 @@ class Disturbances:
     wind_mps : constant wind (m/s), acting through the linear drag ``drag_nspm``.
     gust_std_mps, gust_time_s : gusts, a first-order Gauss-Markov process per axis (the simple
         form of the Dryden model) with this standard deviation and correlation time.
-    drag_nspm : linear drag of the true vehicle (N per m/s of air speed); None: the vehicle's.
+    drag_nspm : linear drag of the true vehicle (N per m/s of air speed); None (the default): the
+        vehicle's own, which the plan's feed-forward includes, so it is no disturbance.
     mass_error, inertia_error : true mass (inertia) = (1 + error) * model mass (inertia).
     initial_offset_m : each vehicle starts this far from its plan, in a random direction.
     position_noise_m, velocity_noise_mps, attitude_noise_deg : measurement noise (std).
@@ -23,7 +24,7 @@ class Disturbances:
     wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gust_std_mps: float = 0.0
     gust_time_s: float = 1.0
-    drag_nspm: float | None = 0.0
+    drag_nspm: float | None = None
     mass_error: float = 0.0
     inertia_error: float = 0.0
     initial_offset_m: float = 0.0

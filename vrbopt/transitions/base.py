@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from ..clearance import certify_clearance
 from ..polynomial import PiecewisePolynomial, smoothstep_coefficients
 from ..vehicle import VehicleModel
 from ..vrb import VrbTrajectory
@@ -89,6 +90,7 @@ class TransitionRequest:
     vrb: VrbTrajectory | None = None
     vehicle: VehicleModel | None = None
     check_rate_hz: float = 500.0
+    clearance_vertical_m: np.ndarray | None = None  # (N,) vertical radii (None: spheres of clearance_m)
 
     @property
     def duration_s(self) -> float:
@@ -101,6 +103,16 @@ class TransitionRequest:
     def pair_limits(self) -> np.ndarray:
         """(N, N) s_i + s_j, m."""
         return self.clearance_m[:, None] + self.clearance_m[None, :]
+
+    def vertical_limits(self) -> np.ndarray:
+        """(N, N) c_i + c_j, m: the pairs' vertical clearance (their horizontal one for spheres)."""
+        c = self.clearance_m if self.clearance_vertical_m is None else self.clearance_vertical_m
+        return c[:, None] + c[None, :]
+
+    def certify(self, local: PiecewisePolynomial):
+        """The certified clearance of local paths for this request (spheres or ellipsoids, in the
+        world frame the VRB carries them to)."""
+        return certify_clearance(local, self.clearance_m, self.vehicle_names(), self.clearance_vertical_m, self.vrb)
 
     def vehicle_names(self) -> list[str]:
         """The vehicles' names, or their indices when the request names none."""

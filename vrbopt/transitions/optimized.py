@@ -33,7 +33,7 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from ..checks import certify_clearance, check_actuators, merge_episodes
+from ..checks import check_actuators, merge_episodes
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -99,7 +99,8 @@ def _subset(request: TransitionRequest, members: np.ndarray) -> TransitionReques
     """The request for some of its vehicles."""
     names = tuple(request.names[i] for i in members) if request.names else ()
     return TransitionRequest(request.start[members], request.goal[members], request.t0, request.t1,
-                             request.clearance_m[members], names, request.vrb, request.vehicle, request.check_rate_hz)
+                             request.clearance_m[members], names, request.vrb, request.vehicle, request.check_rate_hz,
+                             None if request.clearance_vertical_m is None else request.clearance_vertical_m[members])
 
 
 #: Share of the window over which the clearance pad fades in from a pair's start slots (and out
@@ -356,7 +357,7 @@ class OptimizedTransition:
         """Independent re-check of a transition: certified clearance and, when the request has a
         VRB and a vehicle, every actuator limit on the show's check grid over the window."""
         names = request.vehicle_names()
-        clearance = clearance or certify_clearance(local, request.clearance_m, names)  # reuse one made already
+        clearance = clearance or request.certify(local)  # reuse one made already
         problems = [v.message() for v in clearance.violations]
         if request.vrb is not None and request.vehicle is not None:
             n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
@@ -447,7 +448,7 @@ class OptimizedTransition:
         if seed_plan.outcome.kind is OutcomeKind.STALLED:  # e.g. a head-on swap: break the symmetry
             for extra in SWIRL_SEEDS:  # the first swirled field whose paths keep the clearance
                 swirled = VectorFieldTransition(**{**self.seed, **extra}).plan(request)
-                if not certify_clearance(swirled.local, request.clearance_m, request.vehicle_names()).violations:
+                if not request.certify(swirled.local).violations:
                     seed_plan = swirled
                     break
         seed = seed_plan.local
@@ -456,7 +457,6 @@ class OptimizedTransition:
         n_samples = self.samples
         history = []
         status_text, result, problems, too_big = "", None, [], ""
-        names = request.vehicle_names()
         for _ in range(MAX_ROUNDS):
             parts = groups(request.n_vehicles, pairs)
             largest = max(m.size for m in parts)
@@ -476,7 +476,7 @@ class OptimizedTransition:
                 result = None
                 break
             result = self._local(request, x.reshape(request.n_vehicles, 3, self.basis_degree + 1))
-            report = certify_clearance(result, request.clearance_m, names)
+            report = request.certify(result)
             missed = {v.indices for v in report.violations}
             if not missed:
                 status_text = ret

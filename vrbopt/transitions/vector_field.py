@@ -10,7 +10,7 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from ..checks import certify_clearance
+from ..clearance import rotation
 from ..polynomial import PiecewisePolynomial
 from ..spline import make_problem, solve
 from .base import (
@@ -69,10 +69,14 @@ class VectorFieldTransition:
         return self.influence_m if self.influence_m is not None else 1.25 * limit
 
     def repulsion_field(self, request: TransitionRequest):
-        """The repelling velocity as a function of local positions: r (N, 3) -> (N, 3), m/s.
+        """The repelling velocity as a function of local positions and time: (r (N, 3), tau) ->
+        (N, 3), m/s.
 
-        Everything that does not depend on r is computed once here: the field is evaluated a few
-        hundred times per transition.
+        With clearance ellipsoids the distance is the ellipsoid's, ``d^2 = |e|^2 - (1 - k^2)
+        (u . e)^2`` for the offset e, the world's up direction u in the VRB frame at that time and
+        k = (a_i + a_j) / (c_i + c_j), and the push is its gradient: the field keeps vehicles from
+        stacking as the certificate measures it. Everything that does not depend on r is
+        computed once here: the field is evaluated a few hundred times per transition.
         """
         n = request.n_vehicles
         d_inf = self.influence(request)
@@ -80,32 +84,47 @@ class VectorFieldTransition:
         gain = self.repulsion_gain_mps
         inv_band = 1.0 / np.maximum(d_inf - limits, 1e-9)  # 1 / (D - s_i - s_j)
         swirl = self.swirl
+        squash = 1.0 - (limits / request.vertical_limits()) ** 2  # 1 - k^2 per pair; 0 for spheres
+        shaped = bool(np.any(squash != 0.0))
+        reach = d_inf / np.sqrt(max(float(np.min(1.0 - squash)), 1e-12)) if shaped else d_inf
+        up = _up_vector(request)
+
+        def metric(diff, tau, sq):
+            """Distances (...,) and unit pushes (..., 3) of offsets diff (..., 3)."""
+            if not shaped:
+                d = np.sqrt((diff * diff).sum(axis=-1))
+                return d, diff
+            u = up(tau)
+            along = diff @ u
+            grad = diff - (sq * along)[..., None] * u
+            return np.sqrt(np.maximum((diff * diff).sum(axis=-1) - sq * along * along, 0.0)), grad
 
         if n <= DENSE_TEAM:  # dense pair matrices are cheapest for small teams
             self_pairs = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
 
-            def dense(r):
+            def dense(r, tau=0.0):
                 diff = r[:, None, :] - r[None, :, :]
-                d = np.sqrt((diff * diff).sum(axis=-1)) + self_pairs
+                d, grad = metric(diff, tau, squash)
+                d = d + self_pairs
                 x = np.maximum((d_inf - d) * inv_band, 0.0)
                 mag = gain * x * x  # |v_R^j|, zero on the diagonal
-                v = np.einsum("ij,ija->ia", mag / d, diff)
+                v = np.einsum("ij,ija->ia", mag / d, grad)
                 if swirl:
                     v += swirl * np.einsum("ij,ija->ia", mag, _side(diff))
                 return v
 
             return dense
 
-        def field(r):
+        def field(r, tau=0.0):
             out = np.zeros_like(r)
-            pairs = cKDTree(r).query_pairs(d_inf, output_type="ndarray")
+            pairs = cKDTree(r).query_pairs(reach, output_type="ndarray")
             if pairs.size == 0:
                 return out
             i, j = pairs[:, 0], pairs[:, 1]
             diff = r[i] - r[j]
-            d = np.linalg.norm(diff, axis=1)
+            d, grad = metric(diff, tau, squash[i, j]) if shaped else (np.linalg.norm(diff, axis=1), diff)
             x = np.maximum((d_inf - d) * inv_band[i, j], 0.0)
-            push = diff / d[:, None]
+            push = grad / d[:, None]
             if swirl:
                 push = push + swirl * _side(diff)
             v = (gain * x * x)[:, None] * push
@@ -129,7 +148,7 @@ class VectorFieldTransition:
             for c in coeffs:  # Horner on a Python float: the cheapest way to a scalar
                 s = s * tau + c
             r = a + s * span + (1.0 - s) * q_flat.reshape(n, 3)
-            return (gain * s) * field(r).ravel()
+            return (gain * s) * field(r, tau).ravel()
 
         tau = np.linspace(0.0, 1.0, self.knots)
         sol = integrate_to_knots(rhs, np.zeros(n * 3), tau)
@@ -156,7 +175,7 @@ class VectorFieldTransition:
         info = {"ode_evaluations": int(sol.nfev)}
         stall = _stall(request, tau, r)
         # the field's promise is separation: a plan that breaks it (certified) has failed
-        clearance = certify_clearance(local, request.clearance_m, request.vehicle_names())
+        clearance = request.certify(local)
         if stall:
             outcome = Outcome(OutcomeKind.STALLED, reason=stall)
         elif clearance.violations:
@@ -165,6 +184,20 @@ class VectorFieldTransition:
         else:
             outcome = Outcome(OutcomeKind.OK)
         return TransitionPlan(local, self.name, outcome, time.perf_counter() - t_start, info)
+
+
+def _up_vector(request: TransitionRequest):
+    """tau -> the world's up direction (3,) in the VRB frame at t0 + tau T (the third row of
+    R_v); straight up when the request has no VRB (its frame is the world's)."""
+    if request.vrb is None:
+        return lambda tau: np.array([0.0, 0.0, 1.0])
+    coords, t0, span = request.vrb.coordinates, request.t0, request.duration_s
+
+    def up(tau):
+        t = min(max(t0 + float(tau) * span, coords.start), coords.end)
+        return rotation(coords(np.array([t]))[0, 3:6])[2]
+
+    return up
 
 
 def _side(e: np.ndarray) -> np.ndarray:
