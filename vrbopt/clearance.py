@@ -52,6 +52,9 @@ from .polynomial import PiecewisePolynomial
 #: Sub-intervals per piece the branch and bound starts from, its most halvings, and the most
 #: (sub-interval, pair) rows it refines at once (past it, what is inconclusive is reported).
 SUBDIVISIONS, LEVELS, MAX_ROWS = 16, 40, 400_000
+#: Points per piece on which an attained violation's episodes and worst point are located, and
+#: the rounds that search the worst point closer (each 32 times narrower).
+EPISODE_POINTS, WORST_ROUNDS = 2049, 4
 _EPS = 8.0 * np.finfo(float).eps
 
 
@@ -248,10 +251,16 @@ def _violations(piece: _Pairs, pairs, attained, bound_only, t0, t1, best, names)
             t = t0 + np.asarray(tau) * h
             return piece.g(np.repeat(ids, t.size), piece.world(np.repeat(ids, t.size), t))
 
-        grid = np.union1d(np.linspace(0.0, 1.0, 2049), [(t_worst - t0) / h])
+        grid = np.union1d(np.linspace(0.0, 1.0, EPISODE_POINTS), [(t_worst - t0) / h])
         values = g_of_tau(grid)
         k = int(np.argmin(values))
-        tau_w = float(grid[k])
+        tau_w, width = float(grid[k]), 1.0 / (EPISODE_POINTS - 1)
+        for _ in range(WORST_ROUNDS):  # the attained minimum, closer: 65 points across +-width, then +-width/32
+            fine = np.clip(tau_w + width * np.linspace(-1.0, 1.0, 65), 0.0, 1.0)
+            f_vals = g_of_tau(fine)
+            if f_vals.min() < values[k]:
+                tau_w, values[k] = float(fine[np.argmin(f_vals)]), float(f_vals.min())
+            width /= 32.0
         x = piece.world(ids, np.array([t0 + tau_w * h]))[0]
         length = float(np.linalg.norm(x))
         offsets, binds = _report(x, float(piece.k2[q]))

@@ -192,8 +192,9 @@ def solve_vrb(show: Show) -> tuple[VrbTrajectory, list[str]]:
             problem = replace(problem, degree=problem.degree + 2)
     warnings = []
     if problem.degree != show.vrb_problem.degree:
+        bound = "inside spline.box_m" if show.box_m is not None else f"above spline.floor_z_m = {show.floor_z_m:g} m"
         warnings.append(f"spline: degree raised from {show.vrb_problem.degree} to {problem.degree} to keep the VRB "
-                        f"above spline.floor_z_m = {show.floor_z_m:g} m (infeasible at the lower degree)")
+                        f"{bound} (infeasible at the lower degree)")
     return VrbTrajectory(solution.trajectory, solution), warnings
 
 

@@ -668,9 +668,21 @@ def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinS
     if len(problems) > n_before:
         return None
     sp = spec.spline
-    lower = None
+    lower = upper = None
+    if sp.box_m is not None:
+        lower = np.array([*sp.box_m.min_m, np.nan, np.nan, np.nan])
+        upper = np.array([*sp.box_m.max_m, np.nan, np.nan, np.nan])
+        for j, x in enumerate(values[:, :3]):
+            for a, axis in enumerate("xyz"):
+                if not lower[a] - TOLERANCE <= x[a] <= upper[a] + TOLERANCE:
+                    problems.append(f"keyframes[{j}].position_m: {axis} = {x[a]:g} m is outside spline.box_m "
+                                    f"({lower[a]:g} .. {upper[a]:g} m): no trajectory through it stays inside")
+        if len(problems) > n_before:
+            return None
     if sp.floor_z_m is not None:
-        lower = np.array([np.nan, np.nan, sp.floor_z_m, np.nan, np.nan, np.nan])
+        if lower is None:
+            lower = np.full(6, np.nan)
+        lower[2] = sp.floor_z_m if np.isnan(lower[2]) else max(lower[2], sp.floor_z_m)
         for j, z in enumerate(values[:, 2]):
             if z < sp.floor_z_m - TOLERANCE:
                 problems.append(f"keyframes[{j}].position_m: z = {z:g} m is below spline.floor_z_m = "
@@ -682,7 +694,8 @@ def _vrb_problem(spec: ShowSpec, times: np.ndarray, problems: list[str]) -> MinS
             return None
     try:
         return make_problem(times, values, derivs, cost_order=sp.cost_order,
-                            rest_order=sp.cost_order if sp.rest_at_ends else 0, degree=sp.degree, lower=lower)
+                            rest_order=sp.cost_order if sp.rest_at_ends else 0, degree=sp.degree, lower=lower,
+                            upper=upper)
     except SpecError as exc:
         problems.extend(f"spline: {p}" for p in exc.problems)
         return None

@@ -252,11 +252,12 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
     t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
     speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
     allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v) for tr, v in zip(trajs, speed)])
-    clearance = certify_clearance(source.position, show.clearance_m + allowance, names)
+    vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
+    clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
     if show.n_vehicles > 1:
         i, j = names.index(clearance.pair[0]), names.index(clearance.pair[1])
         separation = clearance.certified_m - allowance[i] - allowance[j]
-        clearance = replace(clearance, limit_m=float(show.clearance_m[i] + show.clearance_m[j]))
+        clearance = replace(clearance, limit_m=clearance.limit_m - float(allowance[i] + allowance[j]))
     else:
         separation = math.inf
     # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)

@@ -31,16 +31,21 @@ from ..sampling import evaluate, sample_times
 from .formats import Exported, Option
 
 
-def linear_clearance(t: np.ndarray, pos: np.ndarray, radii: np.ndarray, names: list[str]) -> list[Violation]:
+def linear_clearance(t: np.ndarray, pos: np.ndarray, radii: np.ndarray, names: list[str],
+                     vertical: np.ndarray | None = None) -> list[Violation]:
     """Violations of ``|p_i - p_j| >= r_i + r_j`` along the piecewise-linear flight through the
     samples ``pos`` (T, N, 3) at times ``t`` (T,): exact at every instant (per segment, the closest
-    point of the relative motion d0 + s (d1 - d0), s in [0, 1])."""
+    point of the relative motion d0 + s (d1 - d0), s in [0, 1]). With ``vertical`` radii (N,) the
+    clearance ellipsoids: z scaled by (r_i + r_j) / (c_i + c_j) makes each a sphere (reported in
+    the scaled metric)."""
     out = []
     n = pos.shape[1]
+    c = radii if vertical is None else vertical
     for i in range(n):
         for j in range(i + 1, n):
-            d0 = pos[:-1, i] - pos[:-1, j]
-            dd = (pos[1:, i] - pos[1:, j]) - d0
+            scale = np.array([1.0, 1.0, (radii[i] + radii[j]) / (c[i] + c[j])])
+            d0 = (pos[:-1, i] - pos[:-1, j]) * scale
+            dd = (pos[1:, i] - pos[1:, j]) * scale - d0
             den = np.einsum("ka,ka->k", dd, dd)
             s = np.clip(np.where(den > 0, -np.einsum("ka,ka->k", d0, dd) / np.where(den > 0, den, 1.0), 0.0), 0.0, 1.0)
             dist = np.linalg.norm(d0 + s[:, None] * dd, axis=1)
@@ -69,7 +74,7 @@ class PositionsCsv:
                                                 for k, tk in enumerate(t) for name, p in zip(names, pos[k])]
         # certify what the consumer reads: the printed numbers, parsed back
         printed = np.array([[float(x) for x in row.split(",")[2:]] for row in lines[1:]]).reshape(pos.shape)
-        flown = linear_clearance(t, printed, show.clearance_m, names)
+        flown = linear_clearance(t, printed, show.clearance_m, names, show.clearance_vertical_m)
         report = {"show": show.name, "passed": result.diagnostics.passed and not flown,
                   "violations": tagged(result.diagnostics.all_violations, flown)}
         return Exported({"positions.csv": "\n".join(lines) + "\n"}, "template_report.json", report,

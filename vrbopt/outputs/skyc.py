@@ -138,8 +138,7 @@ def _build(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0):
               for j in range(i + 1, show.n_vehicles)]
     spec = {"version": 1, "environment": {"type": "indoor"},
             "meta": {"title": show.name, "sources": ["vrbopt"]},
-            "settings": {"validation": {"maxAltitude": math.ceil(float(ver.position[0][..., 2].max()) + 1.0),
-                                        "minDistance": min(limits) if limits else 0.0}},
+            "settings": {"validation": validation(show, float(ver.position[0][..., 2].max()), limits)},
             "swarm": {"drones": drones}}
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
@@ -148,6 +147,21 @@ def _build(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0):
         info.external_attr = 0o644 << 16
         z.writestr(info, json.dumps(spec, separators=(",", ":"), allow_nan=False))
     return buf.getvalue(), report, flown_source(pieces, start), pieces
+
+
+def validation(show, top_m: float, limits: list[float]) -> dict:
+    """The show file's validation settings (Skybrush's names): the vehicle's motion limits where
+    it has them, its ceiling (or 1 m above the show's highest point, rounded up) and the least
+    horizontal clearance of a pair."""
+    motion = show.vehicle.motion
+    out: dict = {"maxAltitude": motion.ceiling_m if motion.ceiling_m is not None else math.ceil(top_m + 1.0),
+                 "minDistance": min(limits) if limits else 0.0}
+    for key, value in (("maxVelocityXY", motion.max_speed_xy_mps), ("maxVelocityZ", motion.max_descent_mps),
+                       ("maxVelocityZUp", motion.max_climb_mps), ("maxAccelerationXY", motion.max_acceleration_mps2),
+                       ("maxAccelerationZ", motion.max_acceleration_mps2)):
+        if value is not None:
+            out[key] = value
+    return out
 
 
 def flown_source(pieces: list[tuple[np.ndarray, np.ndarray]], start_s: float) -> FlownSource:
@@ -205,7 +219,7 @@ def export_skybrush(result: ShowResult, tol_m: float, tol_yaw_deg: float = 1.0,
     show = result.show
     data, report, source, pieces = _build(result, tol_m, tol_yaw_deg)
     names = list(show.vehicle_names)
-    clearance = certify_clearance(source.position, show.clearance_m, names)
+    clearance = certify_clearance(source.position, show.clearance_m, names, show.clearance_vertical_m)
     violations = clearance.violations + _floor_violations(pieces, names, result.vrb.start, show.ground_z_m)
     if rate_hz is None:
         rate_hz, err = choose_rate(result, tol_m)

@@ -31,6 +31,8 @@ def solve_summary(result: ShowResult, elapsed_s: float) -> list[str]:
         lines.append(
             f"smallest clearance margin {c.margin_m:.4g} m: {c.pair[0]} and {c.pair[1]} {apart} m apart "
             f"(certified) at t = {c.time_s:.3f} s, limit {limit} m"
+            + (f" (clearance ellipsoid: offsets {c.offsets_m[0]:.4g} m horizontal, {c.offsets_m[1]:.4g} m vertical, "
+               f"the {c.binds} radius binds)" if c.offsets_m else "")
         )
     if d.transitions:
         kinds = sorted({f"{name}: {o.name}" for name, o in d.transitions.values()})

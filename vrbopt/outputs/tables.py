@@ -170,7 +170,9 @@ def plan_dict(result: ShowResult) -> dict:
         "show": show.name,
         "vehicle_model": show.vehicle.as_dict(),
         "vehicles": [
-            {"name": n, "clearance_m": float(r)} for n, r in zip(show.vehicle_names, show.clearance_m)
+            {"name": n, "clearance_m": float(r),
+             **({} if show.clearance_vertical_m is None else {"clearance_vertical_m": float(show.clearance_vertical_m[k])})}
+            for k, (n, r) in enumerate(zip(show.vehicle_names, show.clearance_m))
         ],
         "vrb_spline": {
             "degree": result.vrb.coordinates.degree,
@@ -220,6 +222,8 @@ def diagnostics_dict(result: ShowResult, timings: bool = True) -> dict:
             "pair": list(c.pair),
             "time_s": c.time_s,
             "limit_m": c.limit_m,
+            **({"horizontal_offset_m": c.offsets_m[0], "vertical_offset_m": c.offsets_m[1], "binding_radius": c.binds}
+               if c.offsets_m else {}),
         },
         "worst_margins": {name: {q: margin_dict(m) for q, m in qs.items()} for name, qs in d.margins.items()},
         "certified_between_samples": {q: margin_dict(m) for q, m in d.extremes.items()},

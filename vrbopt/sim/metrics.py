@@ -29,12 +29,25 @@ class SeparationReport:
     breaches: list[dict]  # one per pair that came closer than its limit: worst distance and time
 
 
-def closed_loop_separation(sim: SimulationResult, radii_m: np.ndarray, names: list[str]) -> SeparationReport:
-    """Minimum pairwise distance of the flown positions at every control step."""
+def directional_limit(diff: np.ndarray, a_sum: np.ndarray, c_sum: np.ndarray) -> np.ndarray:
+    """The radius (...,) of the clearance ellipsoid (horizontal a_sum, vertical c_sum, m) in the
+    direction of the offsets diff (..., 3): a pair is too close when |diff| is below it."""
+    h2 = diff[..., 0] ** 2 + diff[..., 1] ** 2
+    v2 = diff[..., 2] ** 2
+    q2 = h2 / a_sum**2 + v2 / c_sum**2
+    return np.sqrt(np.divide(h2 + v2, q2, out=np.array(np.broadcast_to(a_sum, q2.shape), dtype=float), where=q2 > 0))
+
+
+def closed_loop_separation(sim: SimulationResult, radii_m: np.ndarray, names: list[str],
+                           vertical_m: np.ndarray | None = None) -> SeparationReport:
+    """Minimum pairwise distance of the flown positions at every control step (with ``vertical_m``
+    the pair of least margin to its clearance ellipsoid, and breaches of the ellipsoids)."""
     pos = sim.position
     k_steps, n = pos.shape[:2]
     if n < 2:
         return SeparationReport(float("inf"), ("", ""), 0.0, 0.0, [])
+    if vertical_m is not None and not np.array_equal(vertical_m, radii_m):
+        return _ellipsoid_separation(sim, radii_m, vertical_m, names)
     limits = radii_m[:, None] + radii_m[None, :]
     worst: dict[tuple[int, int], tuple[float, int]] = {}
     best: tuple[float, int, int, int] = (np.inf, 0, 1, 0)
@@ -69,12 +82,41 @@ def closed_loop_separation(sim: SimulationResult, radii_m: np.ndarray, names: li
     return SeparationReport(d, (names[i], names[j]), float(sim.t[k]), float(limits[i, j]), breaches)
 
 
+def _ellipsoid_separation(sim: SimulationResult, a: np.ndarray, c: np.ndarray, names: list[str]) -> SeparationReport:
+    pos = sim.position
+    reach = 2.0 * float(np.max(np.maximum(a, c)))
+    worst: dict[tuple[int, int], tuple[float, float, int]] = {}  # pair -> (margin, distance, step)
+    best: tuple[float, float, float, int, int, int] = (np.inf, np.inf, 0.0, 0, 1, 0)  # margin, d, limit, i, j, k
+    for k in range(pos.shape[0]):
+        pairs = cKDTree(pos[k]).query_pairs(reach, output_type="ndarray")
+        if pairs.size == 0:
+            continue
+        i, j = pairs[:, 0], pairs[:, 1]
+        diff = pos[k, i] - pos[k, j]
+        d = np.linalg.norm(diff, axis=1)
+        lim = directional_limit(diff, a[i] + a[j], c[i] + c[j])
+        margin = d - lim
+        q = int(np.argmin(margin))
+        if margin[q] < best[0]:
+            best = (float(margin[q]), float(d[q]), float(lim[q]), int(i[q]), int(j[q]), k)
+        for q in np.flatnonzero(margin < 0).tolist():
+            key = (int(i[q]), int(j[q]))
+            if key not in worst or margin[q] < worst[key][0]:
+                worst[key] = (float(margin[q]), float(d[q]), k)
+    _, d_best, lim_best, i0, j0, k0 = best
+    breaches = [{"pair": [names[p], names[r]], "distance_m": dist, "time_s": float(sim.t[kk]),
+                 "limit_m": dist - m} for (p, r), (m, dist, kk) in sorted(worst.items())]
+    if not np.isfinite(d_best):  # no pair ever within reach
+        d_best, lim_best = reach, float(a[0] + a[1])
+    return SeparationReport(d_best, (names[i0], names[j0]), float(sim.t[k0]), lim_best, breaches)
+
+
 def summary(sim: SimulationResult, show) -> dict:
     """Per-vehicle tracking figures and the closed-loop separation (JSON-ready)."""
     names = list(show.vehicle_names)
     err = sim.position_error_m
     dt = 1.0 / sim.settings.control_rate_hz
-    sep = closed_loop_separation(sim, show.clearance_m, names)
+    sep = closed_loop_separation(sim, show.clearance_m, names, show.clearance_vertical_m)
     s = sim.settings
     finite = bool(np.all(np.isfinite(sim.position)) and np.all(np.isfinite(sim.rotor_force_n)))
     worst = float(np.nanmax(err)) if np.isfinite(err).any() else float("inf")

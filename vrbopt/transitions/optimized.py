@@ -34,6 +34,7 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..checks import check_actuators, merge_episodes
+from ..clearance import rotation
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -115,8 +116,20 @@ def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.nd
     is then satisfiable wherever the unpadded one is, so the pad never makes a feasible
     transition infeasible."""
     lim = request.clearance_m[i] + request.clearance_m[j]
-    room = [float(np.clip(np.linalg.norm(x[i] - x[j]) / lim - 1.0, 0.0, pad)) for x in (request.start, request.goal)]
+    squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
+    ups = up_directions(request, np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
+    room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
+            for e, u in ((x[i] - x[j], u) for x, u in zip((request.start, request.goal), ups))]
     return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
+
+
+def up_directions(request: TransitionRequest, t: np.ndarray) -> np.ndarray:
+    """(T, 3) the world's up direction in the VRB frame at the times t (the third row of R_v;
+    straight up without a VRB)."""
+    if request.vrb is None:
+        return np.tile([0.0, 0.0, 1.0], (t.size, 1))
+    coords = request.vrb.coordinates
+    return rotation(coords(np.clip(t, coords.start, coords.end))[:, 3:6])[:, 2, :]
 
 
 @lru_cache(maxsize=256)
@@ -170,6 +183,7 @@ class _Nlp:
     lift_fn: Any  # a CasADi Function
     n_samples: int
     with_limits: bool
+    shaped: bool = False  # clearance ellipsoids: the pair constraint in the ellipsoid's metric
 
     def parameters(self, request: TransitionRequest, pairs: tuple, pad: float):
         """The parameter vector and the constraint bounds (lbg, ubg) for a request; the clearance
@@ -180,6 +194,11 @@ class _Nlp:
         k = tau.size
         limits = request.pair_limits()
         pair_lim = np.array([(limits[i, j] * (1.0 + faded_pad(request, i, j, pad, tau))) ** 2 for i, j in pairs])
+        shape_parts: list[Any] = []
+        if self.shaped:  # the world's up direction in the VRB frame at the samples, and 1 - k^2 per pair
+            squash = 1.0 - (limits / request.vertical_limits()) ** 2
+            shape_parts = [up_directions(request, request.t0 + tau * request.duration_s),
+                           [squash[i, j] for i, j in pairs]]
         parts: list[Any] = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
         n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)
         lbg = [np.zeros(n_eq), pair_lim.ravel()]
@@ -194,6 +213,7 @@ class _Nlp:
             lo, hi = (veh.thrust_min_n / veh.mass_kg) ** 2, (veh.thrust_max_n / veh.mass_kg) ** 2
             lbg += [np.full(n * k, lo), np.zeros(n * k), np.zeros(n * k)]
             ubg += [np.full(n * k, hi), np.full(n * k, np.inf), np.full(n * k, np.inf)]
+        parts += shape_parts
         return np.concatenate([np.ravel(x) for x in parts]), (np.concatenate(lbg), np.concatenate(ubg))
 
     def lift(self, coeffs: np.ndarray, params: np.ndarray) -> np.ndarray:
@@ -268,10 +288,11 @@ class _Symbols:
 
 @lru_cache(maxsize=16)
 def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
-               max_iterations: int, max_time_s: float) -> _Nlp:
+               max_iterations: int, max_time_s: float, shaped: bool = False) -> _Nlp:
     import casadi as ca
 
     sym = _Symbols(ca, n, n_samples, p, with_limits)
+    shape_par = ca.SX.sym("e", (3 * sym.k + len(pairs)) if shaped else 0)
     k = sym.k
     obj = sym.objective()
     r0 = [sym.path(i, 0) for i in range(n)]
@@ -290,13 +311,20 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
     g = list(eq)
     if pairs:
         d3 = ca.reshape(d_var, 3, -1)
-        g.append(ca.sum1(d3 * d3).T)
+        if shaped:  # |d|^2 - (1 - k^2) (u . d)^2: the ellipsoid's metric, u the world's up at the sample
+            up = ca.repmat(ca.reshape(shape_par[: 3 * k], 3, k), 1, len(pairs))
+            squash = ca.kron(shape_par[3 * k:], ca.DM.ones(k, 1))
+            along = ca.sum1(d3 * up).T
+            g.append(ca.sum1(d3 * d3).T - squash * along * along)
+        else:
+            g.append(ca.sum1(d3 * d3).T)
     if with_limits:
         a3 = ca.reshape(a_var, 3, -1)
         norm2 = ca.sum1(a3 * a3).T
         cos2 = sym.par[sym.off + 30 * k]
         g += [norm2, a3[2, :].T, (a3[2, :] * a3[2, :]).T - cos2 * norm2]
-    problem = {"x": ca.vertcat(sym.c, d_var, a_var), "f": obj, "p": sym.par}
+    par = ca.vertcat(sym.par, shape_par)
+    problem = {"x": ca.vertcat(sym.c, d_var, a_var), "f": obj, "p": par}
     if g:
         problem["g"] = ca.vertcat(*g)
     options: dict[str, Any] = {
@@ -305,8 +333,8 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
                   "tol": 1e-8},
     }
     solver = ca.nlpsol("transition", "ipopt", problem, options)
-    lift_fn = ca.Function("lift", [sym.c, sym.par], [ca.vertcat(sym.c, *lifted)])
-    return _Nlp(solver, sym.n_coeff, lift_fn, n_samples, with_limits)
+    lift_fn = ca.Function("lift", [sym.c, par], [ca.vertcat(sym.c, *lifted)])
+    return _Nlp(solver, sym.n_coeff, lift_fn, n_samples, with_limits, shaped)
 
 
 def clear_caches() -> None:
@@ -426,8 +454,9 @@ class OptimizedTransition:
         with_limits = bool(self.limits and request.vrb is not None and request.vehicle is not None)
         pairs = tuple(sorted(pairs))
         t0 = time.perf_counter()
+        shaped = bool(np.any(request.pair_limits() != request.vertical_limits()))
         nlp = _build_nlp(request.n_vehicles, pairs, n_samples, self.basis_degree, with_limits,
-                         self.max_iterations, self.max_time_s)
+                         self.max_iterations, self.max_time_s, shaped)
         build_s = time.perf_counter() - t0
         params, (lbg, ubg) = nlp.parameters(request, pairs, self.clearance_pad)
         t0 = time.perf_counter()
