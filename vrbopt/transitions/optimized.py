@@ -7,12 +7,14 @@ construction, so the NLP has no equality constraints. Variables: the coefficient
 
 - Objective: the integrated squared snap of r_i in the VRB frame, summed over vehicles,
   normalised by the straight-line value (1.0 = straight lines).
-- Clearance: ``|r_i - r_j|^2 >= ((s_i + s_j)(1 + clearance_pad))^2`` at ``samples`` interior times, only for
+- Clearance: ``|r_i - r_j|^2 >= ((s_i + s_j)(1 + clearance_pad))^2`` at ``samples`` interior times
+  (with clearance ellipsoids ``|e|^2 - (1 - k^2)(u . e)^2``, e = r_i - r_j, u the world's up in the
+  VRB frame at the sample, k = (a_i + a_j) / (c_i + c_j): the certificate's metric), only for
   pairs that come within reach (pruned on the seed and the straight paths). The result is
   certified between samples with Bernstein bounds; a pair or an inter-sample dip the samples
   missed adds that pair or doubles the samples, and the NLP is solved again (warm-started).
 - Limits, in the world frame through Theorem 2: the thrust acceleration
-  ``a_i = p_v'' + R_v'' r_i + 2 R_v' r_i' + R_v r_i'' + g e_z`` obeys
+  ``a_i = p_v'' + R_v'' r_i + 2 R_v' r_i' + R_v r_i'' + g e_z + (d/m) p_i'`` (with the linear drag d) obeys
   ``(f_min/m)^2 <= |a_i|^2 <= (f_max/m)^2`` and the tilt ``a_z >= cos(tilt_max) |a_i|``.
   (Rotor forces and body rates are checked afterwards by the flatness map, not constrained.)
 
@@ -209,7 +211,7 @@ class _Nlp:
             st = request.vrb.state(request.t0 + tau * request.duration_s)
             acc_v = st.position[2] + np.array([0.0, 0.0, GRAVITY_MPS2])
             parts += [st.rotation[0].reshape(k, 9), st.rotation[1].reshape(k, 9), st.rotation[2].reshape(k, 9),
-                      acc_v, [np.cos(veh.max_tilt_rad) ** 2]]
+                      acc_v, st.position[1], [np.cos(veh.max_tilt_rad) ** 2, veh.drag_nspm / veh.mass_kg]]
             lo, hi = (veh.thrust_min_n / veh.mass_kg) ** 2, (veh.thrust_max_n / veh.mass_kg) ** 2
             lbg += [np.full(n * k, lo), np.zeros(n * k), np.zeros(n * k)]
             ubg += [np.full(n * k, hi), np.full(n * k, np.inf), np.full(n * k, np.inf)]
@@ -236,7 +238,7 @@ class _Symbols:
         self.s_k = [ca.DM(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS)) for d in range(3)]  # (K, 1)
         self.n_coeff = n * 3 * (p + 1)
         self.c = ca.SX.sym("c", self.n_coeff)
-        self.par = ca.SX.sym("p", 6 * n + 1 + (30 * self.k + 1 if with_limits else 0))
+        self.par = ca.SX.sym("p", 6 * n + 1 + (33 * self.k + 2 if with_limits else 0))
         self.a = ca.reshape(self.par[: 3 * n], 3, n).T  # (N, 3), numpy row-major order
         self.b = ca.reshape(self.par[3 * n: 6 * n], 3, n).T
         self.big_t = self.par[6 * n]
@@ -270,19 +272,23 @@ class _Symbols:
         return obj / ca.fmax(straight, 1e-12)
 
     def thrust_acceleration(self, i: int, r0):
-        """(K*3, 1) sample-major thrust acceleration of vehicle i in the world frame (Theorem 2):
-        p_v'' + g e_z + R_v'' r + 2 R_v' r' + R_v r''."""
+        """(K*3, 1) sample-major thrust acceleration of vehicle i in the world frame (Theorem 2),
+        with the linear drag as the flatness map has it: p_v'' + g e_z + R_v'' r + 2 R_v' r' +
+        R_v r'' + (d / m) (p_v' + R_v' r + R_v r')."""
         ca, k, off = self.ca, self.k, self.off
         rot = [ca.reshape(self.par[off + o * 9 * k: off + (o + 1) * 9 * k], 9, k).T for o in range(3)]  # (K, 9)
         acc_v = ca.reshape(self.par[off + 27 * k: off + 30 * k], 3, k).T  # (K, 3)
+        vel_v = ca.reshape(self.par[off + 30 * k: off + 33 * k], 3, k).T  # (K, 3)
+        drag = self.par[off + 33 * k + 1]  # d / m: the rotors also push against the linear drag
         r, dr, ddr = r0, self.path(i, 1) / self.big_t, self.path(i, 2) / self.big_t**2
         rows = []
         for row in range(3):
-            acc = acc_v[:, row]
+            acc, vel = acc_v[:, row], vel_v[:, row]
             for col in range(3):
                 e = row * 3 + col
                 acc = acc + rot[2][:, e] * r[:, col] + 2.0 * rot[1][:, e] * dr[:, col] + rot[0][:, e] * ddr[:, col]
-            rows.append(acc)
+                vel = vel + rot[1][:, e] * r[:, col] + rot[0][:, e] * dr[:, col]
+            rows.append(acc + drag * vel)
         return ca.reshape(ca.horzcat(*rows).T, -1, 1)
 
 
@@ -321,7 +327,7 @@ def _build_nlp(n: int, pairs: tuple, n_samples: int, p: int, with_limits: bool,
     if with_limits:
         a3 = ca.reshape(a_var, 3, -1)
         norm2 = ca.sum1(a3 * a3).T
-        cos2 = sym.par[sym.off + 30 * k]
+        cos2 = sym.par[sym.off + 33 * k]
         g += [norm2, a3[2, :].T, (a3[2, :] * a3[2, :]).T - cos2 * norm2]
     par = ca.vertcat(sym.par, shape_par)
     problem = {"x": ca.vertcat(sym.c, d_var, a_var), "f": obj, "p": par}
