@@ -302,3 +302,30 @@ def test_diagnostics_name_the_offsets_and_the_binding_radius(tmp_path, capsys):
     d = np.hypot(0.05, 0.2)
     radius = d / np.sqrt((0.05 / 0.2) ** 2 + (0.2 / 0.3) ** 2)
     assert v["value"] == pytest.approx(d, abs=1e-9) and v["limit"] == pytest.approx(radius, abs=1e-9)
+
+
+def test_a_gap_of_50_ms_beside_gaps_of_100_s_fails_on_the_climb(tmp_path, capsys):
+    """Keyframes at 2 m with one 0.05 s gap beside 100 s gaps: the min-snap VRB swings up tens of
+    metres between them. It used to pass with a warning; now the climb (and descent) fail it."""
+    data = pair([[-0.5, 0, 0], [0.5, 0, 0]], vehicle={"preset": "hummingbird"},
+                team=[{"name": "u1", "clearance_m": 0.3, "slot": 0}, {"name": "u2", "clearance_m": 0.3, "slot": 1}],
+                keyframes=[{"t_s": t, "position_m": [0, 0, z], "euler_deg": [0, 0, 0]}
+                           for t, z in ((0, 2), (100, 2), (100.05, 2.2), (200, 2))],
+                sequence=[{"hold": "f", "duration_s": 200}])
+    code, out = run(tmp_path, data, capsys, "gap.yaml")
+    assert code == 3 and "u1: climb_mps" in out and "above the upper limit 3" in out
+
+
+def test_the_exports_certify_the_flown_pieces_against_the_ellipsoids(tmp_path, capsys):
+    """Two Crazyflies 0.25 m apart vertically: both exports' flown trajectories break the
+    vertical radius, and their reports say so."""
+    path = tmp_path / "stack.yaml"
+    path.write_text(yaml.safe_dump(pair([[0, 0, 0], [0, 0, 0.25]])))
+    for fmt, report in (("skybrush", "skybrush_report.json"), ("crazyflie", "crazyflie_report.json")):
+        out = tmp_path / fmt
+        assert main(["export", str(path), "--format", fmt, "--out", str(out)]) == 3
+        rep = json.loads((out / report).read_text())
+        flown = [v for v in rep["violations"] if v["source"] == "flown" and v["quantity"] == "separation_m"]
+        assert flown and flown[0]["binding_radius"] == "vertical", (fmt, rep["violations"][:2])
+        assert flown[0]["vertical_offset_m"] == pytest.approx(0.25, abs=1e-3)
+    capsys.readouterr()
