@@ -12,9 +12,9 @@ import yaml
 from cflib.crazyflie.mem.trajectory_memory import Poly4D
 from conftest import PROBLEMS
 
-from vrbopt import parse_show, solve_show
+from vrbopt import load_show, parse_show, solve_show
 from vrbopt.cli import main
-from vrbopt.outputs.crazyflie import HEADER
+from vrbopt.outputs.crazyflie import HEADER, csv_text
 from vrbopt.outputs.crazyflie_export import REGION_PIECES, bundle, export_crazyflie
 from vrbopt.sampling import evaluate
 
@@ -266,3 +266,37 @@ def test_colliding_vehicle_file_names_are_bad_input(tmp_path, capsys):
     spec.write_text(yaml.safe_dump(data))
     code = main(["export", str(spec), "--format", "crazyflie", "--out", str(tmp_path / "out")])
     assert code == 2 and "collide" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def loader_eval_at(path, t: float):
+    """Both Crazyswarm loaders' Trajectory.eval (crazyflie_py/uav_trajectory.py in Crazyswarm2 and
+    ros_ws/src/crazyswarm/scripts/uav_trajectory.py in Crazyswarm, the same code): it asserts
+    ``t <= np.sum(durations)`` and walks the pieces adding durations in float64; None when no
+    piece takes t (the loop falls through)."""
+    pieces, duration = crazyswarm_loadcsv(path)
+    assert 0 <= t <= duration, (t, duration)
+    current = 0.0
+    for d, *_ in pieces:
+        if t <= current + d:
+            return t - current
+        current = current + d
+    return None
+
+
+@pytest.mark.parametrize("problem", ["two_vehicle", "fig8_transition", "paper_airshow",
+                                     pytest.param("grid_25", marks=pytest.mark.slow)])
+def test_the_loaders_evaluate_the_last_instant_of_every_vehicle(problem, tmp_path):
+    """The float32 durations sum to at least the show's length however they are added, so
+    ``Trajectory.eval(show_end)`` works for every vehicle (it raised for 1 of 3 paper vehicles and
+    4 of 25 of grid_25 when the durations summed just under it)."""
+    result = solve_show(load_show(PROBLEMS / f"{problem}.yaml"))
+    x = export_crazyflie(result)
+    end = result.vrb.end - result.vrb.start
+    for name in result.show.vehicle_names:
+        path = tmp_path / f"{name}.csv"
+        path.write_text(csv_text(x.trajectories[name]))
+        assert loader_eval_at(path, end) is not None
+        d32 = np.float32(0.0)
+        for d in x.trajectories[name].durations:
+            d32 = np.float32(d32 + np.float32(d))
+        assert float(d32) >= end  # the firmware: the last setpoint is the show's, not the end-of-trajectory hold

@@ -139,10 +139,25 @@ class CrazyflieTrajectory:
     def rows(self) -> np.ndarray:
         return np.column_stack([self.durations, self.coefficients.reshape(self.pieces, 32)])
 
-    def as_float32(self) -> CrazyflieTrajectory:
-        """The numbers the firmware stores (float32), held exactly in float64."""
-        return CrazyflieTrajectory(self.durations.astype(np.float32).astype(float),
-                                   self.coefficients.astype(np.float32).astype(float))
+    def as_float32(self, total_s: float | None = None) -> CrazyflieTrajectory:
+        """The numbers the firmware stores (float32), held exactly in float64. With ``total_s``
+        the last duration is raised by float32 ulps until the durations sum to at least it
+        however they are added: in float32 one after another (the firmware), in float64 one after
+        another and by numpy's pairwise sum (the Crazyswarm loaders, whose ``eval`` asserts
+        ``t <= sum``): every loader can evaluate the show's last instant."""
+        durations = self.durations.astype(np.float32)
+        if total_s is not None and durations.size:
+            def short(d: np.ndarray) -> bool:
+                read = np.array([float(printed(x)) for x in d])  # what a loader parses from the CSV
+                seq32, seq64 = np.float32(0.0), 0.0
+                for x, r in zip(d, read):
+                    seq32, seq64 = np.float32(seq32 + x), seq64 + r
+                return min(float(seq32), seq64, float(np.sum(read))) < total_s
+            for _ in range(64):
+                if not short(durations):
+                    break
+                durations[-1] = np.nextafter(durations[-1], np.float32(np.inf))
+        return CrazyflieTrajectory(durations.astype(float), self.coefficients.astype(np.float32).astype(float))
 
     def take(self, first: int, last: int) -> CrazyflieTrajectory:
         """Pieces first..last-1."""
@@ -163,12 +178,17 @@ def build(t: np.ndarray, pos: np.ndarray, yaw: np.ndarray, bounds: list[tuple[in
     return CrazyflieTrajectory(np.array(durations), np.array(coeffs))
 
 
+def printed(x: float) -> str:
+    """A float32 number as the CSV prints it: 9 significant digits read back to the same float32."""
+    return f"{float(np.float32(x)) + 0.0:.9g}"
+
+
 def csv_text(traj: CrazyflieTrajectory) -> str:
     """The CSV the Crazyswarm loaders read: one header line, one row per piece. Values are the
     float32 numbers the firmware stores, printed so that they read back to the same float32."""
     lines = [",".join(HEADER)]
     for row in traj.rows():
-        lines.append(",".join(f"{float(np.float32(x)) + 0.0:.9g}" for x in row))
+        lines.append(",".join(printed(x) for x in row))
     return "\n".join(lines) + "\n"
 
 

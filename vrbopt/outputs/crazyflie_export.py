@@ -279,7 +279,7 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
     parts = [Part(k, float(t[a]), float(t[b]), 1 + k % 2, (k % 2) * REGION_PIECES if len(cuts) > 2 else 0)
              for k, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
     for n, name in enumerate(names):
-        traj = build(t, fit.position[:4, :, n], fit.yaw[:, :, n], bounds[n]).as_float32()
+        traj = build(t, fit.position[:4, :, n], fit.yaw[:, :, n], bounds[n]).as_float32(result.vrb.end - result.vrb.start)
         trajs[name] = traj
         ends = np.array([b for _, b in bounds[n]])
         first = [int(np.searchsorted(ends, a, side="right")) for a in cuts[:-1]] + [traj.pieces]
