@@ -105,3 +105,32 @@ def test_paper_show_skyc_turns_through_its_yaw():
     sp = np.array(read_skyc(x.skyc)["swarm"]["drones"][0]["settings"]["yawControl"]["setpoints"])
     assert sp[:, 1].max() - sp[:, 1].min() > 1000.0  # the show turns through more than 1000 degrees
     assert x.report["skyc"]["flown_separation_m"] >= 0.6
+
+
+def test_studio_resamples_the_csv_before_its_acceleration_check():
+    """Studio's import resamples to the scene's frame rate (arange(first, last, 1/fps), numpy.interp)
+    and differentiates frame to frame: a CSV corner where the velocity steps by 1 m/s shows up as an
+    acceleration of about 1 m/s x fps, whatever the flight did between the samples."""
+    from vrbopt.outputs.skybrush import studio_resample
+    t = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    pos = np.zeros((5, 1, 3))
+    pos[:, 0, 0] = [0.0, 0.0, 0.0, 0.25, 0.5]  # at rest, then 1 m/s from t = 0.5 s
+    times, p = studio_resample(t, pos, 24.0)
+    assert np.array_equal(times, np.arange(0.0, 1.0, 1 / 24.0)) and times[-1] < 1.0
+    a = np.diff(np.diff(p[:, 0, 0]) * 24.0) * 24.0
+    # frame 12 is exactly on the corner at t = 0.5 s: the velocity jumps from 0 to 1 m/s in one frame
+    assert a.max() == pytest.approx(24.0, rel=1e-9)
+
+
+@pytest.mark.slow
+def test_grid_25_warns_on_studios_acceleration_check_at_every_scene_rate(tmp_path, capsys):
+    from vrbopt.cli import main
+    code = main(["export", str(PROBLEMS / "grid_25.yaml"), "--format", "skybrush", "--out", str(tmp_path / "sky")])
+    out = capsys.readouterr()
+    text = out.out + out.err
+    assert code == 0
+    for fps in (24, 25, 30):
+        assert f"acceleration (resampled to {fps} fps)" in text
+    assert "the show turns its yaw" in text
+    spec = json.loads(zipfile.ZipFile(tmp_path / "sky" / "show.skyc").read("show.json"))
+    assert spec["settings"]["validation"]["maxVelocityXY"] == 3.0

@@ -74,26 +74,56 @@ def choose_rate(result, tol_m: float) -> tuple[float, float]:
     return RATES_HZ[-1], err
 
 
+#: Scene frame rates at which Studio's safety check is computed (Blender's usual ones), besides
+#: the CSV's own rate.
+STUDIO_FPS = (24.0, 25.0, 30.0)
+
+
+def studio_resample(t: np.ndarray, pos: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """What Studio's CSV import makes of the samples (studio-blender, ``Trajectory.resample_in_place``
+    in ``sbstudio/model/trajectory.py``): times ``arange(first, last, 1 / fps)`` and the positions
+    linearly interpolated there (``numpy.interp``), per drone and axis. Returns (F,) and (F, N, 3)."""
+    target = np.arange(t[0], t[-1], 1.0 / fps)
+    out = np.empty((target.size,) + pos.shape[1:])
+    for n in range(pos.shape[1]):
+        for a in range(3):
+            out[:, n, a] = np.interp(target, t, pos[:, n, a])
+    return target, out
+
+
 def studio_warnings(result, t: np.ndarray, pos: np.ndarray) -> list[str]:
-    """What Skybrush Studio will report on the CSV, computed as it estimates: speeds and
-    accelerations from frame-to-frame differences of the samples, proximity only between drones
-    above the minimum navigation altitude."""
+    """What Skybrush Studio will report on the CSV, computed as it estimates: the CSV resampled
+    to the scene's frame rate (24, 25 and 30 fps, and the CSV's own rate), then speeds and
+    accelerations from frame-to-frame differences (``estimate_derivatives_at_frame`` in
+    ``sbstudio/plugin/tasks/safety_check.py``: backward differences over 1 / fps; the 3-D norm
+    of the acceleration), proximity only between drones above the minimum navigation altitude.
+    Linear interpolation turns the CSV's corners into velocity steps, so the acceleration Studio
+    sees grows with the frame rate while the flight's does not."""
     names = result.show.vehicle_names
-    dt = np.diff(t)[:, None, None]
-    v = np.diff(pos, axis=0) / dt
-    a = np.diff(v, axis=0) / dt[1:]
     warnings = []
-    checks = [("horizontal speed", np.linalg.norm(v[..., :2], axis=-1), "max_velocity_xy_mps", "m/s", t[:-1]),
-              ("vertical speed", np.abs(v[..., 2]), "max_velocity_z_mps", "m/s", t[:-1]),
-              ("acceleration", np.linalg.norm(a, axis=-1), "max_acceleration_mps2", "m/s^2", t[1:-1]),
-              ("altitude", pos[..., 2], "max_altitude_m", "m", t)]
-    for label, values, key, unit, times in checks:
-        if values.size == 0:
-            continue
-        k, n = np.unravel_index(np.argmax(values), values.shape)
-        if values[k, n] > SKYBRUSH_LIMITS[key]:
-            warnings.append(f"Studio's frame-by-frame {label} {values[k, n]:.3f} {unit} of {names[n]} at t = "
-                            f"{times[k] - t[0]:.3f} s exceeds its default {SKYBRUSH_LIMITS[key]:g} {unit}")
+    own = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    for fps in sorted(set(STUDIO_FPS) | {round(own, 6)}):
+        times, p = studio_resample(t, pos, fps) if fps != round(own, 6) else (t, pos)
+        v = np.diff(p, axis=0) * fps if fps != round(own, 6) else np.diff(p, axis=0) / np.diff(t)[:, None, None]
+        a = np.diff(v, axis=0) * fps if fps != round(own, 6) else np.diff(v, axis=0) / np.diff(t)[1:, None, None]
+        at = "at the CSV's own rate" if fps == round(own, 6) else f"resampled to {fps:g} fps"
+        checks = [("horizontal speed", np.linalg.norm(v[..., :2], axis=-1), "max_velocity_xy_mps", "m/s", times[1:]),
+                  ("vertical speed", np.abs(v[..., 2]), "max_velocity_z_mps", "m/s", times[1:]),
+                  ("acceleration", np.linalg.norm(a, axis=-1), "max_acceleration_mps2", "m/s^2", times[2:]),
+                  ("altitude", p[..., 2], "max_altitude_m", "m", times)]
+        for label, values, key, unit, when in checks:
+            if values.size == 0:
+                continue
+            k, n = np.unravel_index(np.argmax(values), values.shape)
+            if values[k, n] > SKYBRUSH_LIMITS[key]:
+                why = (" (linear interpolation of the CSV turns its corners into velocity steps: a higher --rate "
+                       "smooths them)" if label == "acceleration" and fps != round(own, 6) else "")
+                warnings.append(f"Studio's frame-by-frame {label} ({at}) {values[k, n]:.3f} {unit} of {names[n]} at "
+                                f"t = {when[k] - t[0]:.3f} s exceeds its default {SKYBRUSH_LIMITS[key]:g} {unit}{why}")
+    if result.vrb.coordinates.degree > 0 and np.ptp(result.vrb.coordinates.coefficients[..., 5]) > 1e-9:
+        warnings.append("the show turns its yaw: skybrush-server's Crazyflie driver does not fly show.skyc's yawControl "
+                        "(a TODO in flockwave/server/ext/crazyflie/driver.py) and its MAVLink driver drops it without "
+                        "the show_pro extension; the positions still fly as certified, each drone keeping its heading")
     if len(names) > 1:
         d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1) + np.eye(len(names)) * 1e9
         above = (pos[..., 2] >= MIN_NAVIGATION_ALTITUDE_M)
