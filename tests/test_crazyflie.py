@@ -300,3 +300,29 @@ def test_the_loaders_evaluate_the_last_instant_of_every_vehicle(problem, tmp_pat
         for d in x.trajectories[name].durations:
             d32 = np.float32(d32 + np.float32(d))
         assert float(d32) >= end  # the firmware: the last setpoint is the show's, not the end-of-trajectory hold
+
+
+def test_the_float32_clock_at_the_stated_uptime_is_in_the_allowance():
+    """The firmware's clock is float32 seconds since power-on: at uptime U its rounding is up to
+    U 2^-24 for t and for t_begin. An independent replay: the paper show's fastest vehicle played at
+    the float32 times of an uptime of 1 h and of 24 h, against exact times; the error is inside the
+    allowance certified at that uptime and outside the one certified at 0 s for 24 h."""
+    from vrbopt.outputs.crazyflie import CrazyflieFile
+    from vrbopt.outputs.crazyflie_export import _allowance
+    result = solve_show(load_show(PROBLEMS / "paper_airshow.yaml"))
+    x = export_crazyflie(result)
+    name = result.show.vehicle_names[0]
+    tr = x.trajectories[name]
+    show_s = result.vrb.end - result.vrb.start
+    f = CrazyflieFile(tr.durations, tr.coefficients)
+    t = np.linspace(0.0, show_s, 20001)
+    exact = f.evaluate(t)[:, :3]
+    speed = float(np.linalg.norm(f.evaluate(t, 1)[:, :3], axis=-1).max())
+    for uptime in (3600.0, 86400.0):
+        now = (np.float32(uptime) + t.astype(np.float32)).astype(np.float32)  # usecTimestamp() / 1e6 as float32
+        begin = np.float32(uptime)
+        elapsed = (now - begin).astype(float)
+        err = np.linalg.norm(f.evaluate(np.clip(elapsed, 0, show_s))[:, :3] - exact, axis=-1).max()
+        assert err <= _allowance(tr, show_s, 1.1 * speed, uptime)
+    # after a day the clock's error is millimetres: outside what a fresh vehicle is certified for
+    assert err > 1e-3 and err > _allowance(tr, show_s, 1.1 * speed, 0.0)

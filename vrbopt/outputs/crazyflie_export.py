@@ -59,6 +59,12 @@ MIN_TOLERANCE_M, MAX_TOLERANCE_M = 1e-4, 0.01
 REGION_PIECES = PIECES_PER_UPLOAD // 2
 #: float32 unit roundoff.
 U32 = 2.0**-24
+#: The uptime (s) at which the flown pieces are certified by default: the firmware's clock is
+#: ``usecTimestamp() / 1e6`` stored in a float32, whose resolution coarsens with the time since
+#: power-on (0.24 ms after an hour). An hour covers a session of flights on one battery and its
+#: spares; power-cycle the vehicles before a show when they have been on longer (or export with a
+#: larger ``--max-uptime-s``).
+MAX_UPTIME_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,7 @@ class CrazyflieExport:
     tolerance_m: float
     certificate: FlownCertificate
     warnings: list[str]
+    max_uptime_s: float = MAX_UPTIME_S  # the vehicles' uptime the certificate holds to
 
 
 def default_tolerance(result: ShowResult) -> float:
@@ -222,11 +229,17 @@ def _flown_source(trajs: list[CrazyflieTrajectory], start_s: float) -> FlownSour
     return FlownSource(PiecewisePolynomial(breaks, coeffs[..., :3]), PiecewisePolynomial(breaks, coeffs[..., 3]))
 
 
-def _allowance(tr: CrazyflieTrajectory, show_s: float, speed_mps: float) -> float:
-    """Bound (m) of the firmware's float32 evaluation error for one vehicle's pieces."""
+
+
+def _allowance(tr: CrazyflieTrajectory, show_s: float, speed_mps: float, uptime_s: float = MAX_UPTIME_S) -> float:
+    """Bound (m) of the firmware's float32 evaluation error for one vehicle's pieces: Horner's
+    rounding, and the time error times the largest speed. The time is the float32 clock at an
+    uptime of at most ``uptime_s`` + the show (``t`` and ``t_begin`` each rounded: u (2 U + T)),
+    then the elapsed time's subtraction of every piece's duration (u T (pieces + 1)),
+    ``crtp_commander_high_level.c`` and ``pptraj.c``."""
     h = tr.durations[:, None, None] ** np.arange(8)[None, None, :]
     horner = 14 * U32 / (1 - 14 * U32) * np.sqrt(np.sum((np.abs(tr.coefficients[:, :3]) * h[:, :1]).sum(-1) ** 2, axis=-1))
-    timing = U32 * show_s * (tr.pieces + 1) * speed_mps
+    timing = U32 * (show_s * (tr.pieces + 1) + 2.0 * uptime_s + show_s) * speed_mps
     return float(horner.max() + timing)
 
 
@@ -244,14 +257,16 @@ def target_vehicle(result: ShowResult) -> tuple[VehicleModel, list[str]]:
                 f"({cf.mass_kg:g} kg, rotors {cf.rotor_force_min_n:g}..{cf.rotor_force_max_n:g} N)"]
 
 
-def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel) -> FlownCertificate:
+def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
+                   uptime_s: float = MAX_UPTIME_S) -> FlownCertificate:
     """Certify what the uploaded pieces fly (see the module docstring)."""
     show = result.show
     names = list(show.vehicle_names)
     source = _flown_source(trajs, result.vrb.start)
     t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
     speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
-    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v) for tr, v in zip(trajs, speed)])
+    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s)
+                          for tr, v in zip(trajs, speed)])
     vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
     clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
     if show.n_vehicles > 1:
@@ -267,7 +282,7 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
 
 
 def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg: float = 1.0,
-                     fit_rate_hz: float = 200.0) -> CrazyflieExport:
+                     fit_rate_hz: float = 200.0, max_uptime_s: float = MAX_UPTIME_S) -> CrazyflieExport:
     """Fit, split into parts, and certify a show for the Crazyflie (nothing is written here)."""
     tol = default_tolerance(result) if tol_m is None else float(tol_m)
     tol_yaw = math.radians(tol_yaw_deg)
@@ -286,8 +301,8 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         part_pieces[name] = [traj.take(first[k], first[k + 1]) for k in range(len(parts))]
         reports.append(FitReport(name, traj.pieces, worst[n][0], worst[n][1], traj.pieces * PIECE_BYTES,
                                  traj.pieces * PIECE_BYTES <= MEMORY_BYTES, [p.pieces for p in part_pieces[name]]))
-    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle)
-    return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings)
+    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle, max_uptime_s)
+    return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings, max_uptime_s)
 
 
 #: Crazyswarm2 robot type written into the crazyflies.yaml fragment.

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 from ..checks import Violation, distinct
 from ..pipeline import ShowResult
 from . import crazyflie
-from .crazyflie_export import bundle, default_tolerance, export_crazyflie
+from .crazyflie_export import MAX_UPTIME_S, bundle, default_tolerance, export_crazyflie
 from .skyc import export_skybrush
 from .summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table
 
@@ -98,10 +98,16 @@ class CrazyfliePieces:
 
     name = "crazyflie"
     summary = "pieces for the firmware's high-level commander, upload plan and fly_show.py"
-    options: tuple[Option, ...] = ()
+    options: tuple[Option, ...] = (
+        Option("--max-uptime-s", {"type": float, "default": MAX_UPTIME_S, "metavar": "S",
+                                  "help": "crazyflie: the vehicles' longest time since power-on at the show's start the "
+                                          "flown pieces are certified for (the firmware's float32 clock coarsens with "
+                                          f"it; default {MAX_UPTIME_S:g} s: power-cycle before a show when longer)"},
+               0.0, 30.0 * 86400.0),)
 
     def export(self, result: ShowResult, tolerance_m: float | None, yaw_tolerance_deg: float, args: Any) -> Exported:
-        x = export_crazyflie(result, tolerance_m, yaw_tolerance_deg)
+        x = export_crazyflie(result, tolerance_m, yaw_tolerance_deg,
+                             max_uptime_s=float(getattr(args, "max_uptime_s", MAX_UPTIME_S)))
         lines = (crazyflie_flown_lines(result, x) + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES)
                  + ["warning: " + w for w in x.warnings])
         return Exported(dict(bundle(result, x, result.show.uris)), "crazyflie_report.json", crazyflie_report(result, x),

@@ -126,7 +126,8 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
     """What the uploaded pieces fly, certified: separation, parts, violations."""
     c = x.certificate
     lines = [f"fit tolerance {x.tolerance_m * 1e3:.3f} mm per vehicle; flown pieces (float32, as the firmware "
-             f"evaluates them) certified for the {c.target} preset"]
+             f"evaluates them) certified for the {c.target} preset, on the float32 clock up to "
+             f"{x.max_uptime_s:g} s after power-on (power-cycle before the show when the vehicles have been on longer)"]
     if result.show.n_vehicles > 1:
         apart, limit = distinct(c.separation_m, c.clearance.limit_m, 4)
         lines.append(f"flown separation {apart} m (certified) between {c.clearance.pair[0]} and "
@@ -148,7 +149,7 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
         "plan": result.diagnostics.verdict(),
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
-        "allowance_m": c.allowance_m,
+        "allowance_m": c.allowance_m, "max_uptime_s": x.max_uptime_s,
         "certified_between_samples": {q: margin_dict(m) for q, m in c.limits.extremes.items()},
         "violations": tagged(result.diagnostics.all_violations, c.violations),
         "parts": [{"part": p.index + 1, "start_s": p.start_s - result.vrb.start, "end_s": p.end_s - result.vrb.start,
