@@ -25,7 +25,7 @@ started, with one broadcast, at its start time. Part ends meet through jerk (Her
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -38,10 +38,12 @@ from ..polynomial import PiecewisePolynomial
 from ..progress import progress
 from ..sampling import evaluate, sample_times
 from ..vehicle import PRESETS, VehicleModel
+from . import crazyflie_compressed as compressed
 from .crazyflie import (
     MEMORY_BYTES,
     PIECE_BYTES,
     PIECES_PER_UPLOAD,
+    CrazyflieFile,
     CrazyflieTrajectory,
     FitReport,
     _piece_errors,
@@ -57,6 +59,13 @@ FIT_MARGIN_SHARE = 0.5
 MIN_TOLERANCE_M, MAX_TOLERANCE_M = 1e-4, 0.01
 #: Pieces of one memory region when a show flies in parts (two regions fit the 31-piece memory).
 REGION_PIECES = PIECES_PER_UPLOAD // 2
+#: Fit tolerance given up to the compressed storage: control points rounded to 1 mm (0.5 mm) and
+#: moved up to 1 mm to continue the previous piece's derivatives.
+COMPRESSION_BUDGET_M = 1.5e-3
+#: The start-time skew (ms) certified for shows started vehicle by vehicle (the compressed
+#: format's cflib script: one start packet per link, in parallel threads; a Crazyradio sends a
+#: packet in about 1-2 ms, so about ten vehicles per radio start within 20 ms).
+START_SKEW_MS = 20.0
 #: float32 unit roundoff.
 U32 = 2.0**-24
 #: The uptime (s) at which the flown pieces are certified by default: the firmware's clock is
@@ -110,6 +119,9 @@ class CrazyflieExport:
     certificate: FlownCertificate
     warnings: list[str]
     max_uptime_s: float = MAX_UPTIME_S  # the vehicles' uptime the certificate holds to
+    storage: str = "pieces"  # "pieces" (uncompressed) or "compressed"
+    compressed: dict = field(default_factory=dict)  # name -> CompressedTrajectory (compressed storage)
+    start_skew_s: float = 0.0  # the start-time skew certified (vehicles started one by one)
 
 
 def default_tolerance(result: ShowResult) -> float:
@@ -258,14 +270,16 @@ def target_vehicle(result: ShowResult) -> tuple[VehicleModel, list[str]]:
 
 
 def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
-                   uptime_s: float = MAX_UPTIME_S) -> FlownCertificate:
-    """Certify what the uploaded pieces fly (see the module docstring)."""
+                   uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0) -> FlownCertificate:
+    """Certify what the uploaded pieces fly (see the module docstring). ``skew_s``: the most one
+    vehicle's start may lag or lead the show's (started one by one, not by one broadcast); each
+    vehicle's allowance grows by it times its top speed."""
     show = result.show
     names = list(show.vehicle_names)
     source = _flown_source(trajs, result.vrb.start)
     t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
     speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
-    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s)
+    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s) + skew_s * 1.1 * v
                           for tr, v in zip(trajs, speed)])
     vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
     clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
@@ -281,13 +295,75 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
     return FlownCertificate(clearance, float(separation), limits, dict(zip(names, allowance.tolist())), vehicle.name)
 
 
+def compressed_export(result: ShowResult, tol: float, tol_yaw: float, fit_rate_hz: float, vehicle: VehicleModel,
+                      max_uptime_s: float, skew_s: float, warnings: list[str]) -> CrazyflieExport | None:
+    """The whole show in one upload per vehicle in the firmware's compressed format, or None when
+    a vehicle's trajectory does not fit the memory. The pieces are fitted tighter than ``tol`` by
+    the storage's rounding (:data:`COMPRESSION_BUDGET_M`), decoded as the firmware decodes them,
+    checked against the plan on the verification grid and certified as decoded."""
+    names = list(result.show.vehicle_names)
+    fit_tol = tol - COMPRESSION_BUDGET_M if tol > 2 * COMPRESSION_BUDGET_M else 0.5 * tol
+    t, fine = _fit_grid(result, fit_rate_hz)
+    fit, ver = evaluate(result.vrb, result.local, t), evaluate(result.vrb, result.local, fine)
+    trajs, stored, reports = {}, {}, []
+    for n, name in enumerate(progress(names, desc="Crazyflie compressed")):
+        p, y = fit.position[:4, :, n], fit.yaw[:, :, n]
+        b = fit_vehicle(t, p, y, fit_tol, tol_yaw)
+        b, _ = _verified(t, fine, fit, ver, n, b, fit_tol, tol_yaw, result.show.ground_z_m)
+        try:
+            ct = compressed.encode(build(t, p, y, b).as_float32())
+        except compressed.EncodingError as exc:
+            warnings.append(f"{name}: the compressed format cannot store it ({exc})")
+            return None
+        if ct.nbytes() > MEMORY_BYTES:
+            return None
+        decoded, _ = compressed.decode(ct)
+        file = CrazyflieFile(decoded.durations, decoded.coefficients)
+        span = fine - fine[0]
+        inside = span <= file.breaks[-1]
+        got = file.evaluate(span[inside])
+        err_p = float(np.linalg.norm(got[:, :3] - ver.position[0, inside, n], axis=-1).max())
+        err_y = float(np.abs(got[:, 3] - ver.yaw[0, inside, n]).max())
+        if err_p > tol or err_y > tol_yaw:  # the stored units are too coarse for this tolerance
+            return None
+        trajs[name], stored[name] = decoded, ct
+        reports.append(FitReport(name, decoded.pieces, err_p, err_y, ct.nbytes(), True, [decoded.pieces]))
+    end = result.vrb.end - result.vrb.start
+    short = [name for name, tr in trajs.items() if float(np.sum(tr.durations, dtype=np.float32)) < end - 1e-3]
+    if short:
+        warnings.append(f"{short[0]}: the compressed pieces end before the show (the firmware then holds the last point)")
+    parts = [Part(0, float(t[0]), float(t[-1]), 1, 0)]
+    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle, max_uptime_s, skew_s)
+    return CrazyflieExport(trajs, {n: [trajs[n]] for n in names}, parts, reports, tol, certificate, warnings,
+                           max_uptime_s, "compressed", stored, skew_s)
+
+
 def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg: float = 1.0,
-                     fit_rate_hz: float = 200.0, max_uptime_s: float = MAX_UPTIME_S) -> CrazyflieExport:
-    """Fit, split into parts, and certify a show for the Crazyflie (nothing is written here)."""
+                     fit_rate_hz: float = 200.0, max_uptime_s: float = MAX_UPTIME_S, storage: str = "auto",
+                     start_skew_ms: float = START_SKEW_MS) -> CrazyflieExport:
+    """Fit, split into parts, and certify a show for the Crazyflie (nothing is written here).
+
+    ``storage``: ``pieces`` (uncompressed, in parts when longer than the memory), ``compressed``
+    (one upload, or None of it: an error when it does not fit) or ``auto``: uncompressed when the
+    show fits one upload, else compressed when it fits, else uncompressed parts."""
     tol = default_tolerance(result) if tol_m is None else float(tol_m)
     tol_yaw = math.radians(tol_yaw_deg)
     vehicle, warnings = target_vehicle(result)
+    if storage == "compressed":
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, start_skew_ms / 1000.0, warnings)
+        if x is None:
+            raise SpecError([f"--crazyflie-storage compressed: the show does not fit the trajectory memory "
+                             f"({MEMORY_BYTES} bytes) in the compressed format within --tolerance-m {tol:g} (its "
+                             "millimetre storage needs about 2 mm): use --crazyflie-storage pieces (uploads in parts) "
+                             "or a larger --tolerance-m"])
+        return x
     t, bounds, cuts, worst = fit_show(result, tol, tol_yaw, fit_rate_hz, result.show.ground_z_m)
+    if storage == "auto" and len(cuts) > 2:
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, start_skew_ms / 1000.0,
+                              list(warnings))
+        if x is not None:
+            return x
+        warnings.append("the show fits the trajectory memory neither as pieces nor compressed: it flies in parts")
     fit = evaluate(result.vrb, result.local, t)
     names = list(result.show.vehicle_names)
     trajs, part_pieces, reports = {}, {}, []
@@ -314,20 +390,22 @@ def part_file(name: str, part: Part, parts: int) -> str:
     return f"{name}.csv" if parts == 1 else f"{name}.part{part.index + 1:02d}.csv"
 
 
-def bundle(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> dict[str, str]:
+def bundle(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> dict[str, str | bytes]:
     """Every file of the export: per vehicle its pieces (NAME.csv, the whole show, and, when the
     show needs several uploads, NAME.partNN.csv), a crazyflies.yaml fragment for Crazyswarm2 and a
     crazyflie_py script that flies the show. Raises SpecError when two files would share a name
     (names are compared case-insensitively: file systems may not tell them apart)."""
     names = list(result.show.vehicle_names)
-    files: dict[str, str] = {}
+    files: dict[str, str | bytes] = {}
     for name in names:
-        files[f"{name}.csv"] = csv_text(x.trajectories[name])
-        if len(x.parts) > 1:
+        files[f"{name}.csv"] = csv_text(x.trajectories[name])  # compressed: the pieces as the firmware decodes them
+        if x.storage == "compressed":
+            files[f"{name}.bin"] = x.compressed[name].pack()
+        elif len(x.parts) > 1:
             for part, pieces in zip(x.parts, x.part_pieces[name]):
                 files[part_file(name, part, len(x.parts))] = csv_text(pieces)
     files["crazyflies.yaml"] = _crazyflies_yaml(result, uris)
-    files["fly_show.py"] = _script(result, x)
+    files["fly_show.py"] = _script_compressed(result, x, uris) if x.storage == "compressed" else _script(result, x)
     seen: dict[str, str] = {}
     problems = []
     for f in list(files) + ["crazyflie_report.json"]:
@@ -352,6 +430,90 @@ def _crazyflies_yaml(result: ShowResult, uris: dict[str, str]) -> str:
         lines += [f"  {name}:", "    enabled: true", f"    uri: {uri}", f"    initial_position: [{x:.4f}, {y:.4f}, {z:.4f}]",
                   f"    type: {ROBOT_TYPE}"]
     return "\n".join(lines) + "\n"
+
+
+def _script_compressed(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> str:
+    """A cflib script for a show in the compressed format (Crazyswarm2's servers upload
+    uncompressed pieces only): one upload per vehicle of the certified bytes, one start each with
+    relative_position=False (honoured on every link: no shift to the current setpoint), land."""
+    names = list(result.show.vehicle_names)
+    links = {name: uris.get(name, f"radio://0/80/2M/E7E7E7E7{n + 1:02X}") for n, name in enumerate(names)}
+    pieces = {name: x.compressed[name].pieces for name in names}
+    duration = result.vrb.end - result.vrb.start
+    return f'''"""Fly {result.show.name!r} with cflib, as exported by vrbopt: compressed trajectories.
+
+Each vehicle's NAME.bin is the firmware's compressed trajectory, written as it is into trajectory
+memory (one upload, {max(c.nbytes() for c in x.compressed.values())} bytes at most of 4096) and
+started once with relative_position=False, so the show flies in its own coordinates whatever
+the vehicle's setpoint was. Run it next to the .bin files with the vehicles on the ground at
+their initial positions (crazyflies.yaml), powered on less than {x.max_uptime_s:g} s ago, and a
+Crazyradio; the starts go out link by link (certified for a skew of {x.start_skew_s * 1e3:g} ms).
+"""
+
+import time
+from pathlib import Path
+
+import cflib.crtp
+from cflib.crazyflie.high_level_commander import HighLevelCommander
+from cflib.crazyflie.mem import MemoryElement
+from cflib.crazyflie.swarm import CachedCfFactory, Swarm
+
+HERE = Path(__file__).resolve().parent
+LINKS = {links!r}
+PIECES = {pieces!r}
+TRAJECTORY_ID = 1
+DURATION_S = {duration!r}
+NAMES = {{uri: name for name, uri in LINKS.items()}}
+
+
+class Stored:
+    """The certified bytes, packed as they are (cflib's trajectory memory calls pack())."""
+
+    def __init__(self, data):
+        self.data = data
+
+    def pack(self):
+        return self.data
+
+
+def upload(scf):
+    name = NAMES[scf.cf.link_uri]
+    memory = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
+    memory.trajectory = [Stored((HERE / f"{{name}}.bin").read_bytes())]
+    if not memory.write_data_sync():
+        raise RuntimeError(f"{{name}}: the trajectory upload failed")
+    scf.cf.high_level_commander.define_trajectory(TRAJECTORY_ID, 0, PIECES[name],
+                                                  type=HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED)
+
+
+def arm(scf):
+    if hasattr(scf.cf.platform, "send_arming_request"):
+        scf.cf.platform.send_arming_request(True)
+
+
+def start(scf):
+    scf.cf.high_level_commander.start_trajectory(TRAJECTORY_ID, 1.0, relative_position=False)
+
+
+def land(scf):
+    scf.cf.high_level_commander.land(0.0, 2.0)
+
+
+def main():
+    cflib.crtp.init_drivers()
+    with Swarm(list(LINKS.values()), factory=CachedCfFactory(rw_cache=str(HERE / "cache"))) as swarm:
+        swarm.parallel_safe(upload)
+        swarm.parallel_safe(arm)
+        time.sleep(1.0)
+        swarm.parallel_safe(start)
+        time.sleep(DURATION_S + 1.0)
+        swarm.parallel_safe(land)
+        time.sleep(2.5)
+
+
+if __name__ == "__main__":
+    main()
+'''
 
 
 def _script(result: ShowResult, x: CrazyflieExport) -> str:

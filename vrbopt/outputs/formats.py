@@ -21,7 +21,7 @@ from typing import Any, Protocol
 from ..checks import Violation, distinct
 from ..pipeline import ShowResult
 from . import crazyflie
-from .crazyflie_export import MAX_UPTIME_S, bundle, default_tolerance, export_crazyflie
+from .crazyflie_export import MAX_UPTIME_S, START_SKEW_MS, bundle, default_tolerance, export_crazyflie
 from .skyc import export_skybrush
 from .summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table
 
@@ -103,11 +103,22 @@ class CrazyfliePieces:
                                   "help": "crazyflie: the vehicles' longest time since power-on at the show's start the "
                                           "flown pieces are certified for (the firmware's float32 clock coarsens with "
                                           f"it; default {MAX_UPTIME_S:g} s: power-cycle before a show when longer)"},
-               0.0, 30.0 * 86400.0),)
+               0.0, 30.0 * 86400.0),
+        Option("--crazyflie-storage", {"choices": ["auto", "pieces", "compressed"], "default": "auto",
+                                       "help": "crazyflie: uncompressed pieces (Crazyswarm2; parts when longer than the "
+                                               "memory) or the firmware's compressed format (one upload, cflib); auto: "
+                                               "pieces when they fit one upload, else compressed when it fits, else parts"}),
+        Option("--start-skew-ms", {"type": float, "default": START_SKEW_MS, "metavar": "MS",
+                                   "help": "crazyflie: the start-time skew between vehicles certified when they are "
+                                           f"started one by one (the compressed format's script; default {START_SKEW_MS:g})"},
+               0.0, 1000.0),
+    )
 
     def export(self, result: ShowResult, tolerance_m: float | None, yaw_tolerance_deg: float, args: Any) -> Exported:
         x = export_crazyflie(result, tolerance_m, yaw_tolerance_deg,
-                             max_uptime_s=float(getattr(args, "max_uptime_s", MAX_UPTIME_S)))
+                             max_uptime_s=float(getattr(args, "max_uptime_s", MAX_UPTIME_S)),
+                             storage=str(getattr(args, "crazyflie_storage", "auto")),
+                             start_skew_ms=float(getattr(args, "start_skew_ms", START_SKEW_MS)))
         lines = (crazyflie_flown_lines(result, x) + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES)
                  + ["warning: " + w for w in x.warnings])
         return Exported(dict(bundle(result, x, result.show.uris)), "crazyflie_report.json", crazyflie_report(result, x),

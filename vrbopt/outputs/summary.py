@@ -132,6 +132,10 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
         apart, limit = distinct(c.separation_m, c.clearance.limit_m, 4)
         lines.append(f"flown separation {apart} m (certified) between {c.clearance.pair[0]} and "
                      f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {limit} m")
+    if x.storage == "compressed":
+        lines.append(f"compressed format (pptraj_compressed.c): one upload per vehicle, "
+                     f"{max(ct.nbytes() for ct in x.compressed.values())} bytes at most of {MEMORY_BYTES}; "
+                     f"fly_show.py uses cflib; certified for a start skew of {x.start_skew_s * 1e3:g} ms")
     if len(x.parts) > 1:
         lines.append(f"{len(x.parts)} upload parts, common to every vehicle, starting at "
                      + ", ".join(f"{p.start_s - result.vrb.start:.2f} s" for p in x.parts)
@@ -150,6 +154,7 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
         "allowance_m": c.allowance_m, "max_uptime_s": x.max_uptime_s,
+        "storage": x.storage, "start_skew_s": x.start_skew_s,
         "certified_between_samples": {q: margin_dict(m) for q, m in c.limits.extremes.items()},
         "violations": tagged(result.diagnostics.all_violations, c.violations),
         "parts": [{"part": p.index + 1, "start_s": p.start_s - result.vrb.start, "end_s": p.end_s - result.vrb.start,
