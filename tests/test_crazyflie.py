@@ -116,12 +116,28 @@ def plan_position(result, t):
 
 
 # ------------------------------------------------------------------ tests
-def test_default_export_of_the_paper_show_flies_certified(paper, tmp_path, capsys):
+def test_the_paper_show_is_too_tight_for_crazyswarm2s_repeated_start(tmp_path, capsys):
+    """By default the pieces are certified for Crazyswarm2's broadcast start: 15 repeats 1 ms apart,
+    each restarting the show, so vehicles may start up to 14 ms apart. The paper show's 5 mm
+    margin does not cover that: exit 3, saying what a synchronous start would keep."""
     code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    report = json.loads((tmp_path / "crazyflie_report.json").read_text())
+    assert code == 3 and "starts up to 14 ms apart" in out and "with a synchronous start the flown separation" in out
+    assert report["start_skew_s"] == pytest.approx(0.014) and report["synchronous_separation_m"] >= 0.6
+
+
+def test_default_export_of_the_paper_show_flies_certified(paper, tmp_path, capsys):
+    """With a synchronous start (``--start-skew-ms 0``) the pieces pass, and the placement the
+    margin covers is stated and written into fly_show.py."""
+    code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path),
+                 "--start-skew-ms", "0"])
     out = capsys.readouterr().out
     assert code == 0 and out.startswith("OK: paper_airshow: the plan and the exported Crazyflie pieces pass"), out
     report = json.loads((tmp_path / "crazyflie_report.json").read_text())
     assert report["passed"] and report["flown_separation"]["certified_m"] >= 0.6
+    assert 0.0 < report["placement_m"] < 0.003 and f"PLACEMENT_M = {report['placement_m']!r}" in (
+        tmp_path / "fly_show.py").read_text()
     assert any("planned for the vehicle model 'hummingbird'" in w for w in report["warnings"])
     # evaluated as the firmware does, from the bytes cflib uploads: within the tolerance of the plan
     t = np.linspace(paper.vrb.start, paper.vrb.end, 35501)
@@ -141,7 +157,7 @@ def test_default_export_of_the_paper_show_flies_certified(paper, tmp_path, capsy
 
 def test_a_tolerance_that_breaks_the_clearance_fails_naming_the_pair(tmp_path, capsys):
     code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path),
-                 "--tolerance-m", "0.01"])
+                 "--tolerance-m", "0.01", "--start-skew-ms", "0"])
     first = capsys.readouterr().out.splitlines()[0]
     assert code == 3 and first.startswith("CHECKS FAILED") and "separation_m" in first
     report = json.loads((tmp_path / "crazyflie_report.json").read_text())
@@ -151,10 +167,12 @@ def test_a_tolerance_that_breaks_the_clearance_fails_naming_the_pair(tmp_path, c
                  str(tmp_path / "x"), "--tolerance-m", "10"]) == 2  # refused outright
 
 
-def fake_crazyflie_py(calls):
+def fake_crazyflie_py(calls, positions=None):
     """A stand-in for crazyflie_py with the real signatures (Crazyswarm2's crazyflie.py and
-    uav_trajectory.py), recording every call with the simulated time."""
+    uav_trajectory.py), recording every call with the simulated time; ``positions`` name -> the
+    pose ``get_position`` reports (none: no pose received, as crazyflie_py raises AttributeError)."""
     clock = {"t": 0.0}
+    positions = positions if positions is not None else {}
 
     class TimeHelper:
         def time(self):
@@ -169,6 +187,11 @@ def fake_crazyflie_py(calls):
 
         def uploadTrajectory(self, trajectoryId, pieceOffset, trajectory):  # noqa: N802, N803
             calls.append(("upload", clock["t"], self.name, trajectoryId, pieceOffset, trajectory))
+
+        def get_position(self):
+            if self.name not in positions:
+                raise AttributeError("position")
+            return positions[self.name]
 
     class Server:
         def __init__(self, names):
@@ -202,7 +225,7 @@ def fake_crazyflie_py(calls):
 
 
 def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, monkeypatch):
-    x = export_crazyflie(paper, tol_m=2e-4)
+    x = export_crazyflie(paper, tol_m=2e-4, storage="pieces")  # parts: only when asked for
     assert len(x.parts) >= 3  # the show needs several uploads per vehicle
     files = bundle(paper, x, {})
     for name, text in files.items():
@@ -211,7 +234,9 @@ def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, 
         for name in paper.show.vehicle_names:
             assert 2 <= x.part_pieces[name][p.index].pieces <= REGION_PIECES
     calls = []
-    package, sub, names = fake_crazyflie_py(calls)
+    first = plan_position(paper, np.array([paper.vrb.start]))[0]
+    package, sub, names = fake_crazyflie_py(calls, {n: [round(float(v), 6) for v in first[k]]
+                                                    for k, n in enumerate(paper.show.vehicle_names)})
     names += list(paper.show.vehicle_names)
     monkeypatch.setitem(sys.modules, "crazyflie_py", package)
     monkeypatch.setitem(sys.modules, "crazyflie_py.uav_trajectory", sub)
@@ -326,3 +351,89 @@ def test_the_float32_clock_at_the_stated_uptime_is_in_the_allowance():
         assert err <= _allowance(tr, show_s, 1.1 * speed, uptime)
     # after a day the clock's error is millimetres: outside what a fresh vehicle is certified for
     assert err > 1e-3 and err > _allowance(tr, show_s, 1.1 * speed, 0.0)
+
+
+@pytest.mark.parametrize("where, refused", [(None, "no position known"), (0.01, "stands 10.0 mm from its initial position")])
+def test_the_script_refuses_a_start_the_certificate_does_not_cover(paper, tmp_path, monkeypatch, where, refused):
+    """fly_show.py checks, before the start, that every vehicle stands within the certified
+    placement of its initial position (a start that keeps where a vehicle stands shifts its show
+    that far): no pose, or a vehicle 1 cm off, and it refuses, having started nothing."""
+    x = export_crazyflie(paper, start_skew_ms=0.0)
+    for name, text in bundle(paper, x, {}).items():
+        (tmp_path / name).write_text(text)
+    first = np.round(plan_position(paper, np.array([paper.vrb.start]))[0], 6)
+    positions = None
+    if where is not None:  # every vehicle at its initial position but the first, `where` off along x
+        positions = {n: (first[k] + [where if k == 0 else 0.0, 0.0, 0.0]).tolist()
+                     for k, n in enumerate(paper.show.vehicle_names)}
+    calls = []
+    package, sub, names = fake_crazyflie_py(calls, positions)
+    names += list(paper.show.vehicle_names)
+    monkeypatch.setitem(sys.modules, "crazyflie_py", package)
+    monkeypatch.setitem(sys.modules, "crazyflie_py.uav_trajectory", sub)
+    code = compile((tmp_path / "fly_show.py").read_text(), str(tmp_path / "fly_show.py"), "exec")
+    with pytest.raises(SystemExit, match=refused):
+        exec(code, {"__name__": "__main__", "__file__": str(tmp_path / "fly_show.py")})  # noqa: S102
+    assert not [c for c in calls if c[0] == "start"]
+
+
+def test_a_one_upload_show_replayed_through_crazyswarm2s_start_keeps_its_clearance(tmp_path, monkeypatch):
+    """The nine-vehicle, 3-minute show (one upload of pieces per vehicle) run by fly_show.py on a
+    stand-in of crazyflie_py, then replayed on the firmware's playback as the cpp server delivers
+    the start: a broadcast after 30 ms of latency, repeated 15 times 1 ms apart, each vehicle
+    receiving a random subset and restarting at every repeat it receives (pptraj playback,
+    float32). With relative = true (what cpp sends) each vehicle starts from where it stands, up to
+    the certified placement from its initial position; with relative = false from its initial
+    position. Either way every pair keeps its clearance ellipsoid, and every vehicle stays within
+    the fit tolerance plus its allowance of the plan."""
+    from test_crazyflie_compressed import nine_vehicles  # the same show as the compressed tests
+    result = solve_show(parse_show(nine_vehicles()))
+    x = export_crazyflie(result)
+    assert x.storage == "pieces" and len(x.parts) == 1 and x.certificate.passed and x.placement_m > 0
+    for name, text in bundle(result, x, {}).items():
+        (tmp_path / name).write_text(text)
+    first = np.round(plan_position(result, np.array([result.vrb.start]))[0], 6)
+    names = list(result.show.vehicle_names)
+    rng = np.random.default_rng(7)
+    offsets = rng.normal(size=(len(names), 3))
+    offsets *= x.placement_m * rng.uniform(0.5, 1.0, (len(names), 1)) / np.linalg.norm(offsets, axis=1, keepdims=True)
+    calls = []
+    package, sub, fake_names = fake_crazyflie_py(calls, {n: (first[k] + offsets[k]).tolist() for k, n in enumerate(names)})
+    fake_names += names
+    monkeypatch.setitem(sys.modules, "crazyflie_py", package)
+    monkeypatch.setitem(sys.modules, "crazyflie_py.uav_trajectory", sub)
+    code = compile((tmp_path / "fly_show.py").read_text(), str(tmp_path / "fly_show.py"), "exec")
+    exec(code, {"__name__": "__main__", "__file__": str(tmp_path / "fly_show.py")})  # noqa: S102
+    (start,) = [c for c in calls if c[0] == "start"]
+    repeats = start[1] + 0.030 + 0.001 * np.arange(15)  # latency, then the server's repeats
+    received = [np.sort(rng.choice(15, size=rng.integers(1, 16), replace=False)) for _ in names]
+    begins = np.array([repeats[r[-1]] for r in received])  # the last repeat received restarts it
+    assert np.ptp(begins) <= x.start_skew_s + 1e-12
+    t = np.arange(begins.max(), begins.min() + (result.vrb.end - result.vrb.start), 1e-3)
+    plan = plan_position(result, t - begins.mean() + result.vrb.start)
+    vertical = result.show.clearance_vertical_m
+    for relative in (True, False):
+        flown = []
+        for k, name in enumerate(names):
+            pieces, _ = crazyswarm_loadcsv(tmp_path / f"{name}.csv")
+            d, c = unpack(cflib_bytes(pieces))
+            flown.append(piecewise_eval(d, c, t - begins[k]).astype(float) + (offsets[k] if relative else 0.0))
+            err = np.linalg.norm(flown[-1] - plan[:, k], axis=1).max()
+            assert err <= x.tolerance_m + x.certificate.allowance_m[name] + 1e-6, (relative, name, err)
+        flown = np.array(flown)
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                dd = flown[i] - flown[j]
+                a = result.show.clearance_m[i] + result.show.clearance_m[j]
+                cc = vertical[i] + vertical[j]
+                q = (dd[:, 0] ** 2 + dd[:, 1] ** 2) / a**2 + dd[:, 2] ** 2 / cc**2
+                assert q.min() >= 1.0 - 1e-9, (relative, names[i], names[j], q.min())
+
+
+def test_a_show_that_needs_parts_is_refused_unless_asked(paper, tmp_path, capsys):
+    """Nothing fits one upload at 0.2 mm (pieces or compressed): the export refuses (exit 2,
+    nothing written) and names the option that flies parts."""
+    code = main(["export", str(PROBLEMS / "paper_airshow.yaml"), "--format", "crazyflie", "--out", str(tmp_path / "x"),
+                 "--tolerance-m", "0.0002"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--crazyflie-storage pieces" in err and not (tmp_path / "x").exists()

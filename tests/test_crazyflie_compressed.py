@@ -17,6 +17,7 @@ from vrbopt import parse_show, solve_show
 from vrbopt.outputs import crazyflie_compressed as cc
 from vrbopt.outputs.crazyflie import CrazyflieFile
 from vrbopt.outputs.crazyflie_export import bundle, export_crazyflie
+from vrbopt.sampling import evaluate
 
 
 def nine_vehicles() -> dict:
@@ -165,6 +166,20 @@ def test_the_cflib_script_uploads_the_certified_bytes_and_starts_once(nine, tmp_
     fake_swarm.Swarm, fake_swarm.CachedCfFactory = Swarm, lambda rw_cache=None: None
     monkeypatch.setitem(sys.modules, "cflib.crazyflie.swarm", fake_swarm)
     monkeypatch.setattr("cflib.crtp.init_drivers", lambda: None)
+    first = evaluate(result.vrb, result.local, np.array([result.vrb.start])).position[0, 0]
+    estimate = {f"radio://0/80/2M/E7E7E7E7{n + 1:02X}": [round(float(v), 6) for v in first[n]] for n in range(9)}
+
+    class SyncLogger:  # cflib.crazyflie.syncLogger.SyncLogger: entries (timestamp, data, config)
+        def __init__(self, scf, config):
+            self.uri, self.names = scf.cf.link_uri, [v.name for v in config.variables]
+
+        def __enter__(self):
+            return iter([(0, dict(zip(self.names, estimate[self.uri])), None)])
+
+        def __exit__(self, *exc):
+            return False
+
+    monkeypatch.setattr("cflib.crazyflie.syncLogger.SyncLogger", SyncLogger)
     script = types.ModuleType("fly_show")
     script.__file__ = str(tmp_path / "fly_show.py")
     monkeypatch.setattr("time.sleep", lambda s: None)

@@ -252,7 +252,8 @@ def _candidate_pairs(coeffs: np.ndarray, threshold: float) -> np.ndarray:
 
 
 def certify_spheres(local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str]) -> ClearanceReport:
-    """Certified separation of a local plan (value shape (N, 3)) over its whole span.
+    """Certified separation of a local plan (value shape (N, 3)) over its whole span; ``radii_m``
+    (N,), or (S, N) radii per piece (an allowance that varies along the flight).
 
     The report names the pair with the smallest margin (certified distance minus its own
     s_i + s_j), which with mixed radii need not be the closest pair. A pair breaks its clearance
@@ -263,13 +264,19 @@ def certify_spheres(local: PiecewisePolynomial, radii_m: np.ndarray, names: list
     n_veh = local.value_shape[0]
     if n_veh < 2:
         return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
+    per_piece = np.ndim(radii_m) == 2
+    all_radii = radii_m
     limit_max = 2.0 * float(np.max(radii_m))
-    best: tuple[float, float, float, tuple[int, int], float] = (np.inf, np.inf, np.inf, (0, 1), float(local.start))
-    # margin, certified, achieved, pair, time
+    best: tuple[float, float, float, tuple[int, int], float, float] = (np.inf, np.inf, np.inf, (0, 1),
+                                                                      float(local.start), np.nan)
+    # margin, certified, achieved, pair, time, limit
     violations: list[Violation] = []
     h = local.durations
     for s in range(local.n_pieces):
         coeffs = local.coefficients[s]
+        if per_piece:
+            radii_m = all_radii[s]
+            limit_max = 2.0 * float(np.max(radii_m))
         start = coeffs[0]
         # an upper bound on this piece's smallest margin from its start, so pruning keeps it
         dist, idx = cKDTree(start).query(start, k=2)
@@ -299,7 +306,8 @@ def certify_spheres(local: PiecewisePolynomial, radii_m: np.ndarray, names: list
         k = int(np.argmin(margin))
         if margin[k] < best[0]:
             i, j = sorted(pairs[k])
-            best = (float(margin[k]), float(lower_m[k]), float(achieved_m[k]), (int(i), int(j)), float(t_min[k]))
+            best = (float(margin[k]), float(lower_m[k]), float(achieved_m[k]), (int(i), int(j)), float(t_min[k]),
+                    float(limit_pair[k]))
         for p in np.flatnonzero(lower_m < limit_pair - TOLERANCE):
             attained = achieved_m[p] < limit_pair[p] - TOLERANCE
             i, j = sorted(pairs[p])
@@ -312,10 +320,11 @@ def certify_spheres(local: PiecewisePolynomial, radii_m: np.ndarray, names: list
                     float(local.breaks[s] + a * h[s]), float(local.breaks[s] + b * h[s]), (int(i), int(j)),
                     bound=not attained,
                 ))
-    _, certified_m, achieved_min, (i, j), t_best = best
+    _, certified_m, achieved_min, (i, j), t_best, limit = best
     violations = merge_episodes(violations)  # a pair's violations on consecutive pieces
-    return ClearanceReport(certified_m, achieved_min, (names[i], names[j]), t_best, float(radii_m[i] + radii_m[j]),
-                           violations)
+    if not np.isfinite(limit):  # no pair ever came near: the limit of the named pair
+        limit = float(np.max(all_radii[..., i]) + np.max(all_radii[..., j]))
+    return ClearanceReport(certified_m, achieved_min, (names[i], names[j]), t_best, limit, violations)
 
 
 def merge_episodes(violations: list[Violation], gap_s: float = 0.0) -> list[Violation]:

@@ -136,6 +136,7 @@ def _report(x: np.ndarray, k2: float) -> tuple[tuple[float, float], str]:
 
 def certify_clearance(local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str],
                       vertical_m: np.ndarray | None = None, vrb=None) -> ClearanceReport:
+    # radii (N,), or (S, N) per piece of ``local``: see certify_spheres
     """Certified separation of a plan (value shape (N, 3)) over its whole span: spheres of radii
     ``radii_m`` (N,) (:func:`vrbopt.checks.certify_spheres`, in any frame), or, with ``vertical_m``
     (N,) vertical radii that differ from them, clearance ellipsoids in the world frame
@@ -155,13 +156,16 @@ def certify_ellipsoids(local: PiecewisePolynomial, horizontal_m: np.ndarray, ver
     n = local.value_shape[0]
     if n < 2:
         return ClearanceReport(np.inf, np.inf, ("", ""), local.start, 0.0, [])
-    big = np.maximum(horizontal_m, vertical_m)
-    reach = 2.0 * float(np.max(big))
+    per_piece = np.ndim(horizontal_m) == 2  # (S, N) radii: an allowance that varies along the flight
+    all_h, all_v = horizontal_m, vertical_m
     best = (np.inf, np.inf, np.inf, (0, 1), float(local.start), (), "", 0.0)  # margin, certified, achieved, pair, t, offsets, binds, limit
     violations: list[Violation] = []
     vrb_breaks = vrb.coordinates.breaks if vrb is not None else np.zeros(0)
     for s in range(local.n_pieces):
         coeffs = local.coefficients[s]
+        horizontal_m, vertical_m = (all_h[s], all_v[s]) if per_piece else (all_h, all_v)
+        big = np.maximum(horizontal_m, vertical_m)
+        reach = 2.0 * float(np.max(big))
         t0, t1 = local.breaks[s], local.breaks[s + 1]
         dist, idx = cKDTree(coeffs[0]).query(coeffs[0], k=2)
         start_margin = float(np.min(dist[:, 1] - big - big[idx[:, 1]]))
@@ -189,6 +193,8 @@ def certify_ellipsoids(local: PiecewisePolynomial, horizontal_m: np.ndarray, ver
         best, found = _branch_and_bound(piece, near, t0, t1, vrb_breaks, best, names)
         violations += found
     margin, certified, achieved, (i, j), t_best, offsets, binds, limit = best
+    if not np.isfinite(certified):  # no pair ever came near
+        limit = float(np.max(np.maximum(all_h, all_v)[..., i]) + np.max(np.maximum(all_h, all_v)[..., j]))
     return ClearanceReport(certified, achieved, (names[i], names[j]), t_best, limit, merge_episodes(violations),
                            offsets, binds)
 

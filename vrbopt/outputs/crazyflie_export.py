@@ -34,7 +34,7 @@ from ..checks import TOLERANCE, ClearanceReport, Violation
 from ..clearance import certify_clearance
 from ..errors import SpecError
 from ..pipeline import ShowResult
-from ..polynomial import PiecewisePolynomial
+from ..polynomial import PiecewisePolynomial, subdivided_bernstein
 from ..progress import progress
 from ..sampling import evaluate, sample_times
 from ..vehicle import PRESETS, VehicleModel
@@ -66,6 +66,14 @@ COMPRESSION_BUDGET_M = 1.5e-3
 #: format's cflib script: one start packet per link, in parallel threads; a Crazyradio sends a
 #: packet in about 1-2 ms, so about ten vehicles per radio start within 20 ms).
 START_SKEW_MS = 20.0
+#: The start-time skew (ms) certified for the broadcast start of Crazyswarm2 (pieces): its servers
+#: repeat a broadcast ``broadcasts.num_repeats`` = 15 times ``delay_between_repeats_ms`` = 1 ms
+#: apart (crazyflies.yaml), each repeat restarts the trajectory, and a vehicle that misses the
+#: last repeats starts up to 14 ms before the others.
+BROADCAST_SKEW_MS = 14.0
+#: The most a vehicle may stand from its initial position at the start that an export certifies
+#: when not told (the largest the clearance margin covers, up to this).
+MAX_PLACEMENT_M = 0.02
 #: float32 unit roundoff.
 U32 = 2.0**-24
 #: The uptime (s) at which the flown pieces are certified by default: the firmware's clock is
@@ -121,7 +129,9 @@ class CrazyflieExport:
     max_uptime_s: float = MAX_UPTIME_S  # the vehicles' uptime the certificate holds to
     storage: str = "pieces"  # "pieces" (uncompressed) or "compressed"
     compressed: dict = field(default_factory=dict)  # name -> CompressedTrajectory (compressed storage)
-    start_skew_s: float = 0.0  # the start-time skew certified (vehicles started one by one)
+    start_skew_s: float = 0.0  # the start-time skew certified (first to last vehicle)
+    placement_m: float = 0.0  # how far from its initial position a vehicle may stand at the start
+    synchronous_separation_m: float | None = None  # the flown separation of a synchronous, exact start
 
 
 def default_tolerance(result: ShowResult) -> float:
@@ -269,34 +279,76 @@ def target_vehicle(result: ShowResult) -> tuple[VehicleModel, list[str]]:
                 f"({cf.mass_kg:g} kg, rotors {cf.rotor_force_min_n:g}..{cf.rotor_force_max_n:g} N)"]
 
 
+def piece_speeds(position: PiecewisePolynomial) -> np.ndarray:
+    """(S, N) an upper bound of every vehicle's speed on every piece of ``position`` (value shape
+    (N, 3)): the norm of the largest Bernstein coefficients of the velocity, axis by axis."""
+    v = position.derivative(1)
+    to_b = subdivided_bernstein(v.degree, 1)[0]
+    b = np.einsum("ij,sjna->sina", to_b, v.coefficients)
+    return np.sqrt(np.sum(np.max(np.abs(b), axis=1) ** 2, axis=-1)) * (1.0 + 1e-12)
+
+
 def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
-                   uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0) -> FlownCertificate:
-    """Certify what the uploaded pieces fly (see the module docstring). ``skew_s``: the most one
-    vehicle's start may lag or lead the show's (started one by one, not by one broadcast); each
-    vehicle's allowance grows by it times its top speed."""
+                   uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0, placement_m: float = 0.0) -> FlownCertificate:
+    """Certify what the uploaded pieces fly (see the module docstring), for vehicles started up to
+    ``skew_s`` apart (first to last) and standing up to ``placement_m`` from their initial
+    positions at the start (a start that shifts the show to where a vehicle stands moves it that
+    far). A skew moves each vehicle along its path by at most its speed times half the skew from
+    the middle start time, so on every piece its allowance grows by that much (its own top speed
+    on the piece, not the show's)."""
     show = result.show
     names = list(show.vehicle_names)
     source = _flown_source(trajs, result.vrb.start)
     t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
     speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
-    allowance = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s) + skew_s * 1.1 * v
-                          for tr, v in zip(trajs, speed)])
+    base = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s) for tr, v in zip(trajs, speed)])
+    base = base + placement_m
+    allowance = base + 0.5 * skew_s * piece_speeds(source.position) if skew_s > 0 else base  # (S, N) or (N,)
     vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
     clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
+    worst = np.max(allowance, axis=0) if allowance.ndim == 2 else allowance
     if show.n_vehicles > 1:
         i, j = names.index(clearance.pair[0]), names.index(clearance.pair[1])
-        separation = clearance.certified_m - allowance[i] - allowance[j]
-        clearance = replace(clearance, limit_m=clearance.limit_m - float(allowance[i] + allowance[j]))
+        at = allowance[int(source.position.piece_index(np.array([clearance.time_s]))[0])] if allowance.ndim == 2 else allowance
+        separation = clearance.certified_m - at[i] - at[j]
+        clearance = replace(clearance, limit_m=clearance.limit_m - float(at[i] + at[j]))
     else:
         separation = math.inf
     # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)
-    floor = None if show.ground_z_m is None else show.ground_z_m - allowance
+    floor = None if show.ground_z_m is None else show.ground_z_m - (base - placement_m)
     limits = certify(source, vehicle, names, show.check_rate_hz, floor)
-    return FlownCertificate(clearance, float(separation), limits, dict(zip(names, allowance.tolist())), vehicle.name)
+    return FlownCertificate(clearance, float(separation), limits, dict(zip(names, worst.tolist())), vehicle.name)
+
+
+def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel, uptime_s: float,
+                  skew_s: float, placement_m: float | None) -> tuple[FlownCertificate, float, float | None]:
+    """The certificate for a start skew and a placement tolerance: ``placement_m`` as given, or
+    (None) the largest the clearance margin left by the skew covers, at most
+    :data:`MAX_PLACEMENT_M` (half the pair's margin: both vehicles may stand off), confirmed by
+    certifying with it."""
+    synchronous = None
+    if placement_m is not None:
+        cert = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, placement_m)
+    else:
+        placement_m = 0.0
+        cert = first = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, 0.0)
+        room = first.separation_m - first.clearance.limit_m if result.show.n_vehicles > 1 else np.inf
+        if not first.violations and room > 0:
+            trial = min(MAX_PLACEMENT_M, 0.5 * room * (1.0 - 1e-6))
+            for _ in range(4):  # ellipsoids turn with an offset: confirm, halving if it does not hold
+                attempt = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, trial)
+                if not attempt.violations:
+                    cert, placement_m = attempt, trial
+                    break
+                trial *= 0.5
+    if cert.violations and (skew_s > 0 or placement_m > 0):  # what the pieces themselves keep
+        synchronous = certify_pieces(result, trajs, vehicle, uptime_s, 0.0, 0.0).separation_m
+    return cert, placement_m, synchronous
 
 
 def compressed_export(result: ShowResult, tol: float, tol_yaw: float, fit_rate_hz: float, vehicle: VehicleModel,
-                      max_uptime_s: float, skew_s: float, warnings: list[str]) -> CrazyflieExport | None:
+                      max_uptime_s: float, skew_s: float, warnings: list[str],
+                      placement_m: float | None = None) -> CrazyflieExport | None:
     """The whole show in one upload per vehicle in the firmware's compressed format, or None when
     a vehicle's trajectory does not fit the memory. The pieces are fitted tighter than ``tol`` by
     the storage's rounding (:data:`COMPRESSION_BUDGET_M`), decoded as the firmware decodes them,
@@ -333,24 +385,27 @@ def compressed_export(result: ShowResult, tol: float, tol_yaw: float, fit_rate_h
     if short:
         warnings.append(f"{short[0]}: the compressed pieces end before the show (the firmware then holds the last point)")
     parts = [Part(0, float(t[0]), float(t[-1]), 1, 0)]
-    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle, max_uptime_s, skew_s)
+    certificate, placement, synchronous = certify_start(result, [trajs[n] for n in names], vehicle, max_uptime_s,
+                                                        skew_s, placement_m)
     return CrazyflieExport(trajs, {n: [trajs[n]] for n in names}, parts, reports, tol, certificate, warnings,
-                           max_uptime_s, "compressed", stored, skew_s)
+                           max_uptime_s, "compressed", stored, skew_s, placement, synchronous)
 
 
 def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg: float = 1.0,
                      fit_rate_hz: float = 200.0, max_uptime_s: float = MAX_UPTIME_S, storage: str = "auto",
-                     start_skew_ms: float = START_SKEW_MS) -> CrazyflieExport:
+                     start_skew_ms: float | None = None, placement_m: float | None = None) -> CrazyflieExport:
     """Fit, split into parts, and certify a show for the Crazyflie (nothing is written here).
 
     ``storage``: ``pieces`` (uncompressed, in parts when longer than the memory), ``compressed``
-    (one upload, or None of it: an error when it does not fit) or ``auto``: uncompressed when the
-    show fits one upload, else compressed when it fits, else uncompressed parts."""
+    (one upload, an error when it does not fit) or ``auto``: uncompressed when the show fits one
+    upload, else compressed when it fits, else an error (parts only when asked for)."""
     tol = default_tolerance(result) if tol_m is None else float(tol_m)
     tol_yaw = math.radians(tol_yaw_deg)
     vehicle, warnings = target_vehicle(result)
+    cflib_skew = (START_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
+    broadcast_skew = (BROADCAST_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
     if storage == "compressed":
-        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, start_skew_ms / 1000.0, warnings)
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, cflib_skew, warnings, placement_m)
         if x is None:
             raise SpecError([f"--crazyflie-storage compressed: the show does not fit the trajectory memory "
                              f"({MEMORY_BYTES} bytes) in the compressed format within --tolerance-m {tol:g} (its "
@@ -359,11 +414,20 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         return x
     t, bounds, cuts, worst = fit_show(result, tol, tol_yaw, fit_rate_hz, result.show.ground_z_m)
     if storage == "auto" and len(cuts) > 2:
-        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, start_skew_ms / 1000.0,
-                              list(warnings))
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, cflib_skew,
+                              list(warnings), placement_m)
         if x is not None:
             return x
-        warnings.append("the show fits the trajectory memory neither as pieces nor compressed: it flies in parts")
+        if not result.diagnostics.passed:  # not flyable anyway: exported in parts to show what would fly
+            warnings.append("the show needs several uploads (parts), as its plan fails its checks")
+        else:
+                raise SpecError([f"the show fits the trajectory memory ({MEMORY_BYTES} bytes) in one upload neither as pieces "
+                             "nor compressed within --tolerance-m {:g}: pass --crazyflie-storage pieces to fly it in "
+                             "parts (uploaded while it flies: see docs/exports.md for what Crazyswarm2's servers do with "
+                             "them) or a larger --tolerance-m".format(tol)])
+    if len(cuts) > 2:
+        warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies: the certificate "
+                        "covers the pieces and the start skew, not the uploads' timing (docs/exports.md)")
     fit = evaluate(result.vrb, result.local, t)
     names = list(result.show.vehicle_names)
     trajs, part_pieces, reports = {}, {}, []
@@ -377,8 +441,10 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         part_pieces[name] = [traj.take(first[k], first[k + 1]) for k in range(len(parts))]
         reports.append(FitReport(name, traj.pieces, worst[n][0], worst[n][1], traj.pieces * PIECE_BYTES,
                                  traj.pieces * PIECE_BYTES <= MEMORY_BYTES, [p.pieces for p in part_pieces[name]]))
-    certificate = certify_pieces(result, [trajs[n] for n in names], vehicle, max_uptime_s)
-    return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings, max_uptime_s)
+    certificate, placement, synchronous = certify_start(result, [trajs[n] for n in names], vehicle, max_uptime_s,
+                                                        broadcast_skew, placement_m)
+    return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings, max_uptime_s, "pieces", {},
+                           broadcast_skew, placement, synchronous)
 
 
 #: Crazyswarm2 robot type written into the crazyflies.yaml fragment.
@@ -440,6 +506,8 @@ def _script_compressed(result: ShowResult, x: CrazyflieExport, uris: dict[str, s
     links = {name: uris.get(name, f"radio://0/80/2M/E7E7E7E7{n + 1:02X}") for n, name in enumerate(names)}
     pieces = {name: x.compressed[name].pieces for name in names}
     duration = result.vrb.end - result.vrb.start
+    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]
+    initial = {name: [round(float(v), 6) + 0.0 for v in first[n]] for n, name in enumerate(names)}
     return f'''"""Fly {result.show.name!r} with cflib, as exported by vrbopt: compressed trajectories.
 
 Each vehicle's NAME.bin is the firmware's compressed trajectory, written as it is into trajectory
@@ -447,16 +515,20 @@ memory (one upload, {max(c.nbytes() for c in x.compressed.values())} bytes at mo
 started once with relative_position=False, so the show flies in its own coordinates whatever
 the vehicle's setpoint was. Run it next to the .bin files with the vehicles on the ground at
 their initial positions (crazyflies.yaml), powered on less than {x.max_uptime_s:g} s ago, and a
-Crazyradio; the starts go out link by link (certified for a skew of {x.start_skew_s * 1e3:g} ms).
+Crazyradio; the starts go out link by link (certified for a skew of {x.start_skew_s * 1e3:g} ms), and
+every vehicle must stand within {x.placement_m * 1e3:.2f} mm of its initial position (checked first).
 """
 
+import math
 import time
 from pathlib import Path
 
 import cflib.crtp
 from cflib.crazyflie.high_level_commander import HighLevelCommander
+from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.mem import MemoryElement
 from cflib.crazyflie.swarm import CachedCfFactory, Swarm
+from cflib.crazyflie.syncLogger import SyncLogger
 
 HERE = Path(__file__).resolve().parent
 LINKS = {links!r}
@@ -464,6 +536,9 @@ PIECES = {pieces!r}
 TRAJECTORY_ID = 1
 DURATION_S = {duration!r}
 NAMES = {{uri: name for name, uri in LINKS.items()}}
+#: Where each vehicle must stand at the start (m, world frame), and how closely.
+INITIAL = {initial!r}
+PLACEMENT_M = {x.placement_m!r}
 
 
 class Stored:
@@ -486,6 +561,22 @@ def upload(scf):
                                                   type=HighLevelCommander.TRAJECTORY_TYPE_POLY4D_COMPRESSED)
 
 
+def check_placement(scf):
+    """Refuse to start unless the vehicle's position estimate is where the certificate assumes."""
+    name = NAMES[scf.cf.link_uri]
+    config = LogConfig(name="position", period_in_ms=100)
+    for axis in "xyz":
+        config.add_variable(f"stateEstimate.{{axis}}", "float")
+    with SyncLogger(scf, config) as logger:
+        for _, data, _ in logger:
+            position = [data[f"stateEstimate.{{axis}}"] for axis in "xyz"]
+            break
+    off = math.dist(position, INITIAL[name])
+    if off > PLACEMENT_M:
+        raise RuntimeError(f"{{name}} stands {{off * 1e3:.1f}} mm from its initial position {{INITIAL[name]}}; "
+                           f"the show is certified for {{PLACEMENT_M * 1e3:.2f}} mm")
+
+
 def arm(scf):
     if hasattr(scf.cf.platform, "send_arming_request"):
         scf.cf.platform.send_arming_request(True)
@@ -503,6 +594,7 @@ def main():
     cflib.crtp.init_drivers()
     with Swarm(list(LINKS.values()), factory=CachedCfFactory(rw_cache=str(HERE / "cache"))) as swarm:
         swarm.parallel_safe(upload)
+        swarm.parallel_safe(check_placement)
         swarm.parallel_safe(arm)
         time.sleep(1.0)
         swarm.parallel_safe(start)
@@ -523,14 +615,21 @@ def _script(result: ShowResult, x: CrazyflieExport) -> str:
     parts = [(p.start_s - result.vrb.start, p.trajectory_id, p.piece_offset, part_file("{name}", p, len(x.parts)))
              for p in x.parts]
     duration = result.vrb.end - result.vrb.start
+    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]
+    initial = {name: [round(float(v), 6) + 0.0 for v in first[n]] for n, name in enumerate(names)}
     return f'''"""Fly {result.show.name!r} with Crazyswarm2 (crazyflie_py), as exported by vrbopt.
 
 Run it next to the CSV files, with the crazyflie server up (ros2 launch crazyflie launch.py).
 Every part is uploaded before it flies, into the memory region the flying part does not use, and
-started with one broadcast at its time; relative=False plays the show in its own coordinates
-(the default, relative=True, would shift it to start at the current setpoint).
+started with one broadcast at its time with relative=False. The default cpp server drops the
+flag on broadcasts (the firmware gets relative=true and starts each vehicle from where it stands),
+so the show is certified for vehicles standing within {x.placement_m * 1e3:.2f} mm of their initial
+positions, which this script checks before the start, and for starts up to {x.start_skew_s * 1e3:g} ms
+apart (the server repeats a broadcast 15 times 1 ms apart and each repeat restarts the show).
+Power-cycle vehicles that have been on for more than {x.max_uptime_s:g} s.
 """
 
+import math
 from pathlib import Path
 
 from crazyflie_py import Crazyswarm
@@ -541,6 +640,25 @@ VEHICLES = {names!r}
 #: (start s from the show's start, trajectory id, piece offset, file pattern)
 PARTS = {parts!r}
 DURATION_S = {duration!r}
+#: Where each vehicle must stand at the start (m, world frame), and how closely.
+INITIAL = {initial!r}
+PLACEMENT_M = {x.placement_m!r}
+
+
+def check_placement(cfs):
+    """Refuse to start unless every vehicle stands where the certificate assumes."""
+    for name, cf in cfs.items():
+        try:
+            position = cf.get_position()
+        except AttributeError:  # no pose received (motion capture or pose logging off)
+            position = None
+        if position is None:
+            raise SystemExit(f"{{name}}: no position known; the show is certified for vehicles within "
+                             f"{{PLACEMENT_M * 1e3:.2f}} mm of their initial positions")
+        off = math.dist(position, INITIAL[name])
+        if off > PLACEMENT_M:
+            raise SystemExit(f"{{name}} stands {{off * 1e3:.1f}} mm from its initial position {{INITIAL[name]}}; "
+                             f"the show is certified for {{PLACEMENT_M * 1e3:.2f}} mm")
 
 
 def upload(cfs, k):
@@ -557,6 +675,7 @@ def main():
     cfs = {{name: allcfs.crazyfliesByName[name] for name in VEHICLES}}
     for k in range(min(2, len(PARTS))):
         upload(cfs, k)
+    check_placement(cfs)
     t0 = time_helper.time()
     for k, (start, trajectory_id, _, _) in enumerate(PARTS):
         time_helper.sleep(max(0.0, t0 + start - time_helper.time()))

@@ -21,7 +21,15 @@ from typing import Any, Protocol
 from ..checks import Violation, distinct
 from ..pipeline import ShowResult
 from . import crazyflie
-from .crazyflie_export import MAX_UPTIME_S, START_SKEW_MS, bundle, default_tolerance, export_crazyflie
+from .crazyflie_export import (
+    BROADCAST_SKEW_MS,
+    MAX_PLACEMENT_M,
+    MAX_UPTIME_S,
+    START_SKEW_MS,
+    bundle,
+    default_tolerance,
+    export_crazyflie,
+)
 from .skyc import export_skybrush
 from .summary import crazyflie_flown_lines, crazyflie_report, crazyflie_table
 
@@ -108,17 +116,24 @@ class CrazyfliePieces:
                                        "help": "crazyflie: uncompressed pieces (Crazyswarm2; parts when longer than the "
                                                "memory) or the firmware's compressed format (one upload, cflib); auto: "
                                                "pieces when they fit one upload, else compressed when it fits, else parts"}),
-        Option("--start-skew-ms", {"type": float, "default": START_SKEW_MS, "metavar": "MS",
-                                   "help": "crazyflie: the start-time skew between vehicles certified when they are "
-                                           f"started one by one (the compressed format's script; default {START_SKEW_MS:g})"},
+        Option("--start-skew-ms", {"type": float, "default": None, "metavar": "MS",
+                                   "help": "crazyflie: the start-time skew between the first and the last vehicle the "
+                                           f"flown pieces are certified for (default {BROADCAST_SKEW_MS:g} ms for "
+                                           "Crazyswarm2's repeated broadcast, "
+                                           f"{START_SKEW_MS:g} ms for the compressed format's cflib script)"},
                0.0, 1000.0),
+        Option("--placement-m", {"type": float, "default": None, "metavar": "M",
+                                 "help": "crazyflie: how far from its initial position a vehicle may stand at the start "
+                                         "(fly_show.py checks it); default: the largest the clearance margin covers, "
+                                         f"up to {MAX_PLACEMENT_M:g} m"}, 0.0, 1.0),
     )
 
     def export(self, result: ShowResult, tolerance_m: float | None, yaw_tolerance_deg: float, args: Any) -> Exported:
         x = export_crazyflie(result, tolerance_m, yaw_tolerance_deg,
                              max_uptime_s=float(getattr(args, "max_uptime_s", MAX_UPTIME_S)),
                              storage=str(getattr(args, "crazyflie_storage", "auto")),
-                             start_skew_ms=float(getattr(args, "start_skew_ms", START_SKEW_MS)))
+                             start_skew_ms=getattr(args, "start_skew_ms", None),
+                             placement_m=getattr(args, "placement_m", None))
         lines = (crazyflie_flown_lines(result, x) + crazyflie_table(x.reports, crazyflie.MEMORY_BYTES)
                  + ["warning: " + w for w in x.warnings])
         return Exported(dict(bundle(result, x, result.show.uris)), "crazyflie_report.json", crazyflie_report(result, x),

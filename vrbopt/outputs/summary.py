@@ -132,6 +132,15 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
         apart, limit = distinct(c.separation_m, c.clearance.limit_m, 4)
         lines.append(f"flown separation {apart} m (certified) between {c.clearance.pair[0]} and "
                      f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {limit} m")
+    lines.append(f"start: certified for starts up to {x.start_skew_s * 1e3:g} ms apart"
+                 + (" (Crazyswarm2 repeats a broadcast 15 times 1 ms apart; each repeat restarts the show)"
+                    if x.storage == "pieces" else " (cflib starts one link after another)")
+                 + f" and vehicles within {x.placement_m * 1e3:.2f} mm of their initial positions (fly_show.py "
+                 "checks it; a start that keeps where a vehicle stands shifts its show that far)")
+    if c.violations and x.start_skew_s > 0 and x.synchronous_separation_m is not None:
+        lines.append(f"with a synchronous start the flown separation would be {x.synchronous_separation_m:.4f} m: "
+                     f"lower --start-skew-ms to what the start guarantees (Crazyswarm2: broadcasts.num_repeats - 1 "
+                     "times delay_between_repeats_ms) or widen the show's clearance margin")
     if x.storage == "compressed":
         lines.append(f"compressed format (pptraj_compressed.c): one upload per vehicle, "
                      f"{max(ct.nbytes() for ct in x.compressed.values())} bytes at most of {MEMORY_BYTES}; "
@@ -154,7 +163,8 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
         "allowance_m": c.allowance_m, "max_uptime_s": x.max_uptime_s,
-        "storage": x.storage, "start_skew_s": x.start_skew_s,
+        "storage": x.storage, "start_skew_s": x.start_skew_s, "placement_m": x.placement_m,
+        "synchronous_separation_m": x.synchronous_separation_m,
         "certified_between_samples": {q: margin_dict(m) for q, m in c.limits.extremes.items()},
         "violations": tagged(result.diagnostics.all_violations, c.violations),
         "parts": [{"part": p.index + 1, "start_s": p.start_s - result.vrb.start, "end_s": p.end_s - result.vrb.start,
