@@ -129,8 +129,9 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
              f"evaluates them) certified for the {c.target} preset, on the float32 clock up to "
              f"{x.max_uptime_s:g} s after power-on (power-cycle before the show when the vehicles have been on longer)"]
     if result.show.n_vehicles > 1:
-        apart, limit = distinct(c.separation_m, c.clearance.limit_m, 4)
-        lines.append(f"flown separation {apart} m (certified) between {c.clearance.pair[0]} and "
+        # the separation the pieces keep with the start skew; the placement spends the rest of the margin
+        apart, limit = distinct(c.separation_m + 2.0 * x.placement_m, c.clearance.limit_m, 4)
+        lines.append(f"flown separation {apart} m (certified, start skew included) between {c.clearance.pair[0]} and "
                      f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {limit} m")
     lines.append(f"start: certified for starts up to {x.start_skew_s * 1e3:g} ms apart"
                  + (" (Crazyswarm2 repeats a broadcast 15 times 1 ms apart; each repeat restarts the show)"
