@@ -248,6 +248,11 @@ def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, 
     assert [round(c[1], 6) for c in starts] == [round(p.start_s - paper.vrb.start, 6) for p in x.parts]
     assert all(c[5] is False for c in starts)  # relative=False
     assert calls[-1][0] == "land"
+    # an upload into a region flown from before waits out the latency of the last start
+    from vrbopt.outputs.crazyflie_export import UPLOAD_GUARD_S
+    for c in [c for c in calls if c[0] == "upload" and c[1] > 0]:
+        last_start = max(s[1] for s in starts if s[1] <= c[1])
+        assert c[1] - last_start >= UPLOAD_GUARD_S
     t = np.linspace(0.0, paper.vrb.end - paper.vrb.start, 71001)
     plan = plan_position(paper, t + paper.vrb.start)
     for n, name in enumerate(paper.show.vehicle_names):

@@ -71,6 +71,9 @@ START_SKEW_MS = 20.0
 #: apart (crazyflies.yaml), each repeat restarts the trajectory, and a vehicle that misses the
 #: last repeats starts up to 14 ms before the others.
 BROADCAST_SKEW_MS = 14.0
+#: How long (s) fly_show.py waits after starting a part before uploading into the region the
+#: previous part flew from (unacknowledged broadcasts arrive tens of milliseconds late).
+UPLOAD_GUARD_S = 0.5
 #: The most a vehicle may stand from its initial position at the start that an export certifies
 #: when not told (the largest the clearance margin covers, up to this).
 MAX_PLACEMENT_M = 0.02
@@ -427,7 +430,12 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
                              "them) or a larger --tolerance-m".format(tol)])
     if len(cuts) > 2:
         warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies: the certificate "
-                        "covers the pieces and the start skew, not the uploads' timing (docs/exports.md)")
+                        "covers the pieces and the start skew, not the uploads' timing nor the jump a part's repeated "
+                        "start makes at its switch (docs/exports.md)")
+        short = [k + 1 for k, (a, b) in enumerate(zip(cuts[1:-1], cuts[2:]), start=1) if t[b] - t[a] < UPLOAD_GUARD_S + 1.0]
+        if short:
+            warnings.append(f"upload part(s) {', '.join(map(str, short))} last less than {UPLOAD_GUARD_S + 1.0:g} s: the "
+                            "next part may not be uploaded before it starts")
     fit = evaluate(result.vrb, result.local, t)
     names = list(result.show.vehicle_names)
     trajs, part_pieces, reports = {}, {}, []
@@ -643,6 +651,9 @@ DURATION_S = {duration!r}
 #: Where each vehicle must stand at the start (m, world frame), and how closely.
 INITIAL = {initial!r}
 PLACEMENT_M = {x.placement_m!r}
+#: How long after a part's start the next upload waits (s): far beyond a broadcast's latency
+#: and repeats (tens of milliseconds), well within a part.
+UPLOAD_GUARD_S = {UPLOAD_GUARD_S!r}
 
 
 def check_placement(cfs):
@@ -681,7 +692,10 @@ def main():
         time_helper.sleep(max(0.0, t0 + start - time_helper.time()))
         allcfs.startTrajectory(trajectory_id, relative=False)
         if 1 <= k and k + 1 < len(PARTS):
-            upload(cfs, k + 1)  # into the region part k - 1 flew from
+            # into the region part k - 1 flew from, once every vehicle has surely left it: the
+            # broadcast is not acknowledged, so wait out its latency and repeats first
+            time_helper.sleep(UPLOAD_GUARD_S)
+            upload(cfs, k + 1)
     time_helper.sleep(max(0.0, t0 + DURATION_S - time_helper.time()) + 1.0)
     allcfs.land(targetHeight=0.0, duration=2.0)
     time_helper.sleep(2.0)
