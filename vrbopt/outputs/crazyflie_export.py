@@ -424,19 +424,24 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         if not result.diagnostics.passed:  # not flyable anyway: exported in parts to show what would fly
             warnings.append("the show needs several uploads (parts), as its plan fails its checks")
         else:
-                raise SpecError([f"the show fits the trajectory memory ({MEMORY_BYTES} bytes) in one upload neither as pieces "
-                             "nor compressed within --tolerance-m {:g}: pass --crazyflie-storage pieces to fly it in "
-                             "parts (uploaded while it flies: see docs/exports.md for what Crazyswarm2's servers do with "
-                             "them) or a larger --tolerance-m".format(tol)])
+            raise SpecError([f"the show fits the trajectory memory ({MEMORY_BYTES} bytes) in one upload neither as "
+                             f"pieces nor compressed within --tolerance-m {tol:g}: pass --crazyflie-storage pieces to "
+                             "fly it in parts (uploaded while it flies: see docs/exports.md for what Crazyswarm2's "
+                             "servers do with them) or a larger --tolerance-m"])
+    fit = evaluate(result.vrb, result.local, t)
     if len(cuts) > 2:
         warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies: the certificate "
                         "covers the pieces and the start skew, not the uploads' timing nor the jump a part's repeated "
                         "start makes at its switch (docs/exports.md)")
+        if broadcast_skew > 0:  # a vehicle that starts a part early (a repeat) jumps to its start
+            switch_speed = float(np.max(np.linalg.norm(fit.position[1][cuts[1:-1]], axis=-1)))
+            warnings.append(f"at a part switch a vehicle restarted by an early repeat of the broadcast jumps up to "
+                            f"{switch_speed * broadcast_skew * 1e3:.1f} mm ({switch_speed:.2f} m/s times the "
+                            f"{broadcast_skew * 1e3:g} ms skew)")
         short = [k + 1 for k, (a, b) in enumerate(zip(cuts[1:-1], cuts[2:]), start=1) if t[b] - t[a] < UPLOAD_GUARD_S + 1.0]
         if short:
             warnings.append(f"upload part(s) {', '.join(map(str, short))} last less than {UPLOAD_GUARD_S + 1.0:g} s: the "
                             "next part may not be uploaded before it starts")
-    fit = evaluate(result.vrb, result.local, t)
     names = list(result.show.vehicle_names)
     trajs, part_pieces, reports = {}, {}, []
     parts = [Part(k, float(t[a]), float(t[b]), 1 + k % 2, (k % 2) * REGION_PIECES if len(cuts) > 2 else 0)
