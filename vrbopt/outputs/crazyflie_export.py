@@ -74,6 +74,9 @@ BROADCAST_SKEW_MS = 14.0
 #: How long (s) fly_show.py waits after starting a part before uploading into the region the
 #: previous part flew from (unacknowledged broadcasts arrive tens of milliseconds late).
 UPLOAD_GUARD_S = 0.5
+#: Certifications spent searching a larger placement than the margin's bound gives, and the
+#: largest team the search is spent on (each step certifies every pair again).
+PLACEMENT_STEPS, PLACEMENT_SEARCH_VEHICLES = 5, 200
 #: The most a vehicle may stand from its initial position at the start that an export certifies
 #: when not told (the largest the clearance margin covers, up to this).
 MAX_PLACEMENT_M = 0.02
@@ -344,6 +347,18 @@ def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle:
                     cert, placement_m = attempt, trial
                     break
                 trial *= 0.5
+            # the margin above is a bound (pairs far apart are judged as spheres of their larger
+            # radius), so more may hold: bisect towards MAX_PLACEMENT_M, certifying each step
+            low, high = placement_m, MAX_PLACEMENT_M
+            for _ in range(PLACEMENT_STEPS if len(trajs) <= PLACEMENT_SEARCH_VEHICLES and low > 0 else 0):
+                trial = high if high - low > 0.5 * high else 0.5 * (low + high)
+                attempt = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, trial)
+                if attempt.violations:
+                    high = trial
+                else:
+                    cert, placement_m, low = attempt, trial, trial
+                if high - low <= 1e-4:
+                    break
     if cert.violations and (skew_s > 0 or placement_m > 0):  # what the pieces themselves keep
         synchronous = certify_pieces(result, trajs, vehicle, uptime_s, 0.0, 0.0).separation_m
     return cert, placement_m, synchronous
