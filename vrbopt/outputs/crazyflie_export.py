@@ -317,7 +317,13 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
         i, j = names.index(clearance.pair[0]), names.index(clearance.pair[1])
         at = allowance[int(source.position.piece_index(np.array([clearance.time_s]))[0])] if allowance.ndim == 2 else allowance
         separation = clearance.certified_m - at[i] - at[j]
-        clearance = replace(clearance, limit_m=clearance.limit_m - float(at[i] + at[j]))
+        limit = clearance.limit_m - float(at[i] + at[j])
+        if clearance.offsets_m and show.clearance_vertical_m is not None:  # an ellipsoid: its own radius along d
+            h, v = clearance.offsets_m
+            a_sum = show.clearance_m[i] + show.clearance_m[j]
+            c_sum = show.clearance_vertical_m[i] + show.clearance_vertical_m[j]
+            limit = float(np.hypot(h, v) / max(np.sqrt((h / a_sum) ** 2 + (v / c_sum) ** 2), 1e-300))
+        clearance = replace(clearance, limit_m=limit)
     else:
         separation = math.inf
     # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)
