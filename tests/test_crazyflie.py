@@ -170,7 +170,8 @@ def test_a_tolerance_that_breaks_the_clearance_fails_naming_the_pair(tmp_path, c
 def fake_crazyflie_py(calls, positions=None):
     """A stand-in for crazyflie_py with the real signatures (Crazyswarm2's crazyflie.py and
     uav_trajectory.py), recording every call with the simulated time; ``positions`` name -> the
-    pose ``get_position`` reports (none: no pose received, as crazyflie_py raises AttributeError)."""
+    last pose received. As crazyflie.py does, a vehicle without one has an empty ``get_pose()``
+    and ``get_position()`` reads [0, 0, 0]."""
     clock = {"t": 0.0}
     positions = positions if positions is not None else {}
 
@@ -188,10 +189,11 @@ def fake_crazyflie_py(calls, positions=None):
         def uploadTrajectory(self, trajectoryId, pieceOffset, trajectory):  # noqa: N802, N803
             calls.append(("upload", clock["t"], self.name, trajectoryId, pieceOffset, trajectory))
 
+        def get_pose(self):
+            return {"position": positions[self.name]} if self.name in positions else {}
+
         def get_position(self):
-            if self.name not in positions:
-                raise AttributeError("position")
-            return positions[self.name]
+            return positions.get(self.name, [0.0, 0.0, 0.0])
 
     class Server:
         def __init__(self, names):
@@ -245,7 +247,7 @@ def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, 
     exec(code, {"__name__": "__main__", "__file__": str(tmp_path / "fly_show.py")})  # noqa: S102
     # replay the recorded calls on firmware semantics, vehicle by vehicle
     starts = [c for c in calls if c[0] == "start"]
-    assert [round(c[1], 6) for c in starts] == [round(p.start_s - paper.vrb.start, 6) for p in x.parts]
+    assert [round(c[1] - starts[0][1], 6) for c in starts] == [round(p.start_s - paper.vrb.start, 6) for p in x.parts]
     assert all(c[5] is False for c in starts)  # relative=False
     assert calls[-1][0] == "land"
     # an upload into a region flown from before waits out the latency of the last start
@@ -267,7 +269,7 @@ def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, 
                 fw.snapshot.append(list(fw.memory[off:off + cnt]))
                 replay_starts.append((c[1], c[2], off, cnt))
         assert fw.uploads_into_active == 0  # the part that flies is never overwritten
-        flown = fw.position(t, replay_starts)
+        flown = fw.position(t + starts[0][1], replay_starts)  # the show starts at the first start
         assert np.linalg.norm(flown - plan[:, n], axis=1).max() <= 2e-4 + 1e-5
         step = np.linalg.norm(np.diff(flown, axis=0), axis=1)
         assert step.max() < 3e-3  # continuous across the part switches (1 kHz steps of a 1.5 m/s show)

@@ -134,3 +134,18 @@ def test_grid_25_warns_on_studios_acceleration_check_at_every_scene_rate(tmp_pat
     assert "the show turns its yaw" in text
     spec = json.loads(zipfile.ZipFile(tmp_path / "sky" / "show.skyc").read("show.json"))
     assert spec["settings"]["validation"]["maxVelocityXY"] == 3.0
+
+
+def test_the_yaw_warning_is_for_shows_that_turn():
+    """A show held at a constant 30 degree heading does not rely on yawControl; one that turns does."""
+    from vrbopt.outputs.skybrush import studio_warnings
+    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
+    for kf in data["keyframes"]:
+        kf["euler_deg"] = [0, 0, 30]
+        kf.pop("velocity", None)
+    still = solve_show(parse_show(data))
+    turning = solve_show(parse_show(yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())))
+    for result, warned in ((still, False), (turning, True)):
+        t = np.linspace(result.vrb.start, result.vrb.end, 49)
+        pos = result.local(t) + 0.0  # any positions: only the yaw is judged here
+        assert any("turns its yaw" in w for w in studio_warnings(result, t, pos)) is warned

@@ -48,6 +48,7 @@ from .checks import (
     merge_episodes,
 )
 from .polynomial import PiecewisePolynomial
+from .vrb import euler_zyx_jet
 
 #: Sub-intervals per piece the branch and bound starts from, its most halvings, and the most
 #: (sub-interval, pair) rows it refines at once (past it, what is inconclusive is reported).
@@ -56,17 +57,6 @@ SUBDIVISIONS, LEVELS, MAX_ROWS = 16, 40, 400_000
 #: the rounds that search the worst point closer (each 32 times narrower).
 EPISODE_POINTS, WORST_ROUNDS = 2049, 4
 _EPS = 8.0 * np.finfo(float).eps
-
-
-def rotation(angles: np.ndarray) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (..., 3, 3) from (..., 3) (roll, pitch, yaw), rad."""
-    sr, cr = np.sin(angles[..., 0]), np.cos(angles[..., 0])
-    sp, cp = np.sin(angles[..., 1]), np.cos(angles[..., 1])
-    sy, cy = np.sin(angles[..., 2]), np.cos(angles[..., 2])
-    rows = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr]]
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
 def _taylor(a: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -101,7 +91,7 @@ class _Pairs:
             d = d * tau[:, None] + c
         if self.vrb is None:
             return d
-        return np.einsum("rij,rj->ri", rotation(self.vrb.coordinates(t)[:, 3:6]), d)
+        return np.einsum("rij,rj->ri", euler_zyx_jet(self.vrb.coordinates(t)[None, :, 3:6])[0], d)
 
     def g(self, p: np.ndarray, x: np.ndarray) -> np.ndarray:
         return x[:, 0] ** 2 + x[:, 1] ** 2 + self.k2[p] * x[:, 2] ** 2
@@ -136,9 +126,9 @@ def _report(x: np.ndarray, k2: float) -> tuple[tuple[float, float], str]:
 
 def certify_clearance(local: PiecewisePolynomial, radii_m: np.ndarray, names: list[str],
                       vertical_m: np.ndarray | None = None, vrb=None) -> ClearanceReport:
-    # radii (N,), or (S, N) per piece of ``local``: see certify_spheres
     """Certified separation of a plan (value shape (N, 3)) over its whole span: spheres of radii
-    ``radii_m`` (N,) (:func:`vrbopt.checks.certify_spheres`, in any frame), or, with ``vertical_m``
+    ``radii_m`` (N,), or (S, N) per piece of ``local`` (:func:`vrbopt.checks.certify_spheres`, in
+    any frame), or, with ``vertical_m``
     (N,) vertical radii that differ from them, clearance ellipsoids in the world frame
     (:func:`certify_ellipsoids`; ``vrb`` the VRB that carries a local plan, None when ``local``
     is in the world frame already)."""

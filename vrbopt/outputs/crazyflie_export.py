@@ -63,8 +63,8 @@ REGION_PIECES = PIECES_PER_UPLOAD // 2
 #: moved up to 1 mm to continue the previous piece's derivatives.
 COMPRESSION_BUDGET_M = 1.5e-3
 #: The start-time skew (ms) certified for shows started vehicle by vehicle (the compressed
-#: format's cflib script: one start packet per link, in parallel threads; a Crazyradio sends a
-#: packet in about 1-2 ms, so about ten vehicles per radio start within 20 ms).
+#: format's cflib script: one start packet per link, in parallel threads). An assumption, not a
+#: measurement: about ten vehicles sharing a radio at a packet or two per millisecond.
 START_SKEW_MS = 20.0
 #: The start-time skew (ms) certified for the broadcast start of Crazyswarm2 (pieces): its servers
 #: repeat a broadcast ``broadcasts.num_repeats`` = 15 times ``delay_between_repeats_ms`` = 1 ms
@@ -294,22 +294,48 @@ def piece_speeds(position: PiecewisePolynomial) -> np.ndarray:
     return np.sqrt(np.sum(np.max(np.abs(b), axis=1) ** 2, axis=-1)) * (1.0 + 1e-12)
 
 
+@dataclass(frozen=True, eq=False)
+class Flight:
+    """What the uploaded pieces fly, prepared once for the clearance certificates of several
+    starts: the flown source, each vehicle's float32 allowance (N,) m, its speed bound on every
+    piece (S, N) m/s, and the limit and floor certificate (which no start changes)."""
+
+    source: FlownSource
+    float32_m: np.ndarray
+    speeds_mps: np.ndarray
+    limits: LimitCertificate
+
+
+def flight(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
+           uptime_s: float = MAX_UPTIME_S) -> Flight:
+    """The flown pieces, their float32 allowances, speed bounds and limit certificate."""
+    show = result.show
+    source = _flown_source(trajs, result.vrb.start)
+    t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
+    speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
+    float32 = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s)
+                        for tr, v in zip(trajs, speed)])
+    # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)
+    floor = None if show.ground_z_m is None else show.ground_z_m - float32
+    limits = certify(source, vehicle, list(show.vehicle_names), show.check_rate_hz, floor)
+    return Flight(source, float32, piece_speeds(source.position), limits)
+
+
 def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
-                   uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0, placement_m: float = 0.0) -> FlownCertificate:
+                   uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0, placement_m: float = 0.0,
+                   flown: Flight | None = None) -> FlownCertificate:
     """Certify what the uploaded pieces fly (see the module docstring), for vehicles started up to
     ``skew_s`` apart (first to last) and standing up to ``placement_m`` from their initial
     positions at the start (a start that shifts the show to where a vehicle stands moves it that
     far). A skew moves each vehicle along its path by at most its speed times half the skew from
     the middle start time, so on every piece its allowance grows by that much (its own top speed
-    on the piece, not the show's)."""
+    on the piece, not the show's). ``flown``: the :func:`flight` of these pieces, when made already."""
     show = result.show
     names = list(show.vehicle_names)
-    source = _flown_source(trajs, result.vrb.start)
-    t = sample_times(source.span[0], source.span[1], show.check_rate_hz)
-    speed = np.linalg.norm(source.position(t, 1), axis=-1).max(axis=0)  # (N,)
-    base = np.array([_allowance(tr, result.vrb.end - result.vrb.start, 1.1 * v, uptime_s) for tr, v in zip(trajs, speed)])
-    base = base + placement_m
-    allowance = base + 0.5 * skew_s * piece_speeds(source.position) if skew_s > 0 else base  # (S, N) or (N,)
+    flown = flown or flight(result, trajs, vehicle, uptime_s)
+    source = flown.source
+    base = flown.float32_m + placement_m
+    allowance = base + 0.5 * skew_s * flown.speeds_mps if skew_s > 0 else base  # (S, N) or (N,)
     vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
     clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
     worst = np.max(allowance, axis=0) if allowance.ndim == 2 else allowance
@@ -326,10 +352,7 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
         clearance = replace(clearance, limit_m=limit)
     else:
         separation = math.inf
-    # the floor holds to the firmware's own float32 resolution (a landing at z = 0 cannot do better)
-    floor = None if show.ground_z_m is None else show.ground_z_m - (base - placement_m)
-    limits = certify(source, vehicle, names, show.check_rate_hz, floor)
-    return FlownCertificate(clearance, float(separation), limits, dict(zip(names, worst.tolist())), vehicle.name)
+    return FlownCertificate(clearance, float(separation), flown.limits, dict(zip(names, worst.tolist())), vehicle.name)
 
 
 def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel, uptime_s: float,
@@ -339,16 +362,21 @@ def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle:
     :data:`MAX_PLACEMENT_M` (half the pair's margin: both vehicles may stand off), confirmed by
     certifying with it."""
     synchronous = None
+    flown = flight(result, trajs, vehicle, uptime_s)
+
+    def certified(skew: float, placement: float) -> FlownCertificate:
+        return certify_pieces(result, trajs, vehicle, uptime_s, skew, placement, flown)
+
     if placement_m is not None:
-        cert = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, placement_m)
+        cert = certified(skew_s, placement_m)
     else:
         placement_m = 0.0
-        cert = first = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, 0.0)
+        cert = first = certified(skew_s, 0.0)
         room = first.separation_m - first.clearance.limit_m if result.show.n_vehicles > 1 else np.inf
         if not first.violations and room > 0:
             trial = min(MAX_PLACEMENT_M, 0.5 * room * (1.0 - 1e-6))
             for _ in range(4):  # ellipsoids turn with an offset: confirm, halving if it does not hold
-                attempt = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, trial)
+                attempt = certified(skew_s, trial)
                 if not attempt.violations:
                     cert, placement_m = attempt, trial
                     break
@@ -358,7 +386,7 @@ def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle:
             low, high = placement_m, MAX_PLACEMENT_M
             for _ in range(PLACEMENT_STEPS if len(trajs) <= PLACEMENT_SEARCH_VEHICLES and low > 0 else 0):
                 trial = high if high - low > 0.5 * high else 0.5 * (low + high)
-                attempt = certify_pieces(result, trajs, vehicle, uptime_s, skew_s, trial)
+                attempt = certified(skew_s, trial)
                 if attempt.violations:
                     high = trial
                 else:
@@ -366,7 +394,7 @@ def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle:
                 if high - low <= 1e-4:
                     break
     if cert.violations and (skew_s > 0 or placement_m > 0):  # what the pieces themselves keep
-        synchronous = certify_pieces(result, trajs, vehicle, uptime_s, 0.0, 0.0).separation_m
+        synchronous = certified(0.0, 0.0).separation_m
     return cert, placement_m, synchronous
 
 
@@ -518,10 +546,15 @@ def bundle(result: ShowResult, x: CrazyflieExport, uris: dict[str, str]) -> dict
     return files
 
 
+def initial_positions(result: ShowResult) -> np.ndarray:
+    """(N, 3) where every vehicle stands when the show starts (m, world frame)."""
+    return evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]
+
+
 def _crazyflies_yaml(result: ShowResult, uris: dict[str, str]) -> str:
     """A fragment for Crazyswarm2's crazyflie/config/crazyflies.yaml: every vehicle, enabled, at
     the show's first position (the trajectory starts there, relative=False)."""
-    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]  # (N, 3) at the start
+    first = initial_positions(result)
     lines = ["# vrbopt: merge under `robots:` of crazyflie/config/crazyflies.yaml (Crazyswarm2).",
              "# initial_position: where each vehicle stands when the show starts (m, world frame).", "robots:"]
     for n, name in enumerate(result.show.vehicle_names):
@@ -540,8 +573,7 @@ def _script_compressed(result: ShowResult, x: CrazyflieExport, uris: dict[str, s
     links = {name: uris.get(name, f"radio://0/80/2M/E7E7E7E7{n + 1:02X}") for n, name in enumerate(names)}
     pieces = {name: x.compressed[name].pieces for name in names}
     duration = result.vrb.end - result.vrb.start
-    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]
-    initial = {name: [round(float(v), 6) + 0.0 for v in first[n]] for n, name in enumerate(names)}
+    initial = {name: [round(v, 6) + 0.0 for v in p] for name, p in zip(names, initial_positions(result).tolist())}
     return f'''"""Fly {result.show.name!r} with cflib, as exported by vrbopt: compressed trajectories.
 
 Each vehicle's NAME.bin is the firmware's compressed trajectory, written as it is into trajectory
@@ -649,8 +681,7 @@ def _script(result: ShowResult, x: CrazyflieExport) -> str:
     parts = [(p.start_s - result.vrb.start, p.trajectory_id, p.piece_offset, part_file("{name}", p, len(x.parts)))
              for p in x.parts]
     duration = result.vrb.end - result.vrb.start
-    first = evaluate(result.vrb, result.local, result.output_grid.times(0, 1)).position[0, 0]
-    initial = {name: [round(float(v), 6) + 0.0 for v in first[n]] for n, name in enumerate(names)}
+    initial = {name: [round(v, 6) + 0.0 for v in p] for name, p in zip(names, initial_positions(result).tolist())}
     return f'''"""Fly {result.show.name!r} with Crazyswarm2 (crazyflie_py), as exported by vrbopt.
 
 Run it next to the CSV files, with the crazyflie server up (ros2 launch crazyflie launch.py).
@@ -677,22 +708,21 @@ DURATION_S = {duration!r}
 #: Where each vehicle must stand at the start (m, world frame), and how closely.
 INITIAL = {initial!r}
 PLACEMENT_M = {x.placement_m!r}
+POSE_WAIT_S = 0.5
 #: How long after a part's start the next upload waits (s): far beyond a broadcast's latency
 #: and repeats (tens of milliseconds), well within a part.
 UPLOAD_GUARD_S = {UPLOAD_GUARD_S!r}
 
 
 def check_placement(cfs):
-    """Refuse to start unless every vehicle stands where the certificate assumes."""
+    """Refuse to start unless every vehicle stands where the certificate assumes. crazyflie_py
+    keeps the last /NAME/pose received (get_pose() is empty before the first one, and
+    get_position() then reads [0, 0, 0]); the time helper's sleep spins the node to receive them."""
     for name, cf in cfs.items():
-        try:
-            position = cf.get_position()
-        except AttributeError:  # no pose received (motion capture or pose logging off)
-            position = None
-        if position is None:
+        if not cf.get_pose():  # no pose received (motion capture or pose logging off)
             raise SystemExit(f"{{name}}: no position known; the show is certified for vehicles within "
                              f"{{PLACEMENT_M * 1e3:.2f}} mm of their initial positions")
-        off = math.dist(position, INITIAL[name])
+        off = math.dist(cf.get_position(), INITIAL[name])
         if off > PLACEMENT_M:
             raise SystemExit(f"{{name}} stands {{off * 1e3:.1f}} mm from its initial position {{INITIAL[name]}}; "
                              f"the show is certified for {{PLACEMENT_M * 1e3:.2f}} mm")
@@ -712,6 +742,7 @@ def main():
     cfs = {{name: allcfs.crazyfliesByName[name] for name in VEHICLES}}
     for k in range(min(2, len(PARTS))):
         upload(cfs, k)
+    time_helper.sleep(POSE_WAIT_S)  # receive every vehicle's latest pose
     check_placement(cfs)
     t0 = time_helper.time()
     for k, (start, trajectory_id, _, _) in enumerate(PARTS):

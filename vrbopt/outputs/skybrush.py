@@ -101,12 +101,14 @@ def studio_warnings(result, t: np.ndarray, pos: np.ndarray) -> list[str]:
     sees grows with the frame rate while the flight's does not."""
     names = result.show.vehicle_names
     warnings = []
-    own = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    for fps in sorted(set(STUDIO_FPS) | {round(own, 6)}):
-        times, p = studio_resample(t, pos, fps) if fps != round(own, 6) else (t, pos)
-        v = np.diff(p, axis=0) * fps if fps != round(own, 6) else np.diff(p, axis=0) / np.diff(t)[:, None, None]
-        a = np.diff(v, axis=0) * fps if fps != round(own, 6) else np.diff(v, axis=0) / np.diff(t)[1:, None, None]
-        at = "at the CSV's own rate" if fps == round(own, 6) else f"resampled to {fps:g} fps"
+    own = round(1.0 / float(np.median(np.diff(t))), 6) if t.size > 1 else 1.0
+    for fps in sorted(set(STUDIO_FPS) | {own}):
+        resampled = fps != own
+        times, p = studio_resample(t, pos, fps) if resampled else (t, pos)
+        dt = np.full(times.size - 1, 1.0 / fps) if resampled else np.diff(t)
+        v = np.diff(p, axis=0) / dt[:, None, None]
+        a = np.diff(v, axis=0) / dt[1:, None, None]
+        at = f"resampled to {fps:g} fps" if resampled else "at the CSV's own rate"
         checks = [("horizontal speed", np.linalg.norm(v[..., :2], axis=-1), "max_velocity_xy_mps", "m/s", times[1:]),
                   ("vertical speed", np.abs(v[..., 2]), "max_velocity_z_mps", "m/s", times[1:]),
                   ("acceleration", np.linalg.norm(a, axis=-1), "max_acceleration_mps2", "m/s^2", times[2:]),
@@ -117,10 +119,11 @@ def studio_warnings(result, t: np.ndarray, pos: np.ndarray) -> list[str]:
             k, n = np.unravel_index(np.argmax(values), values.shape)
             if values[k, n] > SKYBRUSH_LIMITS[key]:
                 why = (" (linear interpolation of the CSV turns its corners into velocity steps: a higher --rate "
-                       "smooths them)" if label == "acceleration" and fps != round(own, 6) else "")
+                       "smooths them)" if label == "acceleration" and resampled else "")
                 warnings.append(f"Studio's frame-by-frame {label} ({at}) {values[k, n]:.3f} {unit} of {names[n]} at "
                                 f"t = {when[k] - t[0]:.3f} s exceeds its default {SKYBRUSH_LIMITS[key]:g} {unit}{why}")
-    if result.vrb.coordinates.degree > 0 and np.ptp(result.vrb.coordinates.coefficients[..., 5]) > 1e-9:
+    yaw = result.vrb.coordinates.coefficients[..., 5]  # (S, degree + 1): every vehicle flies the VRB's yaw
+    if np.ptp(yaw[:, 0]) > 1e-9 or np.any(np.abs(yaw[:, 1:]) > 1e-9):
         warnings.append("the show turns its yaw: skybrush-server's Crazyflie driver does not fly show.skyc's yawControl "
                         "(a TODO in flockwave/server/ext/crazyflie/driver.py) and its MAVLink driver drops it without "
                         "the show_pro extension; the positions still fly as certified, each drone keeping its heading")

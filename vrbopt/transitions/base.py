@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict
 from ..clearance import certify_clearance
 from ..polynomial import PiecewisePolynomial, smoothstep_coefficients
 from ..vehicle import VehicleModel
-from ..vrb import VrbTrajectory
+from ..vrb import VrbTrajectory, euler_zyx_jet
 
 #: Ascending coefficients of the rest-to-rest progress s(tau): derivatives 1..4 vanish at 0 and 1.
 PROGRESS = smoothstep_coefficients(4)
@@ -108,6 +108,14 @@ class TransitionRequest:
         """(N, N) c_i + c_j, m: the pairs' vertical clearance (their horizontal one for spheres)."""
         c = self.clearance_m if self.clearance_vertical_m is None else self.clearance_vertical_m
         return c[:, None] + c[None, :]
+
+    def up(self, t: np.ndarray) -> np.ndarray:
+        """(T, 3) the world's up direction in the VRB frame at the times t (the third row of R_v;
+        straight up without a VRB, whose frame is then the world's)."""
+        if self.vrb is None:
+            return np.tile([0.0, 0.0, 1.0], (t.size, 1))
+        coords = self.vrb.coordinates
+        return euler_zyx_jet(coords(np.clip(t, coords.start, coords.end))[None, :, 3:6])[0, :, 2, :]
 
     def certify(self, local: PiecewisePolynomial):
         """The certified clearance of local paths for this request (spheres or ellipsoids, in the

@@ -36,7 +36,6 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..checks import check_actuators, merge_episodes
-from ..clearance import rotation
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -119,19 +118,10 @@ def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.nd
     transition infeasible."""
     lim = request.clearance_m[i] + request.clearance_m[j]
     squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
-    ups = up_directions(request, np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
+    ups = request.up(np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
     room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
             for e, u in ((x[i] - x[j], u) for x, u in zip((request.start, request.goal), ups))]
     return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
-
-
-def up_directions(request: TransitionRequest, t: np.ndarray) -> np.ndarray:
-    """(T, 3) the world's up direction in the VRB frame at the times t (the third row of R_v;
-    straight up without a VRB)."""
-    if request.vrb is None:
-        return np.tile([0.0, 0.0, 1.0], (t.size, 1))
-    coords = request.vrb.coordinates
-    return rotation(coords(np.clip(t, coords.start, coords.end))[:, 3:6])[:, 2, :]
 
 
 @lru_cache(maxsize=256)
@@ -199,7 +189,7 @@ class _Nlp:
         shape_parts: list[Any] = []
         if self.shaped:  # the world's up direction in the VRB frame at the samples, and 1 - k^2 per pair
             squash = 1.0 - (limits / request.vertical_limits()) ** 2
-            shape_parts = [up_directions(request, request.t0 + tau * request.duration_s),
+            shape_parts = [request.up(request.t0 + tau * request.duration_s),
                            [squash[i, j] for i, j in pairs]]
         parts: list[Any] = [request.start.ravel(), request.goal.ravel(), [request.duration_s]]
         n_eq = len(pairs) * k * 3 + (n * k * 3 if self.with_limits else 0)

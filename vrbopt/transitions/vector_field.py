@@ -10,7 +10,6 @@ import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from ..clearance import rotation
 from ..polynomial import PiecewisePolynomial
 from ..spline import make_problem, solve
 from .base import (
@@ -87,14 +86,14 @@ class VectorFieldTransition:
         squash = 1.0 - (limits / request.vertical_limits()) ** 2  # 1 - k^2 per pair; 0 for spheres
         shaped = bool(np.any(squash != 0.0))
         reach = d_inf / np.sqrt(max(float(np.min(1.0 - squash)), 1e-12)) if shaped else d_inf
-        up = _up_vector(request)
+        t0, span = request.t0, request.duration_s
 
         def metric(diff, tau, sq):
             """Distances (...,) and unit pushes (..., 3) of offsets diff (..., 3)."""
             if not shaped:
                 d = np.sqrt((diff * diff).sum(axis=-1))
                 return d, diff
-            u = up(tau)
+            u = request.up(np.array([t0 + float(tau) * span]))[0]
             along = diff @ u
             grad = diff - (sq * along)[..., None] * u
             return np.sqrt(np.maximum((diff * diff).sum(axis=-1) - sq * along * along, 0.0)), grad
@@ -184,20 +183,6 @@ class VectorFieldTransition:
         else:
             outcome = Outcome(OutcomeKind.OK)
         return TransitionPlan(local, self.name, outcome, time.perf_counter() - t_start, info)
-
-
-def _up_vector(request: TransitionRequest):
-    """tau -> the world's up direction (3,) in the VRB frame at t0 + tau T (the third row of
-    R_v); straight up when the request has no VRB (its frame is the world's)."""
-    if request.vrb is None:
-        return lambda tau: np.array([0.0, 0.0, 1.0])
-    coords, t0, span = request.vrb.coordinates, request.t0, request.duration_s
-
-    def up(tau):
-        t = min(max(t0 + float(tau) * span, coords.start), coords.end)
-        return rotation(coords(np.array([t]))[0, 3:6])[2]
-
-    return up
 
 
 def _side(e: np.ndarray) -> np.ndarray:
