@@ -15,7 +15,7 @@ from conftest import PROBLEMS
 from vrbopt import load_show, parse_show, solve_show
 from vrbopt.cli import main
 from vrbopt.outputs.crazyflie import HEADER, csv_text
-from vrbopt.outputs.crazyflie_export import REGION_PIECES, bundle, export_crazyflie
+from vrbopt.outputs.crazyflie_export import HL_COMMANDER_HZ, REGION_PIECES, bundle, export_crazyflie
 from vrbopt.sampling import evaluate
 
 F32 = np.float32
@@ -192,6 +192,9 @@ def fake_crazyflie_py(calls, positions=None):
         def get_pose(self):
             return {"position": positions[self.name]} if self.name in positions else {}
 
+        def startTrajectory(self, trajectoryId, timescale=1.0, reverse=False, relative=True, groupMask=0):  # noqa: N802, N803
+            calls.append(("ustart", clock["t"], self.name, trajectoryId, timescale, reverse, relative))
+
         def get_position(self):
             return positions.get(self.name, [0.0, 0.0, 0.0])
 
@@ -226,53 +229,114 @@ def fake_crazyflie_py(calls, positions=None):
     return package, sub, names
 
 
-def test_a_show_in_three_uploads_flies_as_one_under_the_script(paper, tmp_path, monkeypatch):
-    x = export_crazyflie(paper, tol_m=2e-4, storage="pieces")  # parts: only when asked for
-    assert len(x.parts) >= 3  # the show needs several uploads per vehicle
-    files = bundle(paper, x, {})
-    for name, text in files.items():
+def parts_show() -> dict:
+    """Four Crazyflies, 60 s: a square hopping between keyframes every 0.75 s (up to 0.8 m/s), more
+    pieces at a 0.1 mm tolerance than one upload holds."""
+    team = [{"name": f"cf{i + 1}", "clearance_m": 0.1, "slot": i} for i in range(4)]
+    kf = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
+          {"t_s": 4, "position_m": [0, 0, 1.2], "euler_deg": [0, 0, 0]}]
+    for k in range(1, 73):
+        kf.append({"t_s": 4 + 0.75 * k, "euler_deg": [0, 0, 10 * k],
+                   "position_m": [0.6 * np.sin(0.9 * k), 0.6 * np.cos(1.3 * k), 1.2 + 0.3 * np.sin(0.7 * k)]})
+    kf.append({"t_s": 60, "position_m": [0, 0, 0], "euler_deg": [0, 0, 720]})
+    return {"format": "vrbopt-show/1", "name": "hops", "vehicle": {"preset": "crazyflie"}, "team": team,
+            "formations": {"square": [[0.3 * (1 if i % 2 else -1), 0.3 * (1 if i // 2 else -1), 0] for i in range(4)]},
+            "keyframes": kf, "sequence": [{"hold": "square", "duration_s": 60}], "spline": {"floor_z_m": 0.0}}
+
+
+def test_a_show_in_parts_replayed_through_the_servers_timing_keeps_its_certificate(tmp_path, monkeypatch):
+    """A 60 s show that needs three uploads per vehicle, run by fly_show.py on a stand-in of
+    crazyflie_py, then replayed on the firmware's memory and playback (pptraj, float32) with the
+    cpp server's timing: every unicast start arrives 30 ms late plus up to the certified skew, some
+    twice (a retried packet restarts the part again), the host up to 2 ms late. Memory is read as
+    it is at every instant, so an upload into the flying region would show. Every vehicle stays
+    within the fit tolerance plus its allowance of the plan, every pair keeps its clearance
+    ellipsoid, no upload lands in the region a vehicle flies, and every switch finds the next
+    part's piece in the part that flies (the overlap)."""
+    from vrbopt.outputs.crazyflie_export import UPLOAD_GUARD_S
+    result = solve_show(parse_show(parts_show()))
+    x = export_crazyflie(result, tol_m=1e-4, storage="pieces")  # parts: only when asked for
+    names = list(result.show.vehicle_names)
+    assert len(x.parts) == 3 and x.start == "unicast" and x.certificate.passed
+    for name, text in bundle(result, x, {}).items():
         (tmp_path / name).write_text(text)
-    for p in x.parts:  # every part fits its memory region, and parts are common to all vehicles
-        for name in paper.show.vehicle_names:
+    for p in x.parts:  # every part fits its memory region, the next part's first piece included
+        for name in names:
             assert 2 <= x.part_pieces[name][p.index].pieces <= REGION_PIECES
+    first = np.round(plan_position(result, np.array([result.vrb.start]))[0], 6)
     calls = []
-    first = plan_position(paper, np.array([paper.vrb.start]))[0]
-    package, sub, names = fake_crazyflie_py(calls, {n: [round(float(v), 6) for v in first[k]]
-                                                    for k, n in enumerate(paper.show.vehicle_names)})
-    names += list(paper.show.vehicle_names)
+    package, sub, fake_names = fake_crazyflie_py(calls, {n: first[k].tolist() for k, n in enumerate(names)})
+    fake_names += names
     monkeypatch.setitem(sys.modules, "crazyflie_py", package)
     monkeypatch.setitem(sys.modules, "crazyflie_py.uav_trajectory", sub)
-    script = (tmp_path / "fly_show.py").read_text()
-    code = compile(script, str(tmp_path / "fly_show.py"), "exec")
+    code = compile((tmp_path / "fly_show.py").read_text(), str(tmp_path / "fly_show.py"), "exec")
     exec(code, {"__name__": "__main__", "__file__": str(tmp_path / "fly_show.py")})  # noqa: S102
-    # replay the recorded calls on firmware semantics, vehicle by vehicle
-    starts = [c for c in calls if c[0] == "start"]
-    assert [round(c[1] - starts[0][1], 6) for c in starts] == [round(p.start_s - paper.vrb.start, 6) for p in x.parts]
-    assert all(c[5] is False for c in starts)  # relative=False
-    assert calls[-1][0] == "land"
-    # an upload into a region flown from before waits out the latency of the last start
-    from vrbopt.outputs.crazyflie_export import UPLOAD_GUARD_S
-    for c in [c for c in calls if c[0] == "upload" and c[1] > 0]:
-        last_start = max(s[1] for s in starts if s[1] <= c[1])
-        assert c[1] - last_start >= UPLOAD_GUARD_S
-    t = np.linspace(0.0, paper.vrb.end - paper.vrb.start, 71001)
-    plan = plan_position(paper, t + paper.vrb.start)
-    for n, name in enumerate(paper.show.vehicle_names):
-        fw = Firmware()
-        fw.snapshot, replay_starts = [], []
-        for c in calls:
-            if c[0] == "upload" and c[2] == name:
-                fw.upload(c[3], c[4], cflib_bytes(c[5].pieces))
-            elif c[0] == "start":
-                fw.start(c[2], c[1], c[5])
-                off, cnt = fw.trajectories[c[2]]
-                fw.snapshot.append(list(fw.memory[off:off + cnt]))
-                replay_starts.append((c[1], c[2], off, cnt))
-        assert fw.uploads_into_active == 0  # the part that flies is never overwritten
-        flown = fw.position(t + starts[0][1], replay_starts)  # the show starts at the first start
-        assert np.linalg.norm(flown - plan[:, n], axis=1).max() <= 2e-4 + 1e-5
-        step = np.linalg.norm(np.diff(flown, axis=0), axis=1)
-        assert step.max() < 3e-3  # continuous across the part switches (1 kHz steps of a 1.5 m/s show)
+    assert not [c for c in calls if c[0] == "start"]  # no broadcast: cpp would drop relative=False
+    unicast = [c for c in calls if c[0] == "ustart"]
+    assert all(c[6] is False for c in unicast) and len(unicast) == len(names) * len(x.parts)
+    t0 = unicast[0][1]
+    rng = np.random.default_rng(11)
+    skew, latency = x.start_skew_s, 0.030
+    # per vehicle: [(arrival time, (trajectory id, part))], the last arrival restarting the part
+    arrivals = {n: [] for n in names}
+    host_late = {c[1]: rng.uniform(0.0, 0.002) for c in unicast}
+    for c in unicast:
+        at = c[1] + host_late[c[1]] + latency + rng.uniform(0.0, skew - 0.002)
+        part = len({p for _, (_, p) in arrivals[c[2]]})  # the vehicle's unicast starts so far
+        arrivals[c[2]].append((at, (c[3], part)))
+        if rng.random() < 0.3:  # a retry: the same start again, later within the window
+            arrivals[c[2]].append((rng.uniform(at, c[1] + latency + skew), (c[3], part)))
+    offsets = [a - c[1] for c in unicast for a, _ in arrivals[c[2]] if abs(a - c[1] - latency - skew / 2) <= skew]
+    assert max(offsets) - min(offsets) <= skew  # every start within the certified window
+    uploads = [c for c in calls if c[0] == "upload"]
+    mid = latency + 0.5 * skew  # the plan's clock: the window's middle
+    t = np.arange(t0 + latency + skew, t0 + (result.vrb.end - result.vrb.start), 1e-3)
+    plan = plan_position(result, t - t0 - mid + result.vrb.start)
+    flown = np.zeros((len(names), t.size, 3))
+    for n, name in enumerate(names):
+        memory = [None] * MEMORY_PIECES
+        defined = {}
+        events = sorted([(c[1], "upload", c) for c in uploads if c[2] == name]
+                        + [(a, "start", i) for a, i in arrivals[name]], key=lambda e: e[0])
+        active = None  # (t_begin, trajectory id)
+        for k, (when, kind, what) in enumerate(events):
+            if kind == "upload":
+                d, cc = unpack(cflib_bytes(what[5].pieces))
+                region = range(what[4], what[4] + d.size)
+                if active is not None:  # the flying trajectory is not written to
+                    off, cnt = defined[active[1]]
+                    assert not set(region) & set(range(off, off + cnt)), (name, when)
+                for j in range(d.size):
+                    memory[what[4] + j] = (d[j], cc[j])
+                defined[what[3]] = (what[4], d.size)
+                if when > t0:  # an upload in flight waits out the latency of the last start
+                    assert when - max(a for a, _ in arrivals[name] if a <= when) >= UPLOAD_GUARD_S - latency - skew
+            else:
+                active = (when, what[0], what[1])
+            until = events[k + 1][0] if k + 1 < len(events) else np.inf
+            sel = (t >= when) & (t < until)
+            if active is not None and sel.any():
+                off, cnt = defined[active[1]]
+                d = np.array([memory[off + j][0] for j in range(cnt)])
+                cc = np.array([memory[off + j][1] for j in range(cnt)])
+                flown[n, sel] = piecewise_eval(d, cc, t[sel] - active[0])
+                if active[2] + 1 < len(x.parts):
+                    # a part is left before its end: no hold of its last point, velocity 0 (the overlap)
+                    assert t[sel].max() - active[0] < float(np.sum(d, dtype=F32)), (name, when)
+        err = np.linalg.norm(flown[n] - plan[:, n], axis=1).max()
+        # relative=False: the setpoints do not move with where a vehicle stood (the placement)
+        assert err <= x.tolerance_m + x.certificate.allowance_m[name] - x.placement_m + 1e-6, (name, err)
+    vertical = result.show.clearance_vertical_m
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            dd = flown[i] - flown[j]
+            a = result.show.clearance_m[i] + result.show.clearance_m[j]
+            c = vertical[i] + vertical[j]
+            q = (dd[:, 0] ** 2 + dd[:, 1] ** 2) / a**2 + dd[:, 2] ** 2 / c**2
+            assert q.min() >= 1.0 - 1e-9, (names[i], names[j], q.min())
+    # continuous within the switch jumps the skew allows (1 kHz steps of a show below 1 m/s)
+    step = np.linalg.norm(np.diff(flown, axis=1), axis=-1)
+    assert step.max() < 1e-3 * 1.0 + skew * 1.0
 
 
 def test_every_file_loads_in_the_crazyswarm_loader_even_a_short_show(tmp_path):
@@ -419,12 +483,26 @@ def test_a_one_upload_show_replayed_through_crazyswarm2s_start_keeps_its_clearan
     t = np.arange(begins.max(), begins.min() + (result.vrb.end - result.vrb.start), 1e-3)
     plan = plan_position(result, t - begins.mean() + result.vrb.start)
     vertical = result.show.clearance_vertical_m
+    shifts = []  # relative = true: each repeat re-anchors on the last setpoint (planner.c)
+    for k, name in enumerate(names):
+        pieces, _ = crazyswarm_loadcsv(tmp_path / f"{name}.csv")
+        d, c = unpack(cflib_bytes(pieces))
+        ticks = start[1] + rng.uniform(0.0, 0.01) + np.arange(0, 0.1, 1.0 / HL_COMMANDER_HZ)  # 100 Hz setpoints
+        last_sp, shift, begin = first[k] + offsets[k], None, None  # on the ground: the position estimate
+        for when, kind in sorted([(repeats[r], "start") for r in received[k]] + [(u, "tick") for u in ticks]):
+            if kind == "start":
+                shift, begin = last_sp - piecewise_eval(d, c, np.zeros(1))[0].astype(float), when
+            elif begin is not None:
+                last_sp = piecewise_eval(d, c, np.array([when - begin]))[0].astype(float) + shift
+        shifts.append(shift)
+        drift = np.linalg.norm(shift - offsets[k])
+        assert drift <= x.start_drift_m[name] + 1e-9, (name, drift)  # the repeats' shift is in the bound
     for relative in (True, False):
         flown = []
         for k, name in enumerate(names):
             pieces, _ = crazyswarm_loadcsv(tmp_path / f"{name}.csv")
             d, c = unpack(cflib_bytes(pieces))
-            flown.append(piecewise_eval(d, c, t - begins[k]).astype(float) + (offsets[k] if relative else 0.0))
+            flown.append(piecewise_eval(d, c, t - begins[k]).astype(float) + (shifts[k] if relative else 0.0))
             err = np.linalg.norm(flown[-1] - plan[:, k], axis=1).max()
             assert err <= x.tolerance_m + x.certificate.allowance_m[name] + 1e-6, (relative, name, err)
         flown = np.array(flown)

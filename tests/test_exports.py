@@ -64,7 +64,8 @@ def test_budget_report_when_it_does_not_fit(paper_result, tmp_path):
     x = export_crazyflie(paper_result, tol_m=5e-5, storage="pieces")  # parts: only when asked for
     r = x.reports[0]
     assert r.pieces > 31 and not r.fits_memory and r.bytes == r.pieces * 132 > 4096
-    assert len(r.part_pieces) == len(x.parts) >= 2 and sum(r.part_pieces) == r.pieces
+    # every part but the last also holds the next part's first piece
+    assert len(r.part_pieces) == len(x.parts) >= 2 and sum(r.part_pieces) == r.pieces + len(x.parts) - 1
     for name, text in bundle(paper_result, x, {}).items():
         (tmp_path / name).write_text(text)
     whole = cf.read_csv(tmp_path / f"{r.vehicle}.csv")

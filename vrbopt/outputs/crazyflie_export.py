@@ -63,8 +63,9 @@ REGION_PIECES = PIECES_PER_UPLOAD // 2
 #: moved up to 1 mm to continue the previous piece's derivatives.
 COMPRESSION_BUDGET_M = 1.5e-3
 #: The start-time skew (ms) certified for shows started vehicle by vehicle (the compressed
-#: format's cflib script: one start packet per link, in parallel threads). An assumption, not a
-#: measurement: about ten vehicles sharing a radio at a packet or two per millisecond.
+#: format's cflib script: one start packet per link, in parallel threads; a show in parts: one
+#: unicast start per vehicle and part). An assumption, not a measurement: about ten vehicles
+#: sharing a radio at a packet or two per millisecond.
 START_SKEW_MS = 20.0
 #: The start-time skew (ms) certified for the broadcast start of Crazyswarm2 (pieces): its servers
 #: repeat a broadcast ``broadcasts.num_repeats`` = 15 times ``delay_between_repeats_ms`` = 1 ms
@@ -72,8 +73,14 @@ START_SKEW_MS = 20.0
 #: last repeats starts up to 14 ms before the others.
 BROADCAST_SKEW_MS = 14.0
 #: How long (s) fly_show.py waits after starting a part before uploading into the region the
-#: previous part flew from (unacknowledged broadcasts arrive tens of milliseconds late).
+#: previous part flew from (far beyond the starts' latency: tens of milliseconds).
 UPLOAD_GUARD_S = 0.5
+#: The high-level commander's rate (Hz, ``RATE_HL_COMMANDER`` in the firmware's
+#: ``stabilizer_types.h``): the last setpoint a relative start re-anchors on is at most one period old.
+HL_COMMANDER_HZ = 100.0
+#: The shortest overlap (s) of a part with the next that passes without a warning: a switch
+#: that late (the host's scheduling, the radio's queue) still flies on.
+SWITCH_LATE_S = 0.1
 #: Certifications spent searching a larger placement than the margin's bound gives, and the
 #: largest team the search is spent on (each step certifies every pair again).
 PLACEMENT_STEPS, PLACEMENT_SEARCH_VEHICLES = 5, 200
@@ -138,6 +145,8 @@ class CrazyflieExport:
     start_skew_s: float = 0.0  # the start-time skew certified (first to last vehicle)
     placement_m: float = 0.0  # how far from its initial position a vehicle may stand at the start
     synchronous_separation_m: float | None = None  # the flown separation of a synchronous, exact start
+    start: str = "broadcast"  # how fly_show.py starts: "broadcast" (Crazyswarm2), "unicast" (parts), "cflib"
+    start_drift_m: dict[str, float] = field(default_factory=dict)  # a relative start's repeats: shift (m)
 
 
 def default_tolerance(result: ShowResult) -> float:
@@ -158,8 +167,9 @@ def _fit_grid(result: ShowResult, rate_hz: float) -> tuple[np.ndarray, np.ndarra
 
 
 def _common_parts(bounds: list[list[tuple[int, int]]], n_grid: int) -> list[int]:
-    """Grid indices of part boundaries common to every vehicle, each part at most REGION_PIECES
-    pieces for every vehicle (a vehicle's piece that straddles a boundary is split there)."""
+    """Grid indices of part boundaries common to every vehicle, each part at most REGION_PIECES - 1
+    pieces for every vehicle (a vehicle's piece that straddles a boundary is split there): its
+    region also holds the next part's first piece, flown when the next start comes late."""
     if max(len(b) for b in bounds) <= PIECES_PER_UPLOAD:
         return [0, n_grid - 1]
     cuts = [0]
@@ -169,7 +179,7 @@ def _common_parts(bounds: list[list[tuple[int, int]]], n_grid: int) -> list[int]
         for b in bounds:
             later = [e for _, e in b if e > start]
             # pieces that start after the cut, plus the one the cut splits, stay within the region
-            ends.append(later[REGION_PIECES - 2] if len(later) >= REGION_PIECES - 1 else n_grid - 1)
+            ends.append(later[REGION_PIECES - 3] if len(later) >= REGION_PIECES - 2 else n_grid - 1)
         cut = max(min(ends), start + 1)
         cuts.append(min(cut, n_grid - 1))
     return cuts
@@ -203,7 +213,7 @@ def fit_show(result: ShowResult, tol_m: float, tol_yaw_rad: float, rate_hz: floa
             bounds[n], errors = _verified(t, fine, fit, ver, n, _at_least_two_per_part(_split_at(bounds[n], cuts), cuts),
                                           tol_m, tol_yaw_rad, ground_z_m)
             worst.append(errors)
-        limit = PIECES_PER_UPLOAD if len(cuts) == 2 else REGION_PIECES
+        limit = PIECES_PER_UPLOAD if len(cuts) == 2 else REGION_PIECES - 1
         if all(sum(1 for a, _ in b if lo <= a < hi) <= limit for b in bounds for lo, hi in zip(cuts[:-1], cuts[1:])):
             return t, bounds, cuts, worst
 
@@ -294,6 +304,25 @@ def piece_speeds(position: PiecewisePolynomial) -> np.ndarray:
     return np.sqrt(np.sum(np.max(np.abs(b), axis=1) ** 2, axis=-1)) * (1.0 + 1e-12)
 
 
+def start_drift(trajs: list[CrazyflieTrajectory], skew_s: float) -> np.ndarray:
+    """(N,) m: how far a broadcast start's repeats may shift each vehicle's show when the firmware
+    gets ``relative = true`` (Crazyswarm2's cpp server). The first repeat anchors the show on the
+    vehicle's position estimate (placement); each later one, ``plan_start_trajectory`` in
+    ``planner.c``, on the last setpoint, the show evaluated tau_r after the previous restart, so
+    the shift grows by p(tau_r) - p(0) with sum tau_r <= skew. For the first piece's polynomial
+    p(tau) - p(0) = sum_k c_k tau^k, so the drift is at most sum_k |c_k| skew^k (k >= 1)."""
+    out = np.zeros(len(trajs))
+    if skew_s <= 0:
+        return out
+    for n, tr in enumerate(trajs):
+        c = np.asarray(tr.coefficients[0, :3, 1:], float)  # (3, 7) ascending, k = 1..7
+        if float(tr.durations[0]) >= skew_s:
+            out[n] = float(np.sum(np.linalg.norm(c, axis=0) * skew_s ** np.arange(1, 8)))
+        else:  # a first piece shorter than the skew: its speed bound over the show
+            out[n] = skew_s * float(np.max(piece_speeds(_flown_source([tr], 0.0).position)))
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Flight:
     """What the uploaded pieces fly, prepared once for the clearance certificates of several
@@ -323,18 +352,19 @@ def flight(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: Vehicl
 
 def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel,
                    uptime_s: float = MAX_UPTIME_S, skew_s: float = 0.0, placement_m: float = 0.0,
-                   flown: Flight | None = None) -> FlownCertificate:
+                   flown: Flight | None = None, drift_m: np.ndarray | None = None) -> FlownCertificate:
     """Certify what the uploaded pieces fly (see the module docstring), for vehicles started up to
     ``skew_s`` apart (first to last) and standing up to ``placement_m`` from their initial
     positions at the start (a start that shifts the show to where a vehicle stands moves it that
     far). A skew moves each vehicle along its path by at most its speed times half the skew from
     the middle start time, so on every piece its allowance grows by that much (its own top speed
-    on the piece, not the show's). ``flown``: the :func:`flight` of these pieces, when made already."""
+    on the piece, not the show's). ``flown``: the :func:`flight` of these pieces, when made already;
+    ``drift_m`` (N,): a further shift of each vehicle's whole show (a relative start's repeats)."""
     show = result.show
     names = list(show.vehicle_names)
     flown = flown or flight(result, trajs, vehicle, uptime_s)
     source = flown.source
-    base = flown.float32_m + placement_m
+    base = flown.float32_m + placement_m + (0.0 if drift_m is None else drift_m)
     allowance = base + 0.5 * skew_s * flown.speeds_mps if skew_s > 0 else base  # (S, N) or (N,)
     vertical = None if show.clearance_vertical_m is None else show.clearance_vertical_m + allowance
     clearance = certify_clearance(source.position, show.clearance_m + allowance, names, vertical)
@@ -356,16 +386,17 @@ def certify_pieces(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle
 
 
 def certify_start(result: ShowResult, trajs: list[CrazyflieTrajectory], vehicle: VehicleModel, uptime_s: float,
-                  skew_s: float, placement_m: float | None) -> tuple[FlownCertificate, float, float | None]:
+                  skew_s: float, placement_m: float | None,
+                  drift_m: np.ndarray | None = None) -> tuple[FlownCertificate, float, float | None]:
     """The certificate for a start skew and a placement tolerance: ``placement_m`` as given, or
     (None) the largest the clearance margin left by the skew covers, at most
     :data:`MAX_PLACEMENT_M` (half the pair's margin: both vehicles may stand off), confirmed by
-    certifying with it."""
+    certifying with it. ``drift_m``: the start's further shift per vehicle (:func:`start_drift`)."""
     synchronous = None
     flown = flight(result, trajs, vehicle, uptime_s)
 
     def certified(skew: float, placement: float) -> FlownCertificate:
-        return certify_pieces(result, trajs, vehicle, uptime_s, skew, placement, flown)
+        return certify_pieces(result, trajs, vehicle, uptime_s, skew, placement, flown, drift_m if skew > 0 else None)
 
     if placement_m is not None:
         cert = certified(skew_s, placement_m)
@@ -440,7 +471,7 @@ def compressed_export(result: ShowResult, tol: float, tol_yaw: float, fit_rate_h
     certificate, placement, synchronous = certify_start(result, [trajs[n] for n in names], vehicle, max_uptime_s,
                                                         skew_s, placement_m)
     return CrazyflieExport(trajs, {n: [trajs[n]] for n in names}, parts, reports, tol, certificate, warnings,
-                           max_uptime_s, "compressed", stored, skew_s, placement, synchronous)
+                           max_uptime_s, "compressed", stored, skew_s, placement, synchronous, "cflib")
 
 
 def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg: float = 1.0,
@@ -454,7 +485,7 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
     tol = default_tolerance(result) if tol_m is None else float(tol_m)
     tol_yaw = math.radians(tol_yaw_deg)
     vehicle, warnings = target_vehicle(result)
-    cflib_skew = (START_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
+    cflib_skew = unicast_skew = (START_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
     broadcast_skew = (BROADCAST_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
     if storage == "compressed":
         x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, cflib_skew, warnings, placement_m)
@@ -478,15 +509,15 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
                              "fly it in parts (uploaded while it flies: see docs/exports.md for what Crazyswarm2's "
                              "servers do with them) or a larger --tolerance-m"])
     fit = evaluate(result.vrb, result.local, t)
-    if len(cuts) > 2:
-        warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies: the certificate "
-                        "covers the pieces and the start skew, not the uploads' timing nor the jump a part's repeated "
-                        "start makes at its switch (docs/exports.md)")
-        if broadcast_skew > 0:  # a vehicle that starts a part early (a repeat) jumps to its start
-            switch_speed = float(np.max(np.linalg.norm(fit.position[1][cuts[1:-1]], axis=-1)))
-            warnings.append(f"at a part switch a vehicle restarted by an early repeat of the broadcast jumps up to "
-                            f"{switch_speed * broadcast_skew * 1e3:.1f} mm ({switch_speed:.2f} m/s times the "
-                            f"{broadcast_skew * 1e3:g} ms skew)")
+    in_parts = len(cuts) > 2
+    # one upload: one broadcast start (its repeats skew it); parts: unicast starts, vehicle by vehicle
+    skew = unicast_skew if in_parts else broadcast_skew
+    if in_parts:
+        switch_speed = float(np.max(np.linalg.norm(fit.position[1][cuts[1:-1]], axis=-1)))
+        warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies and started vehicle "
+                        f"by vehicle (certified for starts up to {skew * 1e3:g} ms apart); at a switch a vehicle's "
+                        f"setpoint jumps by up to {switch_speed * skew * 1e3:.1f} mm ({switch_speed:.2f} m/s times the "
+                        "skew), within its allowance; Crazyswarm2's cflib back-end cannot fly parts (docs/exports.md)")
         short = [k + 1 for k, (a, b) in enumerate(zip(cuts[1:-1], cuts[2:]), start=1) if t[b] - t[a] < UPLOAD_GUARD_S + 1.0]
         if short:
             warnings.append(f"upload part(s) {', '.join(map(str, short))} last less than {UPLOAD_GUARD_S + 1.0:g} s: the "
@@ -500,13 +531,21 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         trajs[name] = traj
         ends = np.array([b for _, b in bounds[n]])
         first = [int(np.searchsorted(ends, a, side="right")) for a in cuts[:-1]] + [traj.pieces]
-        part_pieces[name] = [traj.take(first[k], first[k + 1]) for k in range(len(parts))]
+        # each part but the last also holds the next part's first piece: a late switch flies on
+        part_pieces[name] = [traj.take(first[k], min(first[k + 1] + 1, traj.pieces)) for k in range(len(parts))]
         reports.append(FitReport(name, traj.pieces, worst[n][0], worst[n][1], traj.pieces * PIECE_BYTES,
                                  traj.pieces * PIECE_BYTES <= MEMORY_BYTES, [p.pieces for p in part_pieces[name]]))
+    if in_parts:
+        late = min(float(part_pieces[n][k].durations[-1]) for n in names for k in range(len(parts) - 1))
+        if late < SWITCH_LATE_S:
+            warnings.append(f"a part's overlap with the next lasts {late * 1e3:.0f} ms: a switch later than that "
+                            "stops the vehicle (the firmware holds a finished trajectory's last point)")
+    drift = None if in_parts else start_drift([trajs[n] for n in names], skew)
     certificate, placement, synchronous = certify_start(result, [trajs[n] for n in names], vehicle, max_uptime_s,
-                                                        broadcast_skew, placement_m)
+                                                        skew, placement_m, drift)
     return CrazyflieExport(trajs, part_pieces, parts, reports, tol, certificate, warnings, max_uptime_s, "pieces", {},
-                           broadcast_skew, placement, synchronous)
+                           skew, placement, synchronous, "unicast" if in_parts else "broadcast",
+                           {} if drift is None else dict(zip(names, drift.tolist())))
 
 
 #: Crazyswarm2 robot type written into the crazyflies.yaml fragment.
@@ -675,26 +714,38 @@ if __name__ == "__main__":
 
 
 def _script(result: ShowResult, x: CrazyflieExport) -> str:
-    """A crazyflie_py script (Crazyswarm2) that uploads, starts every part at its time with one
-    broadcast (relative=False: the show's own coordinates) and lands."""
+    """A crazyflie_py script (Crazyswarm2) that uploads, starts the show (one broadcast when it
+    fits one upload; else every part at its time with one unicast start per vehicle, relative=False
+    honoured by every back-end) and lands."""
     names = list(result.show.vehicle_names)
     parts = [(p.start_s - result.vrb.start, p.trajectory_id, p.piece_offset, part_file("{name}", p, len(x.parts)))
              for p in x.parts]
     duration = result.vrb.end - result.vrb.start
     initial = {name: [round(v, 6) + 0.0 for v in p] for name, p in zip(names, initial_positions(result).tolist())}
+    if len(parts) == 1:
+        how = f"""started with one broadcast with relative=False. The default cpp server drops the flag on
+broadcasts (the firmware gets relative=true and starts each vehicle from where it stands), so the
+show is certified for vehicles standing within {x.placement_m * 1e3:.2f} mm of their initial positions,
+which this script checks before the start, for starts up to {x.start_skew_s * 1e3:g} ms apart (the server
+repeats a broadcast 15 times 1 ms apart and each repeat restarts the show) and for the shift those
+repeats add under relative=true (each re-anchors the show on the last setpoint)."""
+    else:
+        how = f"""uploaded before it flies, into the memory region the flying part does not use, and started at
+its time with one unicast start per vehicle with relative=False (the cpp, cflib and sim back-ends
+all honour the flag on a unicast; a broadcast's would be dropped by cpp, and each of its repeats
+would re-anchor the part). Certified for vehicles standing within {x.placement_m * 1e3:.2f} mm of their
+initial positions (checked first) and for every vehicle's every start within {x.start_skew_s * 1e3:g} ms of
+the others (a common latency moves all alike); the script reports a part it starts later than
+that. The cflib back-end writes every upload at address 0: use cpp (default) or sim."""
     return f'''"""Fly {result.show.name!r} with Crazyswarm2 (crazyflie_py), as exported by vrbopt.
 
 Run it next to the CSV files, with the crazyflie server up (ros2 launch crazyflie launch.py).
-Every part is uploaded before it flies, into the memory region the flying part does not use, and
-started with one broadcast at its time with relative=False. The default cpp server drops the
-flag on broadcasts (the firmware gets relative=true and starts each vehicle from where it stands),
-so the show is certified for vehicles standing within {x.placement_m * 1e3:.2f} mm of their initial
-positions, which this script checks before the start, and for starts up to {x.start_skew_s * 1e3:g} ms
-apart (the server repeats a broadcast 15 times 1 ms apart and each repeat restarts the show).
+The show is {how}
 Power-cycle vehicles that have been on for more than {x.max_uptime_s:g} s.
 """
 
 import math
+import sys
 from pathlib import Path
 
 from crazyflie_py import Crazyswarm
@@ -712,6 +763,8 @@ POSE_WAIT_S = 0.5
 #: How long after a part's start the next upload waits (s): far beyond a broadcast's latency
 #: and repeats (tens of milliseconds), well within a part.
 UPLOAD_GUARD_S = {UPLOAD_GUARD_S!r}
+#: The start skew the show is certified for (s).
+START_SKEW_S = {x.start_skew_s!r}
 
 
 def check_placement(cfs):
@@ -747,10 +800,18 @@ def main():
     t0 = time_helper.time()
     for k, (start, trajectory_id, _, _) in enumerate(PARTS):
         time_helper.sleep(max(0.0, t0 + start - time_helper.time()))
-        allcfs.startTrajectory(trajectory_id, relative=False)
+        if len(PARTS) == 1:
+            allcfs.startTrajectory(trajectory_id, relative=False)
+            continue
+        for cf in cfs.values():  # unicast: relative=False reaches the firmware on every back-end
+            cf.startTrajectory(trajectory_id, relative=False)
+        late = time_helper.time() - (t0 + start)
+        if late > START_SKEW_S:
+            print(f"part {{k + 1}} started {{late * 1e3:.0f}} ms late: beyond the {{START_SKEW_S * 1e3:g}} ms "
+                  "the show is certified for", file=sys.stderr)
         if 1 <= k and k + 1 < len(PARTS):
             # into the region part k - 1 flew from, once every vehicle has surely left it: the
-            # broadcast is not acknowledged, so wait out its latency and repeats first
+            # starts are not confirmed, so wait out their latency first
             time_helper.sleep(UPLOAD_GUARD_S)
             upload(cfs, k + 1)
     time_helper.sleep(max(0.0, t0 + DURATION_S - time_helper.time()) + 1.0)

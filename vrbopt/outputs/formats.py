@@ -120,7 +120,8 @@ class CrazyfliePieces:
                                    "help": "crazyflie: the start-time skew between the first and the last vehicle the "
                                            f"flown pieces are certified for (default {BROADCAST_SKEW_MS:g} ms for "
                                            "Crazyswarm2's repeated broadcast, "
-                                           f"{START_SKEW_MS:g} ms for the compressed format's cflib script)"},
+                                           f"{START_SKEW_MS:g} ms for starts vehicle by vehicle: a show in parts, "
+                                           "the compressed format's cflib script)"},
                0.0, 1000.0),
         Option("--placement-m", {"type": float, "default": None, "metavar": "M",
                                  "help": "crazyflie: how far from its initial position a vehicle may stand at the start "

@@ -133,15 +133,18 @@ def crazyflie_flown_lines(result: ShowResult, x: CrazyflieExport) -> list[str]:
         apart, limit = distinct(c.separation_m + 2.0 * x.placement_m, c.clearance.limit_m, 4)
         lines.append(f"flown separation {apart} m (certified, start skew included) between {c.clearance.pair[0]} and "
                      f"{c.clearance.pair[1]} at t = {c.clearance.time_s:.3f} s, limit {limit} m")
-    lines.append(f"start: certified for starts up to {x.start_skew_s * 1e3:g} ms apart"
-                 + (" (Crazyswarm2 repeats a broadcast 15 times 1 ms apart; each repeat restarts the show)"
-                    if x.storage == "pieces" else " (cflib starts one link after another)")
+    how = {"broadcast": " (Crazyswarm2 repeats a broadcast 15 times 1 ms apart; each repeat restarts the show, "
+                        "and under relative=true re-anchors it: up to "
+                        f"{max(x.start_drift_m.values(), default=0.0) * 1e3:.3g} mm more, in the allowance)",
+           "unicast": " (every part started vehicle by vehicle with a unicast, relative=False reaching every back-end)",
+           "cflib": " (cflib starts one link after another)"}[x.start]
+    lines.append(f"start: certified for starts up to {x.start_skew_s * 1e3:g} ms apart" + how
                  + f" and vehicles within {x.placement_m * 1e3:.2f} mm of their initial positions (fly_show.py "
                  "checks it; a start that keeps where a vehicle stands shifts its show that far)")
     if c.violations and x.start_skew_s > 0 and x.synchronous_separation_m is not None:
         lines.append(f"with a synchronous start the flown separation would be {x.synchronous_separation_m:.4f} m: "
-                     f"lower --start-skew-ms to what the start guarantees (Crazyswarm2: broadcasts.num_repeats - 1 "
-                     "times delay_between_repeats_ms) or widen the show's clearance margin")
+                     f"lower --start-skew-ms to what the start guarantees (Crazyswarm2's broadcast: "
+                     "broadcasts.num_repeats - 1 times delay_between_repeats_ms) or widen the show's clearance margin")
     if x.storage == "compressed":
         lines.append(f"compressed format (pptraj_compressed.c): one upload per vehicle, "
                      f"{max(ct.nbytes() for ct in x.compressed.values())} bytes at most of {MEMORY_BYTES}; "
@@ -164,7 +167,8 @@ def crazyflie_report(result: ShowResult, x: CrazyflieExport) -> dict:
         "flown_separation": {"certified_m": c.separation_m if np.isfinite(c.separation_m) else None,
                              "pair": list(c.clearance.pair), "time_s": c.clearance.time_s, "limit_m": c.clearance.limit_m},
         "allowance_m": c.allowance_m, "max_uptime_s": x.max_uptime_s,
-        "storage": x.storage, "start_skew_s": x.start_skew_s, "placement_m": x.placement_m,
+        "storage": x.storage, "start": x.start, "start_skew_s": x.start_skew_s, "placement_m": x.placement_m,
+        "start_drift_m": x.start_drift_m,
         "synchronous_separation_m": x.synchronous_separation_m,
         "certified_between_samples": {q: margin_dict(m) for q, m in c.limits.extremes.items()},
         "violations": tagged(result.diagnostics.all_violations, c.violations),
