@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import SpecError
-from . import optimized, straight, vector_field
+from . import optimized, scp, straight, vector_field
 from .base import MethodEntry, MethodOptions, TransitionMethod
 
 __all__ = ["DEFAULT_METHOD", "REGISTRY", "MethodEntry", "MethodOptions", "method", "method_names", "register"]
@@ -53,3 +53,4 @@ def method(name: str, options: dict[str, dict[str, Any]] | None = None) -> Trans
 register(straight.ENTRY)
 register(vector_field.ENTRY)
 register(optimized.ENTRY)
+register(scp.ENTRY)

@@ -1,0 +1,539 @@
+"""Sequential convex programming transitions: one sparse QP per iteration, solved by Clarabel.
+
+The paths have the optimised method's form (its basis, so the same boundary conditions hold by
+construction): ``r_i(tau) = a_i + s(tau)(b_i - a_i) + phi(tau) sum_m C_im beta_m(tau)``, with
+``phi = tau^5 (1 - tau)^5`` and ``beta_m`` the Bernstein basis of degree ``basis_degree``. Every
+candidate starts and ends at its slots with derivatives 1..4 zero.
+
+Each iteration (Augugliaro, Schoellig and D'Andrea, IROS 2012; only pairs that can come near, as
+in Chen, Cutler and How, ICRA 2015):
+
+- **Separation, convexified.** For a pair (i, j) at a sample tau_k, with the current relative
+  position e_bar, the certificate's metric ``|e|_M^2 = |e|^2 - (1 - k^2)(u . e)^2`` (u the world's
+  up in the VRB frame at the sample, k = (a_i + a_j)/(c_i + c_j); M = I for spheres) gives by
+  Cauchy-Schwarz ``|e|_M >= (M e_bar) . e / |e_bar|_M``: the half-space
+  ``(M e_bar / |e_bar|_M) . e >= (1 + pad)(a_i + a_j)`` lies inside the feasible set, so any point
+  that meets it keeps the clearance at that sample. A slack per row, penalised linearly (an exact
+  penalty), keeps every QP feasible from any start, e.g. straight lines through one another.
+- **Only pairs that can come near.** The rows are for the pair-samples within the clearance plus
+  twice the trust region's reach at the current iterate (a k-d tree per sample), so no pair left
+  out can meet inside one step. Vehicles that share no row are solved apart (connected
+  components), lone vehicles in closed form.
+- **Trust region** on the coefficients, widened after a step the true (nonlinear) merit accepts,
+  halved after one it rejects.
+- **Limits**: the thrust acceleration is affine in C (Theorem 2, with the drag), so the upper
+  thrust bound and the tilt are second-order cones and the lower thrust bound a linearised
+  half-space; they enter for the vehicle-samples within ``LIMIT_NEAR`` of a bound.
+
+Converged when the true constraints hold at the samples, the slacks are zero and the merit stops
+falling. Then the result is certified between samples (branch and bound) and on the check grid;
+a dip between samples doubles the samples and the iterations go on from there. Every Clarabel
+status is read: a QP that is not solved ends the method, named.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Annotated
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from pydantic import Field
+from scipy.spatial import cKDTree
+
+from ..flatness import GRAVITY_MPS2
+from ..polynomial import PiecewisePolynomial
+from .base import (
+    PROGRESS,
+    MethodEntry,
+    MethodOptions,
+    Outcome,
+    OutcomeKind,
+    TransitionPlan,
+    TransitionRequest,
+    straight_plan,
+)
+from .optimized import PIECES, OptimizedTransition, _basis_polys, _progress_on, faded_pad, groups
+from .vector_field import VectorFieldTransition
+
+P = np.polynomial.polynomial
+
+#: phi's largest value (tau = 1/2): a coefficient step of rho moves a path by at most rho / 1024.
+PHI_MAX = 1.0 / 1024.0
+#: The trust region's first radius, in times the largest clearance sum (as a path displacement).
+TRUST_START = 2.0
+#: A step is accepted when the true merit falls by at least this share of the QP's predicted fall.
+ACCEPT = 0.1
+#: Penalty on a separation row's slack (relative to the clearance), per unit of the objective
+#: (squared snap over the straight lines').
+PENALTY = 1e3
+#: Vehicle-samples whose thrust or tilt is within this share of a bound get the limit rows.
+LIMIT_NEAR = 0.2
+#: Relative tolerance of "converged": the merit's relative fall and the rows' violation.
+CONVERGED = 1e-4
+#: Pair-samples within the clearance plus this many times the largest clearance sum get rows.
+NEAR = 0.5
+#: Times a QP is solved again with the rows of pairs its step brought near.
+ADD_ROUNDS = 4
+#: Rounds of "converge, certify, add samples".
+MAX_ROUNDS = 4
+
+
+class QpError(RuntimeError):
+    """Clarabel did not solve a QP (its status is the message)."""
+
+
+@dataclass(frozen=True)
+class _Basis:
+    """The basis on the samples: phi beta_m and the progress, with tau-derivatives 0..2, the snap
+    Gram matrix and its coupling to the straight part."""
+
+    p: int
+    tau: np.ndarray  # (K,)
+    phi_b: tuple  # 3 x (K, p+1)
+    s: tuple  # 3 x (K,)
+    gram: np.ndarray  # (p+1, p+1) integral of (phi beta_m)'''' (phi beta_q)'''' over [0, 1]
+    lin: np.ndarray  # (p+1,) integral of s'''' (phi beta_m)''''
+    straight: float  # integral of s''''^2
+
+    @staticmethod
+    def make(p: int, tau: np.ndarray) -> _Basis:
+        """The basis at the interior samples ``tau`` (sorted, in (0, 1))."""
+        basis = _basis_polys(p)
+        phi_b = tuple(np.stack([P.polyval(tau, P.polyder(basis[m], d) if d else basis[m]) for m in range(p + 1)], axis=1)
+                      for d in range(3))
+        s = tuple(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS) for d in range(3))
+        gram, lin, straight = _snap_gram(p)
+        return _Basis(p, tau, phi_b, s, gram, lin, straight)
+
+
+def _refined(tau: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
+    """The samples with three more in every sample interval that meets one of the spans (the
+    episodes of a dip the certificate found between samples, in tau)."""
+    edges = np.concatenate([[0.0], tau, [1.0]])
+    extra = []
+    for lo, hi in spans:
+        for a, b in zip(edges[:-1], edges[1:]):
+            if b >= lo and a <= hi:
+                extra += [a + 0.25 * (b - a), a + 0.5 * (b - a), a + 0.75 * (b - a)]
+    return np.unique(np.concatenate([tau, extra]))
+
+
+def _snap_gram(p: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """The snap Gram matrix of phi beta_m, its coupling to s and s^2, integrated over
+    [0, 1] by Gauss-Legendre on ``PIECES`` sub-intervals, each from its own well-conditioned
+    local coefficients (products of the degree-(p+6) snaps expanded on [0, 1] lose the
+    matrix's positive definiteness to cancellation from p = 8 on)."""
+    nodes, weights = np.polynomial.legendre.leggauss(p + 8)
+    u, w = 0.5 * (nodes + 1.0), 0.5 * weights
+    gram, lin, straight = np.zeros((p + 1, p + 1)), np.zeros(p + 1), 0.0
+    for k in range(PIECES):
+        lo, width = k / PIECES, 1.0 / PIECES
+        local = _basis_polys(p, lo, width)
+        snaps = np.stack([P.polyval(u, P.polyder(local[m], 4)) for m in range(p + 1)]) / width**4  # (p+1, Q)
+        s4 = P.polyval(u, P.polyder(_progress_on(lo, width), 4)) / width**4
+        gram += width * (snaps * w) @ snaps.T
+        lin += width * (snaps * w) @ s4
+        straight += width * float(np.sum(w * s4 * s4))
+    return 0.5 * (gram + gram.T), lin, straight
+
+
+@dataclass
+class _State:
+    """An iterate: coefficients (N, 3, p+1) and what they give at the samples."""
+
+    coeffs: np.ndarray
+    paths: np.ndarray  # (K, N, 3) positions at the samples
+
+
+@dataclass(frozen=True)
+class ScpTransition:
+    """See the module docstring. Options are the spec's ``transitions.scp`` keys."""
+
+    basis_degree: int = 8
+    samples: int = 32
+    max_iterations: int = 40
+    clearance_pad: float = 0.01
+    limits: bool = True
+    tolerance: float = 1e-3
+    start: str = "straight"  # the first iterate: "straight" lines or the "vector_field"
+    seed: dict = field(default_factory=dict)  # options of the vector-field start
+    name: str = "scp"
+
+    # ------------------------------------------------------------------ pieces
+    def _local(self, request: TransitionRequest, coeffs: np.ndarray) -> PiecewisePolynomial:
+        a, b = request.start, request.goal
+        pieces = []
+        for k in range(PIECES):
+            lo, width = k / PIECES, 1.0 / PIECES
+            poly = np.einsum("nam,mj->jna", coeffs, _basis_polys(self.basis_degree, lo, width))
+            poly[: PROGRESS.size] += _progress_on(lo, width)[:, None, None] * (b - a)[None]
+            poly[0] += a
+            pieces.append(poly)
+        breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
+        return PiecewisePolynomial(breaks, np.array(pieces))
+
+    def _seed_coeffs(self, request: TransitionRequest, seed: PiecewisePolynomial) -> np.ndarray:
+        p = self.basis_degree
+        tau = np.linspace(0.0, 1.0, 8 * (p + 1) + 2)[1:-1]
+        t = request.t0 + tau * request.duration_s
+        basis = _basis_polys(p)
+        phi_b = np.stack([P.polyval(tau, basis[m]) for m in range(p + 1)], axis=1)
+        dev = seed(t) - straight_plan(request)(t)
+        sol, *_ = np.linalg.lstsq(phi_b, dev.reshape(tau.size, -1), rcond=None)
+        return sol.reshape(p + 1, request.n_vehicles, 3).transpose(1, 2, 0)
+
+    @staticmethod
+    def _paths(request: TransitionRequest, basis: _Basis, coeffs: np.ndarray, d: int = 0) -> np.ndarray:
+        """(K, N, 3) the d-th tau-derivative of the paths at the samples."""
+        out = np.einsum("km,nam->kna", basis.phi_b[d], coeffs)
+        out += basis.s[d][:, None, None] * (request.goal - request.start)[None]
+        if d == 0:
+            out += request.start[None]
+        return out
+
+    def _objective(self, request: TransitionRequest, basis: _Basis, coeffs: np.ndarray) -> float:
+        """Integrated squared snap (in tau) over the straight lines' (1.0 = straight lines)."""
+        delta = request.goal - request.start  # (N, 3)
+        quad = np.einsum("nam,mq,naq->", coeffs, basis.gram, coeffs)
+        cross = 2.0 * np.einsum("na,m,nam->", delta, basis.lin, coeffs)
+        straight = basis.straight * float(np.sum(delta**2))
+        return float((straight + quad + cross) / max(straight, 1e-12))
+
+    # ------------------------------------------------------------------ rows
+    def _pair_rows(self, request: TransitionRequest, basis: _Basis, paths: np.ndarray, reach_m: float,
+                   metric: tuple[np.ndarray, np.ndarray]):
+        """The rows (:meth:`_rows_at`) of the pair-samples whose separation in the metric is within
+        ``reach_m`` of the padded clearance at the iterate (a k-d tree per sample)."""
+        lim = request.pair_limits()
+        big = np.maximum(lim, request.vertical_limits())  # |e|_M <= |e|: spheres of the larger radius
+        ks, iis, jjs = [], [], []
+        far = reach_m + float(np.max(big)) * (1.0 + self.clearance_pad)
+        for k in range(basis.tau.size):
+            near = cKDTree(paths[k]).query_pairs(far, output_type="ndarray")
+            if near.size:
+                i, j = np.minimum(near[:, 0], near[:, 1]), np.maximum(near[:, 0], near[:, 1])
+                d = self._separation(paths, np.full(i.size, k), i, j, metric)
+                keep = d < lim[i, j] * (1.0 + self.clearance_pad) + reach_m
+                ks.append(np.full(int(keep.sum()), k))
+                iis.append(i[keep])
+                jjs.append(j[keep])
+        if not ks:
+            return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool)
+        k, i, j = np.concatenate(ks), np.concatenate(iis), np.concatenate(jjs)
+        return self._rows_at(request, basis, paths, metric, k, i, j)
+
+    def _rows_at(self, request, basis, paths, metric, k, i, j):
+        """The rows of the pair-samples (k, i, j), linearised at ``paths``: unit normals in the
+        metric (R, 3), bounds (1 + pad)(a_i + a_j) and which the paths break (they get a slack)."""
+        ups, squash = metric
+        lim = request.pair_limits()
+        e = paths[k, i] - paths[k, j]  # (R, 3)
+        u = ups[k]
+        sq = squash[i, j]
+        me = e - (sq * np.sum(u * e, axis=1))[:, None] * u  # M e
+        norm_m = np.sqrt(np.maximum(np.sum(me * e, axis=1), 0.0))
+        small = norm_m < 1e-9 * lim[i, j]
+        if np.any(small):  # on top of each other: push sideways to the relative motion, one way
+            rel = (request.goal[i] - request.start[i]) - (request.goal[j] - request.start[j])
+            side = np.cross(rel, np.array([0.0, 0.0, 1.0]))
+            flat = np.linalg.norm(side, axis=1) < 1e-9
+            side[flat] = np.cross(rel[flat], np.array([1.0, 0.0, 0.0]))
+            side[np.linalg.norm(side, axis=1) < 1e-9] = [1.0, 0.0, 0.0]
+            me[small] = side[small]
+            me[small] -= (sq[small] * np.sum(u[small] * me[small], axis=1))[:, None] * u[small]
+            norm_m[small] = np.sqrt(np.sum(me[small] * side[small], axis=1))
+        normal = me / norm_m[:, None]
+        tau = basis.tau
+        bound = np.empty(k.size)
+        for q in np.unique(i * request.n_vehicles + j):  # the pad, faded where the slots sit closer
+            sel = (i * request.n_vehicles + j) == q
+            a_, b_ = divmod(int(q), request.n_vehicles)
+            bound[sel] = lim[a_, b_] * (1.0 + faded_pad(request, a_, b_, self.clearance_pad, tau[k[sel]]))
+        return k, i, j, normal, bound, norm_m < bound * (1.0 - 1e-12)
+
+    def _metric(self, request: TransitionRequest, basis: _Basis) -> tuple[np.ndarray, np.ndarray]:
+        squash = 1.0 - (request.pair_limits() / request.vertical_limits()) ** 2
+        ups = request.up(request.t0 + basis.tau * request.duration_s) if np.any(squash) else np.tile([0.0, 0.0, 1.0], (basis.tau.size, 1))
+        return ups, squash
+
+    @staticmethod
+    def _separation(paths, k, i, j, metric):
+        """(R,) |e|_M at the rows."""
+        ups, squash = metric
+        e = paths[k, i] - paths[k, j]
+        along = np.sum(ups[k] * e, axis=1)
+        return np.sqrt(np.maximum(np.sum(e * e, axis=1) - squash[i, j] * along**2, 0.0))
+
+    # ------------------------------------------------------------------ limits
+    def _vrb_samples(self, request: TransitionRequest, basis: _Basis):
+        st = request.vrb.state(request.t0 + basis.tau * request.duration_s)
+        return st
+
+    def _thrust_affine(self, request: TransitionRequest, basis: _Basis, st):
+        """The thrust acceleration at the samples as an affine map of each vehicle's coefficients:
+        (K, 3, 3, p+1) J such that a_i(tau_k) = a0[k, i] + sum J[k, row, ax, m] C_i[ax, m], and a0
+        (K, N, 3) the straight part's (Theorem 2 with drag)."""
+        big_t = request.duration_s
+        veh = request.vehicle
+        drag = veh.drag_nspm / veh.mass_kg
+        r0, r1, r2 = st.rotation[0], st.rotation[1], st.rotation[2]  # (K, 3, 3) R, R', R''
+        # d/dt = (1/T) d/dtau: r' = r_tau / T, r'' = r_tautau / T^2
+        phi = basis.phi_b
+        jac = (np.einsum("kra,km->kram", r2 + drag * r1, phi[0])
+               + np.einsum("kra,km->kram", 2.0 * r1 + drag * r0, phi[1] / big_t)
+               + np.einsum("kra,km->kram", r0, phi[2] / big_t**2))
+        acc_v = st.position[2] + np.array([0.0, 0.0, GRAVITY_MPS2]) + drag * st.position[1]  # (K, 3)
+        return jac, acc_v
+
+    def _thrust(self, request, basis, st, coeffs):
+        """(K, N, 3) the thrust accelerations of the iterate."""
+        jac, acc_v = self._thrust_affine(request, basis, st)
+        straight = np.zeros_like(coeffs)
+        paths = [self._paths(request, basis, straight, d) for d in range(3)]
+        big_t = request.duration_s
+        veh = request.vehicle
+        drag = veh.drag_nspm / veh.mass_kg
+        r0, r1, r2 = st.rotation[:3]
+        a0 = (acc_v[:, None, :] + np.einsum("kra,kna->knr", r2 + drag * r1, paths[0])
+              + np.einsum("kra,kna->knr", 2.0 * r1 + drag * r0, paths[1] / big_t)
+              + np.einsum("kra,kna->knr", r0, paths[2] / big_t**2))
+        return a0 + np.einsum("kram,nam->knr", jac, coeffs), a0, jac
+
+    # ------------------------------------------------------------------ one QP
+    def _qp(self, request, basis, members, state, rows, rho, weight, limit_rows):
+        """Solve the convexified problem for the vehicles ``members`` (indices into the request)
+        within the trust region rho around the iterate. Returns the new coefficients of the
+        members (M, 3, p+1), the predicted merit and the QP's status."""
+        p1 = basis.p + 1
+        m = members.size
+        nv = m * 3 * p1
+        where = -np.ones(request.n_vehicles, int)
+        where[members] = np.arange(m)
+        k, i, j, normal, bound, soft = rows
+        nr, ns = k.size, int(np.sum(soft))
+        delta = (request.goal - request.start)[members]
+        scale = basis.straight * float(np.sum((request.goal - request.start) ** 2))
+        scale = max(scale, 1e-12)
+        # objective (1/scale)(c' G c + 2 delta lin' c) per vehicle-axis, plus weight * sum(slack)
+        # the QP's variables are y = C PHI_MAX (metres at mid-window: well scaled for Clarabel)
+        hess = sp.kron(sp.identity(m * 3), sp.csc_matrix(2.0 * basis.gram / (scale * PHI_MAX**2)))
+        hess = sp.block_diag([hess, sp.csc_matrix((ns, ns))], format="csc")
+        q = np.concatenate([(2.0 * delta[:, :, None] * basis.lin[None, None, :] / (scale * PHI_MAX)).ravel(),
+                            np.full(ns, weight)])
+        a_blocks, b_blocks, cones = [], [], []
+        if nr:
+            # normal . (r_i - r_j) + bound slack >= bound, written as s = b - A x >= 0; a slack only
+            # on the rows the iterate breaks (the others hold at the iterate: the QP is feasible)
+            phi = basis.phi_b[0][k]  # (R, p+1)
+            straight_e = ((request.start[i] - request.start[j])
+                          + basis.s[0][k][:, None] * ((request.goal[i] - request.start[i]) - (request.goal[j] - request.start[j])))
+            rhs = np.sum(normal * straight_e, axis=1) - bound
+            rows_idx = np.repeat(np.arange(nr), 2 * 3 * p1)
+            vals, cols = [], []
+            for who, sign in ((i, 1.0), (j, -1.0)):
+                col = (where[who][:, None, None] * 3 + np.arange(3)[None, :, None]) * p1 + np.arange(p1)[None, None, :]
+                val = sign * normal[:, :, None] * phi[:, None, :] / PHI_MAX
+                cols.append(col.reshape(nr, -1))
+                vals.append(val.reshape(nr, -1))
+            cols_a = np.concatenate(cols, axis=1).ravel()
+            vals_a = -np.concatenate(vals, axis=1).ravel()
+            sep = sp.csc_matrix((vals_a, (rows_idx, cols_a)), shape=(nr, nv))
+            slack = sp.csc_matrix((-bound[soft], (np.nonzero(soft)[0], np.arange(ns))), shape=(nr, ns))
+            a_blocks.append(sp.hstack([sep, slack]))
+            b_blocks.append(rhs)
+            cones.append(clarabel.NonnegativeConeT(nr))
+        if ns:  # slack >= 0
+            a_blocks.append(sp.hstack([sp.csc_matrix((ns, nv)), -sp.identity(ns)]))
+            b_blocks.append(np.zeros(ns))
+            cones.append(clarabel.NonnegativeConeT(ns))
+        # trust region |c - c_prev| <= rho
+        c_prev = state.coeffs[members].ravel() * PHI_MAX
+        eye = sp.hstack([sp.identity(nv), sp.csc_matrix((nv, ns))])
+        a_blocks += [eye, -eye]
+        b_blocks += [c_prev + rho * PHI_MAX, rho * PHI_MAX - c_prev]
+        cones.append(clarabel.NonnegativeConeT(2 * nv))
+        for row in limit_rows:  # (A (rows, nv) on the members' coefficients, b, cone)
+            mat, rhs, cone = row
+            a_blocks.append(sp.hstack([mat / PHI_MAX, sp.csc_matrix((mat.shape[0], ns))]))
+            b_blocks.append(rhs)
+            cones.append(cone)
+        a_mat = sp.vstack(a_blocks, format="csc")
+        b_vec = np.concatenate(b_blocks)
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.max_iter = 200
+        solver = clarabel.DefaultSolver(sp.triu(hess, format="csc"), q, a_mat, b_vec, cones, settings)
+        sol = solver.solve()
+        status = str(sol.status)
+        if status not in ("Solved", "AlmostSolved"):
+            raise QpError(f"Clarabel {status}")
+        x = np.asarray(sol.x)
+        return x[:nv].reshape(m, 3, p1) / PHI_MAX, int(sol.iterations)
+
+    def _limit_rows(self, request, basis, st, members, coeffs, near_all: bool):
+        """Second-order cone rows of the thrust and tilt for the members' vehicle-samples near a
+        bound: |a| <= f_max/m, a_z >= cos(tilt) |a|, and a_hat . a >= f_min/m."""
+        veh = request.vehicle
+        acc, a0, jac = self._thrust(request, basis, st, coeffs)
+        lo, hi = veh.thrust_min_n / veh.mass_kg, veh.thrust_max_n / veh.mass_kg
+        cos_t = float(np.cos(veh.max_tilt_rad))
+        p1 = basis.p + 1
+        m = members.size
+        nv = m * 3 * p1
+        out = []
+        norm = np.linalg.norm(acc[:, members], axis=-1)  # (K, M)
+        tilt_room = acc[:, members, 2] - cos_t * norm
+        near = near_all | (norm > (1.0 - LIMIT_NEAR) * hi) | (norm < (1.0 + LIMIT_NEAR) * lo) | (tilt_room < LIMIT_NEAR * norm)
+        for k, loc in zip(*np.nonzero(near)):
+            n = int(members[loc])
+            # a = a0 + J c: rows of J for this vehicle's columns
+            block = np.zeros((3, nv))
+            block[:, loc * 3 * p1:(loc + 1) * 3 * p1] = jac[k].reshape(3, 3 * p1)
+            const = a0[k, n]
+            # SOC (hi; a): s = b - A x with s = (hi, a0 + J c)
+            mat = sp.csc_matrix(np.vstack([np.zeros((1, nv)), -block]))
+            out.append((mat, np.concatenate([[hi], const]), clarabel.SecondOrderConeT(4)))
+            # SOC (a_z / cos; a)
+            tilt = np.vstack([-block[2:3] / cos_t, -block])
+            out.append((sp.csc_matrix(tilt), np.concatenate([[const[2] / cos_t], const]), clarabel.SecondOrderConeT(4)))
+            # a_hat . a >= lo
+            a_hat = acc[k, n] / max(np.linalg.norm(acc[k, n]), 1e-12)
+            out.append((sp.csc_matrix(-(a_hat @ block)[None, :]), np.array([a_hat @ const - lo]), clarabel.NonnegativeConeT(1)))
+        return out
+
+    # ------------------------------------------------------------------ merit
+    def _merit(self, request, basis, coeffs, rows_idx, metric, weight):
+        paths = self._paths(request, basis, coeffs)
+        k, i, j, _, bound = rows_idx[:5]
+        viol = 0.0
+        if k.size:
+            sep = self._separation(paths, k, i, j, metric)
+            viol = float(np.sum(np.maximum(0.0, 1.0 - sep / bound)))
+        return self._objective(request, basis, coeffs) + weight * viol, viol
+
+    # ------------------------------------------------------------------ the method
+    def plan(self, request: TransitionRequest) -> TransitionPlan:
+        t_start = time.perf_counter()
+        p1 = self.basis_degree + 1
+        if self.start == "vector_field":
+            seed_plan = VectorFieldTransition(**self.seed).plan(request)
+            coeffs = self._seed_coeffs(request, seed_plan.local)
+            seed_outcome = str(seed_plan.outcome)
+        else:  # straight lines (pairs on top of each other are pushed apart by the first QP)
+            coeffs = np.zeros((request.n_vehicles, 3, p1))
+            seed_outcome = "straight"
+        tau = np.arange(1, self.samples) / self.samples
+        with_limits = bool(self.limits and request.vrb is not None and request.vehicle is not None)
+        history: list[dict] = []
+        iterations = 0
+        reason = ""
+        result = None
+        rho = TRUST_START * float(np.max(request.pair_limits())) / PHI_MAX
+        for _round in range(MAX_ROUNDS):
+            basis = _Basis.make(self.basis_degree, tau)
+            try:
+                coeffs, its, converged, rho = self._iterate(request, basis, coeffs, with_limits, history, rho)
+            except QpError as exc:
+                reason = str(exc)
+                break
+            iterations += its
+            if not converged:
+                reason = f"iteration limit ({self.max_iterations} iterations) reached before the separation converged"
+                break
+            result = self._local(request, coeffs)
+            report = request.certify(result)
+            if not report.violations:
+                break
+            result = None
+            reason = f"a dip between {tau.size} samples: {report.violations[0].message()}"
+            tau = _refined(tau, [((v.start_s - request.t0) / request.duration_s, (v.end_s - request.t0) / request.duration_s)
+                                 for v in report.violations])
+        n_samples = tau.size
+        info = {"iterations": history, "seed_outcome": seed_outcome, "samples": n_samples}
+        elapsed = time.perf_counter() - t_start
+        checker = OptimizedTransition()  # the same re-check as the optimised method
+        if result is not None:
+            problems = checker.check(request, result)
+            if not problems:
+                return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "converged", solver_status="Clarabel",
+                                                                 iterations=iterations), elapsed, info)
+            reason = f"its result fails a check: {problems[0]}"
+        local = result if result is not None else self._local(request, coeffs)
+        return TransitionPlan(local, self.name, Outcome(OutcomeKind.FAILED, reason=reason, solver_status="Clarabel",
+                                                        iterations=iterations), elapsed, info)
+
+    def _iterate(self, request, basis, coeffs, with_limits, history, rho):
+        """SCP iterations from ``coeffs`` with the trust region ``rho``: returns the coefficients,
+        the iterations, whether they converged (true separation at the samples, zero slack, merit
+        settled) and the trust region reached."""
+        metric = self._metric(request, basis)
+        lim_max = float(np.max(request.pair_limits()))
+        weight = PENALTY
+        st = self._vrb_samples(request, basis) if with_limits else None
+        n = request.n_vehicles
+        for it in range(1, self.max_iterations + 1):
+            paths = self._paths(request, basis, coeffs)
+            rows = self._pair_rows(request, basis, paths, NEAR * lim_max, metric)
+            merit0, viol0 = self._merit(request, basis, coeffs, rows, metric, weight)
+            qp_its = 0
+            for _ in range(ADD_ROUNDS):  # pairs the step brings near get rows too, and the QP again
+                k, i, j, normal, bound, soft = rows
+                parts = groups(n, set(zip(i.tolist(), j.tolist())))
+                new = coeffs.copy()
+                for members in parts:
+                    inside = np.isin(i, members)
+                    sub_rows = tuple(x[inside] for x in rows)
+                    limit_rows = self._limit_rows(request, basis, st, members, coeffs, False) if with_limits else []
+                    c, its = self._qp(request, basis, members, _State(coeffs, paths), sub_rows, rho, weight, limit_rows)
+                    new[members] = c
+                    qp_its += its
+                missed = self._pair_rows(request, basis, self._paths(request, basis, new), 0.0, metric)
+                have = set(zip(k.tolist(), i.tolist(), j.tolist()))
+                add = np.array([(kk, ii, jj) not in have for kk, ii, jj in zip(*(x.tolist() for x in missed[:3]))], bool)
+                if not add.any():
+                    break
+                extra = self._rows_at(request, basis, paths, metric, *(x[add] for x in missed[:3]))
+                rows = tuple(np.concatenate([x, y]) for x, y in zip(rows, extra))
+            k = rows[0]
+            parts = groups(n, set(zip(rows[1].tolist(), rows[2].tolist())))
+            merit1, viol1 = self._merit(request, basis, new, rows, metric, weight)
+            step = float(np.max(np.abs(new - coeffs))) if new.size else 0.0
+            history.append({"iteration": it, "rows": int(k.size), "groups": len(parts), "merit": merit1,
+                            "violation": viol1, "trust": rho * PHI_MAX, "step": step * PHI_MAX,
+                            "qp_iterations": qp_its})
+            accepted = merit1 <= merit0 - ACCEPT * 0.0 or viol1 < viol0
+            if accepted:
+                coeffs = new
+                if step > 0.5 * rho:
+                    rho *= 2.0
+            else:
+                rho *= 0.5
+            if accepted and viol1 <= 1e-12 and abs(merit0 - merit1) <= self.tolerance * max(1.0, abs(merit1)):
+                # confirm on the rows of the new iterate (pairs may have come near)
+                rows2 = self._pair_rows(request, basis, self._paths(request, basis, coeffs), 0.0, metric)
+                _, v2 = self._merit(request, basis, coeffs, rows2, metric, weight)
+                if v2 <= 1e-12:
+                    return coeffs, it, True, rho
+            if rho * PHI_MAX < 1e-9 * lim_max:  # the trust region collapsed: no step improves
+                return coeffs, it, False, rho
+        return coeffs, self.max_iterations, False, rho
+
+
+class ScpOptions(MethodOptions):
+    """``transitions.scp``: the basis degree of each vehicle's local path, the separation samples,
+    the iteration cap, the relative clearance pad, and whether thrust and tilt limits enter."""
+
+    basis_degree: Annotated[int, Field(ge=1, le=16)] = 8
+    samples: Annotated[int, Field(ge=4, le=400)] = 32
+    max_iterations: Annotated[int, Field(ge=1, le=1000)] = 40
+    clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
+    limits: bool = True
+
+
+ENTRY = MethodEntry(
+    "scp", ScpOptions,
+    lambda options: ScpTransition(**options["scp"], seed=dict(options.get("vector_field", {}))),
+    "sequential convex programming (Clarabel QPs): linearised pairwise clearance, trust region, thrust and tilt cones")
