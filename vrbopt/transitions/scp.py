@@ -64,15 +64,14 @@ P = np.polynomial.polynomial
 PHI_MAX = 1.0 / 1024.0
 #: The trust region's first radius, in times the largest clearance sum (as a path displacement).
 TRUST_START = 2.0
-#: A step is accepted when the true merit falls by at least this share of the QP's predicted fall.
-ACCEPT = 0.1
 #: Penalty on a separation row's slack (relative to the clearance), per unit of the objective
 #: (squared snap over the straight lines').
 PENALTY = 1e3
 #: Vehicle-samples whose thrust or tilt is within this share of a bound get the limit rows.
 LIMIT_NEAR = 0.2
-#: Relative tolerance of "converged": the merit's relative fall and the rows' violation.
-CONVERGED = 1e-4
+#: The rows' summed relative shortfall that counts as feasible: Clarabel meets a row to about
+#: 1e-9 of its bound, far inside the clearance pad (the certificate judges the clearance itself).
+FEASIBLE = 1e-6
 #: Pair-samples within the clearance plus this many times the largest clearance sum get rows.
 NEAR = 0.5
 #: Times a QP is solved again with the rows of pairs its step brought near.
@@ -97,6 +96,7 @@ class _Basis:
     gram: np.ndarray  # (p+1, p+1) integral of (phi beta_m)'''' (phi beta_q)'''' over [0, 1]
     lin: np.ndarray  # (p+1,) integral of s'''' (phi beta_m)''''
     straight: float  # integral of s''''^2
+    free: np.ndarray  # (p+1,) G^-1 lin: a vehicle-axis's unconstrained minimiser is -delta free
 
     @staticmethod
     def make(p: int, tau: np.ndarray) -> _Basis:
@@ -106,7 +106,7 @@ class _Basis:
                       for d in range(3))
         s = tuple(P.polyval(tau, P.polyder(PROGRESS, d) if d else PROGRESS) for d in range(3))
         gram, lin, straight = _snap_gram(p)
-        return _Basis(p, tau, phi_b, s, gram, lin, straight)
+        return _Basis(p, tau, phi_b, s, gram, lin, straight, np.linalg.solve(gram, lin))
 
 
 def _refined(tau: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
@@ -487,6 +487,10 @@ class ScpTransition:
                     inside = np.isin(i, members)
                     sub_rows = tuple(x[inside] for x in rows)
                     limit_rows = self._limit_rows(request, basis, st, members, coeffs, False) if with_limits else []
+                    if not inside.any() and not limit_rows:
+                        # no row: the model is the exact objective, its minimiser needs no trust region
+                        new[members] = -(request.goal - request.start)[members][:, :, None] * basis.free[None, None, :]
+                        continue
                     c, its = self._qp(request, basis, members, _State(coeffs, paths), sub_rows, rho, weight, limit_rows)
                     new[members] = c
                     qp_its += its
@@ -504,18 +508,20 @@ class ScpTransition:
             history.append({"iteration": it, "rows": int(k.size), "groups": len(parts), "merit": merit1,
                             "violation": viol1, "trust": rho * PHI_MAX, "step": step * PHI_MAX,
                             "qp_iterations": qp_its})
-            accepted = merit1 <= merit0 - ACCEPT * 0.0 or viol1 < viol0
+            # within the QP solver's own accuracy (its gap tolerance 1e-8) a step that does not raise the merit
+            accepted = merit1 <= merit0 + 1e-8 * max(1.0, abs(merit0)) or viol1 < viol0
             if accepted:
                 coeffs = new
                 if step > 0.5 * rho:
                     rho *= 2.0
             else:
                 rho *= 0.5
-            if accepted and viol1 <= 1e-12 and abs(merit0 - merit1) <= self.tolerance * max(1.0, abs(merit1)):
+            settled = abs(merit0 - merit1) <= self.tolerance * max(1.0, abs(merit1)) or step * PHI_MAX < 1e-6 * lim_max
+            if accepted and viol1 <= FEASIBLE and settled:
                 # confirm on the rows of the new iterate (pairs may have come near)
                 rows2 = self._pair_rows(request, basis, self._paths(request, basis, coeffs), 0.0, metric)
                 _, v2 = self._merit(request, basis, coeffs, rows2, metric, weight)
-                if v2 <= 1e-12:
+                if v2 <= FEASIBLE:
                     return coeffs, it, True, rho
             if rho * PHI_MAX < 1e-9 * lim_max:  # the trust region collapsed: no step improves
                 return coeffs, it, False, rho
