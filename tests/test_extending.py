@@ -60,7 +60,7 @@ def test_a_registered_method_is_accepted_by_the_spec_and_the_cli(tmp_path, with_
 def test_an_unregistered_method_is_named(tmp_path, capsys):
     path, _ = _spec(tmp_path, method="template")
     assert main(["validate", str(path)]) == 2
-    assert "unknown transition method 'template' (choose from straight, vector_field, optimized)" in capsys.readouterr().err
+    assert "unknown transition method 'template' (choose from straight, vector_field, optimized, scp)" in capsys.readouterr().err
 
 
 def _subcommand_help(name):

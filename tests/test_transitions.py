@@ -9,6 +9,7 @@ from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transitions import (
     OptimizedTransition,
     OutcomeKind,
+    ScpTransition,
     StraightTransition,
     TransitionRequest,
     VectorFieldTransition,
@@ -114,7 +115,10 @@ def test_infeasible_transition_is_a_named_failure():
     req = TransitionRequest(a, a[::-1].copy(), 1.0, 1.4, np.full(2, 0.3), ("v0", "v1"), HOVER, preset("hummingbird"))
     plan = OptimizedTransition(max_iterations=200).plan(req)
     assert plan.outcome.kind is OutcomeKind.FAILED, plan.outcome
-    assert plan.outcome.solver_status.startswith("IPOPT ") and "vector field fails too" in plan.outcome.reason
+    assert plan.outcome.solver_status.startswith("IPOPT ") and "vector field seed fails too" in plan.outcome.reason
+    assert "(scp failed: " in plan.outcome.reason  # its first seed gave up, and says why
+    scp = ScpTransition().plan(req)
+    assert scp.outcome.kind is OutcomeKind.FAILED and scp.outcome.reason, scp.outcome
 
 
 def test_vector_field_speed_and_progress():

@@ -201,12 +201,12 @@ def test_the_shipped_problems_keep_their_exit_codes():
 
 
 def test_a_fallback_that_passes_is_ok_with_a_warning(tmp_path, capsys):
-    def capped(d):  # one IPOPT iteration: the NLP cannot converge, the vector-field seed is flown
-        d["transitions"] = {"optimized": {"max_iterations": 1}}
+    def capped(d):  # one IPOPT iteration: the NLP cannot converge, its seed (the SCP paths) is flown
+        d["transitions"] = {"optimized": {"max_iterations": 1}, "default_method": "optimized"}
     code, out = run(tmp_path, spec(capped))
     text = capsys.readouterr().out
     assert code == 0 and text.startswith("OK: pair: every check passed (transition 1 (optimized) fallback")
-    assert "warning: transition 1 (optimized) fell back: to vector_field (IPOPT Maximum_Iterations_Exceeded)" in text
+    assert "warning: transition 1 (optimized) fell back: to scp (IPOPT Maximum_Iterations_Exceeded)" in text
     diag = json.loads((out / "diagnostics.json").read_text())
     assert diag["transitions"][0]["outcome"] == "fallback" and diag["passed"]
 

@@ -1,9 +1,10 @@
 """Transitions between formations: one seam, registered methods.
 
 ``base`` holds what every method takes and returns (request, plan, typed outcome) and the
-registration types; ``straight``, ``vector_field`` (with its ODE integrator in ``ode``) and
-``optimized`` (the CasADi NLP, the only CasADi importer) are the methods; ``registry`` maps the
-spec's method names to them. ``template.py`` shows a new method.
+registration types; ``straight``, ``vector_field`` (with its ODE integrator in ``ode``),
+``scp`` (sequential convex programming: Clarabel QPs) and ``optimized`` (the CasADi NLP, the only
+CasADi importer, seeded by ``scp``) are the methods, the last two on the path basis of ``paths``;
+``registry`` maps the spec's method names to them. ``template.py`` shows a new method.
 """
 
 from .base import (
@@ -18,11 +19,12 @@ from .base import (
 )
 from .optimized import OptimizedTransition
 from .registry import REGISTRY, method, method_names, register
+from .scp import ScpTransition
 from .straight import StraightTransition
 from .vector_field import VectorFieldTransition
 
 __all__ = [
-    "REGISTRY", "MethodEntry", "MethodOptions", "OptimizedTransition", "Outcome", "OutcomeKind", "StraightTransition",
+    "REGISTRY", "MethodEntry", "MethodOptions", "OptimizedTransition", "Outcome", "OutcomeKind", "ScpTransition", "StraightTransition",
     "TransitionMethod", "TransitionPlan", "TransitionRequest", "VectorFieldTransition", "method", "method_names",
     "register", "straight_plan",
 ]

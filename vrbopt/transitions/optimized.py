@@ -28,17 +28,14 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
-from math import comb
 from typing import Annotated, Any
 
 import numpy as np
 from pydantic import Field
 from scipy.spatial import cKDTree
 
-from ..checks import check_actuators, merge_episodes
 from ..flatness import GRAVITY_MPS2
 from ..polynomial import PiecewisePolynomial
-from ..sampling import evaluate
 from .base import (
     PROGRESS,
     MethodEntry,
@@ -49,52 +46,31 @@ from .base import (
     TransitionRequest,
     straight_plan,
 )
+from .paths import (  # noqa: F401 (re-exported: the path basis and helpers both NLP methods share)
+    LONE_PER_NLP,
+    PAD_FADE,
+    PAIR_REACH,
+    PIECES,
+    _basis_polys,
+    _integral_product,
+    _progress_on,
+    faded_pad,
+    groups,
+    recheck,
+)
+from .scp import ScpTransition
 from .vector_field import VectorFieldTransition
 
 P = np.polynomial.polynomial
 
-#: Pairs whose seed or straight path comes within this factor of (s_i + s_j) get constraints.
-PAIR_REACH = 1.5
-#: Pieces the optimised paths are stored in (one polynomial of degree 16 over the window, split).
-PIECES = 8
 #: Options of the vector-field seeds tried, in order, when the configured seed stalls (a swirl
 #: about the VRB z axis and a stronger push turn head-on encounters aside).
 SWIRL_SEEDS = ({"swirl": 0.5, "repulsion_gain_mps": 3.0}, {"swirl": 1.0, "repulsion_gain_mps": 3.0})
-#: Vehicle-samples evaluated at once by the re-check (bounded memory for large teams).
-CHECK_CHUNK_SAMPLES = 16_000
 #: Rounds of "solve, certify, add what was missed".
 MAX_ROUNDS = 4
-#: Vehicles with no constrained pair are solved in NLPs of this many (one build serves them all).
-LONE_PER_NLP = 16
 #: Most vehicles one NLP takes: a larger group of vehicles that come near each other falls back
 #: to the vector field (the build grows with the group).
 MAX_GROUP_VEHICLES = 300
-
-
-def groups(n: int, pairs) -> list[np.ndarray]:
-    """The vehicles 0..n-1 split into groups that share no constrained pair: the connected
-    components of the pairs, and the vehicles without a pair in runs of :data:`LONE_PER_NLP`.
-    The objective is a sum over vehicles and every constraint is a vehicle's or a pair's, so the
-    NLP of the whole team is the union of the groups' NLPs (each solved on its own, exactly)."""
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    for i, j in sorted(pairs):
-        a, b = root(i), root(j)
-        if a != b:
-            parent[max(a, b)] = min(a, b)
-    members: dict[int, list[int]] = {}
-    for i in range(n):
-        members.setdefault(root(i), []).append(i)
-    joined = [m for m in members.values() if len(m) > 1]
-    lone = [m[0] for m in members.values() if len(m) == 1]
-    joined += [lone[k : k + LONE_PER_NLP] for k in range(0, len(lone), LONE_PER_NLP)]
-    return [np.array(m) for m in sorted(joined, key=lambda m: m[0])]
 
 
 def _subset(request: TransitionRequest, members: np.ndarray) -> TransitionRequest:
@@ -103,60 +79,6 @@ def _subset(request: TransitionRequest, members: np.ndarray) -> TransitionReques
     return TransitionRequest(request.start[members], request.goal[members], request.t0, request.t1,
                              request.clearance_m[members], names, request.vrb, request.vehicle, request.check_rate_hz,
                              None if request.clearance_vertical_m is None else request.clearance_vertical_m[members])
-
-
-#: Share of the window over which the clearance pad fades in from a pair's start slots (and out
-#: to its goal slots) when those sit closer than the padded clearance.
-PAD_FADE = 0.25
-
-
-def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.ndarray) -> np.ndarray:
-    """(K,) the clearance pad of pair (i, j) at the samples tau: ``pad`` in the middle of the
-    window, never more near an end than the pair's own slots there allow (their distance over
-    s_i + s_j, minus one), ramping linearly over ``PAD_FADE`` of the window. The padded constraint
-    is then satisfiable wherever the unpadded one is, so the pad never makes a feasible
-    transition infeasible."""
-    lim = request.clearance_m[i] + request.clearance_m[j]
-    squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
-    ups = request.up(np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
-    room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
-            for e, u in ((x[i] - x[j], u) for x, u in zip((request.start, request.goal), ups))]
-    return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
-
-
-@lru_cache(maxsize=256)
-def _basis_polys(p: int, lo: float = 0.0, width: float = 1.0) -> np.ndarray:
-    """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p, in the local
-    variable u of ``tau = lo + width u``.
-
-    Built from the factors tau^(5+m) (1 - tau)^(5+p-m), each expanded in u, so that the
-    coefficients on a short sub-interval are small and exact to rounding (expanding the degree-16
-    product on [0, 1] first and re-expressing it would cancel huge terms).
-    """
-    tau = np.array([lo, width])
-    rest = np.array([1.0 - lo, -width])
-    out = np.zeros((p + 1, p + 11))
-    for m in range(p + 1):
-        c = comb(p, m) * P.polymul(P.polypow(tau, 5 + m), P.polypow(rest, 5 + p - m))
-        out[m, : c.size] = c
-    out.setflags(write=False)
-    return out
-
-
-@lru_cache(maxsize=256)
-def _progress_on(lo: float, width: float) -> np.ndarray:
-    """(10,) ascending coefficients in u of the progress s(lo + width u)."""
-    out = np.zeros(PROGRESS.size)
-    for j, c in enumerate(PROGRESS):
-        term = c * P.polypow(np.array([lo, width]), j)
-        out[: term.size] += term
-    out.setflags(write=False)
-    return out
-
-
-def _integral_product(a: np.ndarray, b: np.ndarray) -> float:
-    prod = P.polymul(a, b)
-    return float(np.sum(prod / np.arange(1, prod.size + 1)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -378,22 +300,8 @@ class OptimizedTransition:
         return sol.reshape(p + 1, request.n_vehicles, 3).transpose(1, 2, 0)
 
     def check(self, request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
-        """Independent re-check of a transition: certified clearance and, when the request has a
-        VRB and a vehicle, every actuator limit on the show's check grid over the window."""
-        names = request.vehicle_names()
-        clearance = clearance or request.certify(local)  # reuse one made already
-        problems = [v.message() for v in clearance.violations]
-        if request.vrb is not None and request.vehicle is not None:
-            n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
-            t_all = np.linspace(request.t0, request.t1, n_t)
-            chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
-            violations = []
-            for a in range(0, n_t, chunk):
-                t = t_all[a : a + chunk]
-                violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).flat,
-                                              request.vehicle, names)[1]
-            problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
-        return problems
+        """Independent re-check of a transition (:func:`.paths.recheck`)."""
+        return recheck(request, local, clearance)
 
     # ------------------------------------------------------------------ the NLP
     def _candidate_pairs(self, request: TransitionRequest, paths: list[PiecewisePolynomial]) -> set[tuple[int, int]]:
@@ -469,7 +377,13 @@ class OptimizedTransition:
     # ------------------------------------------------------------------ the method
     def plan(self, request: TransitionRequest) -> TransitionPlan:
         t_start = time.perf_counter()
-        seed_plan = VectorFieldTransition(**self.seed).plan(request)
+        # the SCP method's converged paths seed the NLP (feasible at its samples, near a local
+        # optimum); when it gives up, the vector field as the paper has it, swirled if it stalls
+        seed_plan = ScpTransition(basis_degree=self.basis_degree, clearance_pad=self.clearance_pad,
+                                  limits=self.limits).plan(request)
+        scp_failed = "" if seed_plan.outcome.ok else f" (scp {seed_plan.outcome})"
+        if not seed_plan.outcome.ok:
+            seed_plan = VectorFieldTransition(**self.seed).plan(request)
         if seed_plan.outcome.kind is OutcomeKind.STALLED:  # e.g. a head-on swap: break the symmetry
             for extra in SWIRL_SEEDS:  # the first swirled field whose paths keep the clearance
                 swirled = VectorFieldTransition(**{**self.seed, **extra}).plan(request)
@@ -477,6 +391,7 @@ class OptimizedTransition:
                     seed_plan = swirled
                     break
         seed = seed_plan.local
+        seed_name = seed_plan.method
         x0 = self._seed_coeffs(request, seed).ravel()
         pairs = self._candidate_pairs(request, [seed, straight_plan(request)])
         n_samples = self.samples
@@ -522,11 +437,11 @@ class OptimizedTransition:
         seed_problems = self.check(request, seed)
         why = (too_big or f"IPOPT {status_text}") if result is None else f"its result fails a check: {problems[0]}"
         if not seed_problems and seed_plan.outcome.ok:
-            return TransitionPlan(seed, self.name, Outcome(OutcomeKind.FALLBACK, reason=f"to vector_field ({why})",
+            return TransitionPlan(seed, self.name, Outcome(OutcomeKind.FALLBACK, reason=f"to {seed_name} ({why})",
                                                            solver_status=f"IPOPT {status_text}"), elapsed, info)
         seed_why = seed_problems[0] if seed_problems else str(seed_plan.outcome)
         return TransitionPlan(result if result is not None else seed, self.name,
-                              Outcome(OutcomeKind.FAILED, reason=f"{why}; the vector field fails too: {seed_why}",
+                              Outcome(OutcomeKind.FAILED, reason=f"{why}; the {seed_name.replace('_', ' ')} seed fails too: {seed_why}{scp_failed}",
                                       solver_status=f"IPOPT {status_text}"), elapsed, info)
 
 

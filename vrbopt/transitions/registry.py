@@ -21,7 +21,7 @@ __all__ = ["DEFAULT_METHOD", "REGISTRY", "MethodEntry", "MethodOptions", "method
 
 
 #: The method a transition flies when neither it nor ``transitions.default_method`` names one.
-DEFAULT_METHOD = "optimized"
+DEFAULT_METHOD = "scp"
 #: Name -> entry, in registration order (the order the command line and the docs list them).
 REGISTRY: dict[str, MethodEntry] = {}
 #: Bumped at every registration (the spec's models are rebuilt when it changes).

@@ -55,7 +55,7 @@ from .base import (
     TransitionRequest,
     straight_plan,
 )
-from .optimized import PIECES, OptimizedTransition, _basis_polys, _progress_on, faded_pad, groups
+from .paths import PIECES, _basis_polys, _progress_on, faded_pad, groups, recheck
 from .vector_field import VectorFieldTransition
 
 P = np.polynomial.polynomial
@@ -67,6 +67,8 @@ TRUST_START = 2.0
 #: Penalty on a separation row's slack (relative to the clearance), per unit of the objective
 #: (squared snap over the straight lines').
 PENALTY = 1e3
+#: The largest penalty tried (raised tenfold whenever the iterations settle with a slack left).
+MAX_PENALTY = 1e9
 #: Vehicle-samples whose thrust or tilt is within this share of a bound get the limit rows.
 LIMIT_NEAR = 0.2
 #: The rows' summed relative shortfall that counts as feasible: Clarabel meets a row to about
@@ -153,7 +155,7 @@ class ScpTransition:
     """See the module docstring. Options are the spec's ``transitions.scp`` keys."""
 
     basis_degree: int = 8
-    samples: int = 32
+    samples: int = 16
     max_iterations: int = 40
     clearance_pad: float = 0.01
     limits: bool = True
@@ -454,9 +456,8 @@ class ScpTransition:
         n_samples = tau.size
         info = {"iterations": history, "seed_outcome": seed_outcome, "samples": n_samples}
         elapsed = time.perf_counter() - t_start
-        checker = OptimizedTransition()  # the same re-check as the optimised method
         if result is not None:
-            problems = checker.check(request, result)
+            problems = recheck(request, result)
             if not problems:
                 return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "converged", solver_status="Clarabel",
                                                                  iterations=iterations), elapsed, info)
@@ -491,7 +492,15 @@ class ScpTransition:
                         # no row: the model is the exact objective, its minimiser needs no trust region
                         new[members] = -(request.goal - request.start)[members][:, :, None] * basis.free[None, None, :]
                         continue
-                    c, its = self._qp(request, basis, members, _State(coeffs, paths), sub_rows, rho, weight, limit_rows)
+                    try:
+                        c, its = self._qp(request, basis, members, _State(coeffs, paths), sub_rows, rho, weight,
+                                          limit_rows)
+                    except QpError as exc:
+                        if not limit_rows:
+                            raise
+                        raise QpError(f"no step within the trust region meets the thrust and tilt limits at "
+                                      f"{len(limit_rows) // 3} vehicle-samples ({exc}): the transition may be too "
+                                      "fast for the vehicle") from exc
                     new[members] = c
                     qp_its += its
                 missed = self._pair_rows(request, basis, self._paths(request, basis, new), 0.0, metric)
@@ -517,6 +526,11 @@ class ScpTransition:
             else:
                 rho *= 0.5
             settled = abs(merit0 - merit1) <= self.tolerance * max(1.0, abs(merit1)) or step * PHI_MAX < 1e-6 * lim_max
+            if settled and viol1 > FEASIBLE and weight < MAX_PENALTY:
+                # the slack is cheaper than the snap it would take to remove it: an exact penalty
+                # needs a weight above the rows' multipliers, so raise it and go on
+                weight *= 10.0
+                continue
             if accepted and viol1 <= FEASIBLE and settled:
                 # confirm on the rows of the new iterate (pairs may have come near)
                 rows2 = self._pair_rows(request, basis, self._paths(request, basis, coeffs), 0.0, metric)
@@ -533,7 +547,7 @@ class ScpOptions(MethodOptions):
     the iteration cap, the relative clearance pad, and whether thrust and tilt limits enter."""
 
     basis_degree: Annotated[int, Field(ge=1, le=16)] = 8
-    samples: Annotated[int, Field(ge=4, le=400)] = 32
+    samples: Annotated[int, Field(ge=4, le=400)] = 16
     max_iterations: Annotated[int, Field(ge=1, le=1000)] = 40
     clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
     limits: bool = True

@@ -1,0 +1,129 @@
+"""The path basis the NLP methods share (``optimized``, ``scp``), and the re-check of a plan.
+
+A vehicle's local path over a transition is ``r_i(tau) = a_i + s(tau)(b_i - a_i) + phi(tau) sum_m
+C_im beta_m(tau)`` with ``phi = tau^5 (1 - tau)^5`` and ``beta_m`` the Bernstein basis: it starts
+and ends at its slots with derivatives 1..4 zero whatever C is.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from math import comb
+
+import numpy as np
+
+from ..checks import check_actuators, merge_episodes
+from ..polynomial import PiecewisePolynomial
+from ..sampling import evaluate
+from .base import PROGRESS, TransitionRequest
+
+P = np.polynomial.polynomial
+
+#: Pairs whose seed or straight path comes within this factor of (s_i + s_j) get constraints.
+PAIR_REACH = 1.5
+#: Pieces the optimised paths are stored in (one polynomial of degree 16 over the window, split).
+PIECES = 8
+#: Vehicle-samples evaluated at once by the re-check (bounded memory for large teams).
+CHECK_CHUNK_SAMPLES = 16_000
+#: Vehicles with no constrained pair are solved in NLPs of this many (one build serves them all).
+LONE_PER_NLP = 16
+
+
+def groups(n: int, pairs) -> list[np.ndarray]:
+    """The vehicles 0..n-1 split into groups that share no constrained pair: the connected
+    components of the pairs, and the vehicles without a pair in runs of :data:`LONE_PER_NLP`.
+    The objective is a sum over vehicles and every constraint is a vehicle's or a pair's, so the
+    NLP of the whole team is the union of the groups' NLPs (each solved on its own, exactly)."""
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i, j in sorted(pairs):
+        a, b = root(i), root(j)
+        if a != b:
+            parent[max(a, b)] = min(a, b)
+    members: dict[int, list[int]] = {}
+    for i in range(n):
+        members.setdefault(root(i), []).append(i)
+    joined = [m for m in members.values() if len(m) > 1]
+    lone = [m[0] for m in members.values() if len(m) == 1]
+    joined += [lone[k : k + LONE_PER_NLP] for k in range(0, len(lone), LONE_PER_NLP)]
+    return [np.array(m) for m in sorted(joined, key=lambda m: m[0])]
+
+
+#: Share of the window over which the clearance pad fades in from a pair's start slots (and out
+#: to its goal slots) when those sit closer than the padded clearance.
+PAD_FADE = 0.25
+
+
+def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.ndarray) -> np.ndarray:
+    """(K,) the clearance pad of pair (i, j) at the samples tau: ``pad`` in the middle of the
+    window, never more near an end than the pair's own slots there allow (their distance over
+    s_i + s_j, minus one), ramping linearly over ``PAD_FADE`` of the window. The padded constraint
+    is then satisfiable wherever the unpadded one is, so the pad never makes a feasible
+    transition infeasible."""
+    lim = request.clearance_m[i] + request.clearance_m[j]
+    squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
+    ups = request.up(np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
+    room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
+            for e, u in ((x[i] - x[j], u) for x, u in zip((request.start, request.goal), ups))]
+    return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
+
+
+@lru_cache(maxsize=256)
+def _basis_polys(p: int, lo: float = 0.0, width: float = 1.0) -> np.ndarray:
+    """(p+1, p+11) ascending coefficients of phi(tau) beta_m(tau), m = 0..p, in the local
+    variable u of ``tau = lo + width u``.
+
+    Built from the factors tau^(5+m) (1 - tau)^(5+p-m), each expanded in u, so that the
+    coefficients on a short sub-interval are small and exact to rounding (expanding the degree-16
+    product on [0, 1] first and re-expressing it would cancel huge terms).
+    """
+    tau = np.array([lo, width])
+    rest = np.array([1.0 - lo, -width])
+    out = np.zeros((p + 1, p + 11))
+    for m in range(p + 1):
+        c = comb(p, m) * P.polymul(P.polypow(tau, 5 + m), P.polypow(rest, 5 + p - m))
+        out[m, : c.size] = c
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=256)
+def _progress_on(lo: float, width: float) -> np.ndarray:
+    """(10,) ascending coefficients in u of the progress s(lo + width u)."""
+    out = np.zeros(PROGRESS.size)
+    for j, c in enumerate(PROGRESS):
+        term = c * P.polypow(np.array([lo, width]), j)
+        out[: term.size] += term
+    out.setflags(write=False)
+    return out
+
+
+def _integral_product(a: np.ndarray, b: np.ndarray) -> float:
+    prod = P.polymul(a, b)
+    return float(np.sum(prod / np.arange(1, prod.size + 1)))
+
+
+
+def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
+    """Independent re-check of a transition: certified clearance and, when the request has a
+    VRB and a vehicle, every actuator limit on the show's check grid over the window."""
+    names = request.vehicle_names()
+    clearance = clearance or request.certify(local)  # reuse one made already
+    problems = [v.message() for v in clearance.violations]
+    if request.vrb is not None and request.vehicle is not None:
+        n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
+        t_all = np.linspace(request.t0, request.t1, n_t)
+        chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
+        violations = []
+        for a in range(0, n_t, chunk):
+            t = t_all[a : a + chunk]
+            violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).flat,
+                                          request.vehicle, names)[1]
+        problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
+    return problems
