@@ -51,6 +51,7 @@ class ComparisonRow:
     max_body_rate_radps: float
     peak_tilt_rad: float
     max_tilt_rad: float
+    iterations: int | None = None  # the solver's iterations (IPOPT's, or the SCP iterations)
 
     @property
     def feasible(self) -> bool:
@@ -88,7 +89,7 @@ def _measure(show: Show, vrb, step: PhaseStep, plan: TransitionPlan) -> Comparis
         float(plan.local.cost(4).sum()),
         float(st.thrust_n.max()), v.thrust_max_n, float(st.thrust_n.min()), v.thrust_min_n,
         float(st.rotor_force_n.max()), float(st.rotor_force_n.min()), v.rotor_force_max_n, v.rotor_force_min_n,
-        float(rate.max()), v.max_body_rate_radps, float(st.tilt_rad.max()), v.max_tilt_rad,
+        float(rate.max()), v.max_body_rate_radps, float(st.tilt_rad.max()), v.max_tilt_rad, plan.outcome.iterations,
     )
 
 
@@ -110,7 +111,7 @@ def compare_show(show: Show, methods: tuple[str, ...] | None = None) -> list[Tra
 def table(comparisons: list[TransitionComparison]) -> list[str]:
     """A fixed-width text table, one line per transition and method."""
     head = (f"{'#':>3} {'transition':24} {'method':13} {'min sep m':>9} {'limit':>6} {'snap':>11} "
-            f"{'thrust N':>9} {'rotor N':>8} {'rate r/s':>8} {'tilt deg':>8} {'time s':>7}  status")
+            f"{'thrust N':>9} {'rotor N':>8} {'rate r/s':>8} {'tilt deg':>8} {'time s':>7} {'iter':>5}  status")
     lines = [head]
     for c in comparisons:
         for r in c.rows:
@@ -122,7 +123,8 @@ def table(comparisons: list[TransitionComparison]) -> list[str]:
                 f"{r.transition:>3} {r.formation_from + ' -> ' + r.formation_to:24.24} {r.method:13} "
                 f"{sep} {r.clearance_limit_m:6.3f} {r.snap_integral_m2ps7:11.4g} "
                 f"{r.peak_thrust_n:9.4g} {r.peak_rotor_force_n:8.4g} {r.peak_body_rate_radps:8.3f} "
-                f"{np.degrees(r.peak_tilt_rad):8.2f} {r.solve_time_s:7.3f}  {r.status}{flag}"
+                f"{np.degrees(r.peak_tilt_rad):8.2f} {r.solve_time_s:7.3f} "
+                f"{'-' if r.iterations is None else r.iterations:>5}  {r.status}{flag}"
             )
     lines.append("* breaks a limit: clearance, thrust, rotor force, body rate or tilt")
     return lines
