@@ -34,7 +34,7 @@ status is read: a QP that is not solved ends the method, named.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Annotated
 
 import clarabel
@@ -53,10 +53,8 @@ from .base import (
     OutcomeKind,
     TransitionPlan,
     TransitionRequest,
-    straight_plan,
 )
 from .paths import PIECES, _basis_polys, _progress_on, faded_pad, groups, recheck
-from .vector_field import VectorFieldTransition
 
 P = np.polynomial.polynomial
 
@@ -159,9 +157,7 @@ class ScpTransition:
     max_iterations: int = 40
     clearance_pad: float = 0.01
     limits: bool = True
-    tolerance: float = 1e-3
-    start: str = "straight"  # the first iterate: "straight" lines or the "vector_field"
-    seed: dict = field(default_factory=dict)  # options of the vector-field start
+    tolerance: float = 1e-3  # the merit's relative change that counts as converged
     name: str = "scp"
 
     # ------------------------------------------------------------------ pieces
@@ -176,16 +172,6 @@ class ScpTransition:
             pieces.append(poly)
         breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
         return PiecewisePolynomial(breaks, np.array(pieces))
-
-    def _seed_coeffs(self, request: TransitionRequest, seed: PiecewisePolynomial) -> np.ndarray:
-        p = self.basis_degree
-        tau = np.linspace(0.0, 1.0, 8 * (p + 1) + 2)[1:-1]
-        t = request.t0 + tau * request.duration_s
-        basis = _basis_polys(p)
-        phi_b = np.stack([P.polyval(tau, basis[m]) for m in range(p + 1)], axis=1)
-        dev = seed(t) - straight_plan(request)(t)
-        sol, *_ = np.linalg.lstsq(phi_b, dev.reshape(tau.size, -1), rcond=None)
-        return sol.reshape(p + 1, request.n_vehicles, 3).transpose(1, 2, 0)
 
     @staticmethod
     def _paths(request: TransitionRequest, basis: _Basis, coeffs: np.ndarray, d: int = 0) -> np.ndarray:
@@ -217,15 +203,15 @@ class ScpTransition:
             near = cKDTree(paths[k]).query_pairs(far, output_type="ndarray")
             if near.size:
                 i, j = np.minimum(near[:, 0], near[:, 1]), np.maximum(near[:, 0], near[:, 1])
-                d = self._separation(paths, np.full(i.size, k), i, j, metric)
+                at = np.full(i.size, k)
+                d = self._separation(paths, at, i, j, metric)
                 keep = d < lim[i, j] * (1.0 + self.clearance_pad) + reach_m
-                ks.append(np.full(int(keep.sum()), k))
+                ks.append(at[keep])
                 iis.append(i[keep])
                 jjs.append(j[keep])
         if not ks:
             return np.zeros(0, int), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool)
-        k, i, j = np.concatenate(ks), np.concatenate(iis), np.concatenate(jjs)
-        return self._rows_at(request, basis, paths, metric, k, i, j)
+        return self._rows_at(request, basis, paths, metric, np.concatenate(ks), np.concatenate(iis), np.concatenate(jjs))
 
     def _rows_at(self, request, basis, paths, metric, k, i, j):
         """The rows of the pair-samples (k, i, j), linearised at ``paths``: unit normals in the
@@ -271,8 +257,8 @@ class ScpTransition:
 
     # ------------------------------------------------------------------ limits
     def _vrb_samples(self, request: TransitionRequest, basis: _Basis):
-        st = request.vrb.state(request.t0 + basis.tau * request.duration_s)
-        return st
+        assert request.vrb is not None  # limits need the VRB and the vehicle
+        return request.vrb.state(request.t0 + basis.tau * request.duration_s)
 
     def _thrust_affine(self, request: TransitionRequest, basis: _Basis, st):
         """The thrust acceleration at the samples as an affine map of each vehicle's coefficients:
@@ -280,6 +266,7 @@ class ScpTransition:
         (K, N, 3) the straight part's (Theorem 2 with drag)."""
         big_t = request.duration_s
         veh = request.vehicle
+        assert veh is not None
         drag = veh.drag_nspm / veh.mass_kg
         r0, r1, r2 = st.rotation[0], st.rotation[1], st.rotation[2]  # (K, 3, 3) R, R', R''
         # d/dt = (1/T) d/dtau: r' = r_tau / T, r'' = r_tautau / T^2
@@ -420,13 +407,8 @@ class ScpTransition:
     def plan(self, request: TransitionRequest) -> TransitionPlan:
         t_start = time.perf_counter()
         p1 = self.basis_degree + 1
-        if self.start == "vector_field":
-            seed_plan = VectorFieldTransition(**self.seed).plan(request)
-            coeffs = self._seed_coeffs(request, seed_plan.local)
-            seed_outcome = str(seed_plan.outcome)
-        else:  # straight lines (pairs on top of each other are pushed apart by the first QP)
-            coeffs = np.zeros((request.n_vehicles, 3, p1))
-            seed_outcome = "straight"
+        # straight lines first (pairs on top of each other are pushed apart by the first QP)
+        coeffs = np.zeros((request.n_vehicles, 3, p1))
         tau = np.arange(1, self.samples) / self.samples
         with_limits = bool(self.limits and request.vrb is not None and request.vehicle is not None)
         history: list[dict] = []
@@ -454,7 +436,7 @@ class ScpTransition:
             tau = _refined(tau, [((v.start_s - request.t0) / request.duration_s, (v.end_s - request.t0) / request.duration_s)
                                  for v in report.violations])
         n_samples = tau.size
-        info = {"iterations": history, "seed_outcome": seed_outcome, "samples": n_samples}
+        info = {"iterations": history, "samples": n_samples}
         elapsed = time.perf_counter() - t_start
         if result is not None:
             problems = recheck(request, result)
@@ -543,17 +525,20 @@ class ScpTransition:
 
 
 class ScpOptions(MethodOptions):
-    """``transitions.scp``: the basis degree of each vehicle's local path, the separation samples,
-    the iteration cap, the relative clearance pad, and whether thrust and tilt limits enter."""
+    """``transitions.scp``: the basis degree of each vehicle's local path, the separation samples
+    (more are added where the certificate finds a dip), the iteration cap, the relative clearance
+    pad, whether thrust and tilt limits enter, and the merit's relative change that counts as
+    converged."""
 
     basis_degree: Annotated[int, Field(ge=1, le=16)] = 8
     samples: Annotated[int, Field(ge=4, le=400)] = 16
     max_iterations: Annotated[int, Field(ge=1, le=1000)] = 40
     clearance_pad: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.01
     limits: bool = True
+    tolerance: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 1e-3
 
 
 ENTRY = MethodEntry(
     "scp", ScpOptions,
-    lambda options: ScpTransition(**options["scp"], seed=dict(options.get("vector_field", {}))),
+    lambda options: ScpTransition(**options["scp"]),
     "sequential convex programming (Clarabel QPs): linearised pairwise clearance, trust region, thrust and tilt cones")
