@@ -148,6 +148,13 @@ def test_a_transition_too_fast_for_the_vehicle_is_a_named_failure():
     req = TransitionRequest(a, a[::-1].copy(), 1.0, 1.4, np.full(2, 0.3), ("v0", "v1"), HOVER, preset("hummingbird"))
     plan = ScpTransition().plan(req)
     assert plan.outcome.kind is OutcomeKind.FAILED and "thrust and tilt limits" in plan.outcome.reason, plan.outcome
+    # ... and says how long the swap must last: at that duration the method succeeds, certified
+    shortest = plan.info["shortest_duration_s"]
+    assert shortest is not None and f"it succeeds in {shortest:.3g} s" in plan.outcome.reason
+    slower = TransitionRequest(a, a[::-1].copy(), 1.0, 1.0 + shortest, np.full(2, 0.3), ("v0", "v1"), HOVER,
+                               preset("hummingbird"))
+    done = ScpTransition(estimate_duration=False).plan(slower)
+    assert done.outcome.ok and not slower.certify(done.local).violations
 
 
 def test_compare_shows_scp_beside_the_others():

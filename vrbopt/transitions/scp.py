@@ -34,7 +34,7 @@ status is read: a QP that is not solved ends the method, named.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Annotated
 
 import clarabel
@@ -76,6 +76,8 @@ FEASIBLE = 1e-6
 NEAR = 0.5
 #: Times a QP is solved again with the rows of pairs its step brought near.
 ADD_ROUNDS = 4
+#: The largest team whose failed transition is retried at other durations (each retry a solve).
+ESTIMATE_MAX_VEHICLES = 100
 #: Rounds of "converge, certify, add samples".
 MAX_ROUNDS = 4
 
@@ -158,6 +160,7 @@ class ScpTransition:
     clearance_pad: float = 0.01
     limits: bool = True
     tolerance: float = 1e-3  # the merit's relative change that counts as converged
+    estimate_duration: bool = True  # a failure says the shortest duration that succeeds
     name: str = "scp"
 
     # ------------------------------------------------------------------ pieces
@@ -445,8 +448,44 @@ class ScpTransition:
                                                                  iterations=iterations), elapsed, info)
             reason = f"its result fails a check: {problems[0]}"
         local = result if result is not None else self._local(request, coeffs)
+        if self.estimate_duration and request.n_vehicles <= ESTIMATE_MAX_VEHICLES:
+            shortest = self.shortest_duration(request)
+            info["shortest_duration_s"] = shortest
+            if shortest is not None:
+                reason += (f"; it succeeds in {shortest:.3g} s instead of {request.duration_s:.3g} s (the same "
+                           "start, the VRB as it flies on)")
+            elapsed = time.perf_counter() - t_start
         return TransitionPlan(local, self.name, Outcome(OutcomeKind.FAILED, reason=reason, solver_status="Clarabel",
                                                         iterations=iterations), elapsed, info)
+
+    def shortest_duration(self, request: TransitionRequest) -> float | None:
+        """The shortest duration (s, to within 1/16 of the bracket) at which this method succeeds
+        for the same slots and start time: doubled until it does (up to 8 times the request's,
+        within the VRB's time), then bisected. None when no such duration was found."""
+        quiet = replace(self, estimate_duration=False)
+
+        def works(duration: float) -> bool:
+            return quiet.plan(replace(request, t1=request.t0 + duration)).outcome.ok
+
+        end = request.vrb.coordinates.end if request.vrb is not None else np.inf
+        lo, hi = request.duration_s, None
+        for _ in range(3):
+            trial = 2.0 * lo
+            if request.t0 + trial > end:
+                break
+            if works(trial):
+                hi = trial
+                break
+            lo = trial
+        if hi is None:
+            return None
+        for _ in range(4):
+            mid = 0.5 * (lo + hi)
+            if works(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     def _iterate(self, request, basis, coeffs, with_limits, history, rho):
         """SCP iterations from ``coeffs`` with the trust region ``rho``: returns the coefficients,
