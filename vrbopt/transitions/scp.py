@@ -13,22 +13,25 @@ in Chen, Cutler and How, ICRA 2015):
   up in the VRB frame at the sample, k = (a_i + a_j)/(c_i + c_j); M = I for spheres) gives by
   Cauchy-Schwarz ``|e|_M >= (M e_bar) . e / |e_bar|_M``: the half-space
   ``(M e_bar / |e_bar|_M) . e >= (1 + pad)(a_i + a_j)`` lies inside the feasible set, so any point
-  that meets it keeps the clearance at that sample. A slack per row, penalised linearly (an exact
-  penalty), keeps every QP feasible from any start, e.g. straight lines through one another.
-- **Only pairs that can come near.** The rows are for the pair-samples within the clearance plus
-  twice the trust region's reach at the current iterate (a k-d tree per sample), so no pair left
-  out can meet inside one step. Vehicles that share no row are solved apart (connected
-  components), lone vehicles in closed form.
-- **Trust region** on the coefficients, widened after a step the true (nonlinear) merit accepts,
-  halved after one it rejects.
+  that meets it keeps the clearance at that sample. A row the iterate breaks gets a slack,
+  penalised linearly (an exact penalty, raised tenfold whenever the iterations settle with a
+  slack left), so every QP is feasible from any start, e.g. straight lines through one another;
+  a pair on top of another is pushed sideways to its relative motion.
+- **Only pairs that come near.** Rows for the pair-samples within half the largest clearance sum
+  of their padded clearance at the iterate (a k-d tree per sample); a pair the step brings inside
+  its clearance gets its rows and the QP is solved again. Vehicles that share no row are solved
+  apart (connected components), a vehicle with no row in closed form.
+- **Trust region** on the coefficients, doubled after a step that lowers the true (nonlinear)
+  merit, halved after one that does not.
 - **Limits**: the thrust acceleration is affine in C (Theorem 2, with the drag), so the upper
   thrust bound and the tilt are second-order cones and the lower thrust bound a linearised
   half-space; they enter for the vehicle-samples within ``LIMIT_NEAR`` of a bound.
 
-Converged when the true constraints hold at the samples, the slacks are zero and the merit stops
-falling. Then the result is certified between samples (branch and bound) and on the check grid;
-a dip between samples doubles the samples and the iterations go on from there. Every Clarabel
-status is read: a QP that is not solved ends the method, named.
+Converged when the rows hold at the new iterate (to ``FEASIBLE``) and the merit changes by less
+than ``tolerance``. Then the result is certified between samples (branch and bound) and on the
+check grid; a dip between samples adds samples where it is and the iterations go on. Every
+Clarabel status is read: a QP that is not solved ends the method, named, as does the iteration
+cap; a failure then says the shortest duration at which the method succeeds, when it finds one.
 """
 
 from __future__ import annotations
