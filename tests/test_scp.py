@@ -171,3 +171,24 @@ def test_the_same_show_gives_the_same_paths():
     spec = cube_swap_spec("scp")
     one, two = solve_show(parse_show(spec)), solve_show(parse_show(spec))
     assert np.array_equal(one.local.coefficients, two.local.coefficients)
+
+
+def test_a_hundred_vehicles_from_a_turned_grid_into_a_cube():
+    """100 Crazyflies, a 10 x 10 grid (0.5 m) turned 45 degrees into a 5 x 5 x 4 cube (0.5 m) in
+    5 s, Hungarian assignment: converged, certified, and every pair outside its ellipsoid on a
+    dense independent check (z scaled by a / c makes the ellipsoid metric Euclidean)."""
+    from scipy.spatial.distance import pdist
+
+    from vrbopt.formation import assign_slots
+    c45 = np.cos(np.pi / 4)
+    grid = np.array([[(i - 4.5) * 0.5, (j - 4.5) * 0.5, 0.0] for j in range(10) for i in range(10)])
+    grid = grid @ np.array([[c45, c45, 0], [-c45, c45, 0], [0, 0, 1.0]])
+    cube = np.array([[(i - 2) * 0.5, (j - 2) * 0.5, (k - 1.5) * 0.5] for k in range(4) for j in range(5) for i in range(5)])
+    req = crazyflie_request(grid, cube[assign_slots(grid, cube)], 5.0)
+    plan = ScpTransition().plan(req)
+    assert plan.outcome.ok, plan.outcome
+    assert not req.certify(plan.local).violations
+    assert_boundary(req, plan.local)
+    t = np.linspace(req.t0, req.t1, 2001)
+    r = plan.local(t) * np.array([1.0, 1.0, 0.1 / 0.15])  # equal radii: one scale for every pair
+    assert min(pdist(x).min() for x in r) >= 0.2 * (1 - 1e-9)
