@@ -192,3 +192,19 @@ def test_a_hundred_vehicles_from_a_turned_grid_into_a_cube():
     t = np.linspace(req.t0, req.t1, 2001)
     r = plan.local(t) * np.array([1.0, 1.0, 0.1 / 0.15])  # equal radii: one scale for every pair
     assert min(pdist(x).min() for x in r) >= 0.2 * (1 - 1e-9)
+
+
+def test_the_rows_pad_is_the_faded_pad():
+    """The rows' vectorised pad equals paths.faded_pad pair by pair (ellipsoids, slots closer than
+    the padded clearance at one end)."""
+    from vrbopt.transitions.paths import faded_pad
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(6, 3)) * 0.3
+    b = rng.normal(size=(6, 3)) * 0.3
+    b[1] = b[0] + [0.2, 0.0, 0.0]  # at the horizontal clearance, inside the pad
+    req = crazyflie_request(a, b, 4.0)
+    method = ScpTransition(clearance_pad=0.05)
+    tau = rng.uniform(0, 1, 40)
+    for i, j in itertools.combinations(range(6), 2):
+        got = method._faded_pads(req, np.full(tau.size, i), np.full(tau.size, j), tau)
+        assert np.allclose(got, faded_pad(req, i, j, 0.05, tau), rtol=0, atol=1e-15)
