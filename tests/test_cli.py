@@ -234,3 +234,21 @@ def test_progress_shows_on_a_terminal_only_and_never_with_quiet(tmp_path, capsys
     finally:
         progress.QUIET = False
     assert main(["validate", str(SMALL), "--quiet"]) == 0
+
+
+def test_a_big_csv_table_is_announced_before_the_solve(tmp_path, capsys, monkeypatch):
+    """The 1000-vehicle, 3-minute show at 100 Hz: about 9 GB of CSV (18 million rows), said with
+    Parquet's bound and a rate that stays under 1 GB; a small show says nothing."""
+    import vrbopt.cli as cli
+    from vrbopt.spec import load_show, output_rows
+
+    show = load_show(PROBLEMS / "show_1000.yaml")
+    rows = output_rows(show)
+    text = cli.big_table_warning(show, rows)
+    assert rows == 1000 * 18001 and "about 9 GB" in text and "at most 4.9 GB" in text and "--rate 10 Hz" in text
+    assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "a")]) == 0
+    assert "setpoints.csv will be" not in capsys.readouterr().err
+    monkeypatch.setattr(cli, "BIG_TABLE_BYTES", 1e5)  # the two-vehicle table (2402 rows) passes it
+    assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "b")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: setpoints.csv will be about 0.0012 GB (2.4e+03 rows" in err, err

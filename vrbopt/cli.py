@@ -26,7 +26,7 @@ from .entry import exit_code
 from .errors import ExecutionError, InputError, SolverError, UsageError
 from .executor import Serial, make_executor, worker_count
 from .outputs import write_atomic, write_outputs
-from .outputs.columns import part_rows
+from .outputs.columns import SETPOINT_COLUMNS, part_rows
 from .outputs.figures import show_report, transition_figures
 from .outputs.files import OutputFolder, check_free_space, check_output_path
 from .outputs.formats import FORMATS
@@ -219,7 +219,27 @@ def _load(args):
         # from a worker's file
         part = part_rows(show.n_vehicles)
         check_free_space("--out", args.out, (rows + (part if rows > part else 0)) * SETPOINT_ROW_BYTES)
+        if rows * SETPOINT_ROW_BYTES > BIG_TABLE_BYTES:
+            print(big_table_warning(show, rows), file=sys.stderr)
     return show
+
+
+#: A CSV setpoint table expected past this size (bytes) is announced on stderr before the solve.
+BIG_TABLE_BYTES = 1e9
+
+
+def big_table_warning(show, rows: int) -> str:
+    """One line: the CSV table's expected size, Parquet's at most, and a rate that stays under
+    :data:`BIG_TABLE_BYTES`."""
+    size = rows * SETPOINT_ROW_BYTES
+    values = len(SETPOINT_COLUMNS) - 1  # the vehicle's name is a dictionary code
+    parquet = rows * values * 8
+    rate = show.rate_hz * BIG_TABLE_BYTES / size
+    nice = next((r for r in (100, 50, 25, 20, 10, 5, 2, 1, 0.5, 0.2, 0.1) if r <= rate), None)
+    lower = f"; --rate {nice:g} Hz keeps it under {BIG_TABLE_BYTES / 1e9:g} GB" if nice else ""
+    return (f"warning: setpoints.csv will be about {size / 1e9:.3g} GB ({rows:.3g} rows of about "
+            f"{SETPOINT_ROW_BYTES} bytes); --table-format parquet writes the same values in at most "
+            f"{parquet / 1e9:.3g} GB (float64, before its zstd compression){lower}")
 
 
 def _verdict(passed: bool) -> int:
