@@ -145,3 +145,16 @@ def test_a_flight_that_diverges_or_leaves_its_plan_fails(paper_result):
     rep = summary(replace(sim, position=bad), paper_result.show)
     assert not rep["passed"] and "diverged" in rep["failures"][0]
     assert rep["vehicles"]["uav1"]["max_position_error_m"] is None  # never NaN in the JSON
+
+
+def test_the_compiled_loop_flies_what_the_numpy_loop_flies(paper_result):
+    """The Numba loop against the NumPy loop, the same disturbances drawn in the same order
+    (standard: wind, gusts, mass and inertia errors, offsets, noise; 100 Hz for speed): positions
+    to 1e-12 m, rotor forces to 1e-10 N, the same saturated steps."""
+    pytest.importorskip("numba")
+    base = SimulationSettings(control_rate_hz=100.0, disturbances=Disturbances.standard())
+    a = simulate(paper_result, replace(base, compiled=False))
+    b = simulate(paper_result, replace(base, compiled=True))
+    assert np.abs(a.position - b.position).max() < 1e-12
+    assert np.abs(a.rotor_force_n - b.rotor_force_n).max() < 1e-10
+    assert np.array_equal(a.saturated, b.saturated) and np.abs(a.attitude_error_rad - b.attitude_error_rad).max() < 1e-9

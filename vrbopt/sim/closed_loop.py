@@ -17,6 +17,7 @@ import numpy as np
 from ..pipeline import ShowResult
 from ..progress import progress
 from ..sampling import Samples, evaluate, sample_times
+from . import _kernel
 from .controller import GeometricController
 from .disturbances import Disturbances, Wind
 from .plant import Plant, hat_matrix
@@ -27,6 +28,7 @@ class SimulationSettings:
     control_rate_hz: float = 500.0
     feedforward: bool = True  # of body rates, angular accelerations and rotor lag
     disturbances: Disturbances = field(default_factory=Disturbances)
+    compiled: bool | None = None  # the Numba loop: None when installed, True required, False never
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +94,13 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     out_r = np.empty((k_steps, n, 3, 3))
     out_u = np.empty((k_steps, n, 4))
     out_sat = np.zeros((k_steps, n), dtype=bool)
-    for k in progress(range(k_steps), desc="closed loop"):
+    kernel = _compiled() if settings.compiled is not False else None
+    if settings.compiled and kernel is None:
+        raise RuntimeError("the compiled closed loop needs Numba (pip install 'vrbopt[fast-csv]')")
+    if kernel is not None:
+        _run_compiled(kernel, y, k_steps, n, dist, rng, wind, controller, plant, veh, dt,
+                      (p_d, v_d, a_d, heading, w_ff, wdot_ff, lead), (out_p, out_r, out_u, out_sat))
+    for k in progress(range(k_steps) if kernel is None else (), desc="closed loop"):
         p, v, w = y[:, 0:3], y[:, 3:6], y[:, 15:18]
         r = y[:, 6:15].reshape(n, 3, 3)
         out_p[k], out_r[k], out_u[k] = p, r, y[:, 18:22]
@@ -115,3 +123,42 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     out_att = np.arccos(np.clip(cos_err, -1.0, 1.0))
     return SimulationResult(t, p_d, out_p, out_att, out_u, out_sat, settings, time.perf_counter() - wall)
 
+
+
+#: Steps whose draws (noise, gusts) are made at once for the compiled loop (bounded memory).
+DRAW_CHUNK_STEPS = 4096
+
+
+def _compiled():
+    """The compiled loop (:func:`._kernel.run`), or None without Numba."""
+    return _kernel.compiled()
+
+
+def _run_compiled(kernel, y, k_steps, n, dist, rng, wind, controller, plant, veh, dt, plan, out) -> None:
+    """The closed loop through the compiled kernel, chunk by chunk: the draws in the NumPy loop's
+    order (position, velocity and attitude noise, then the gust, step by step), so both paths fly
+    the same disturbances."""
+    p_d, v_d, a_d, heading, w_ff, wdot_ff, lead = (np.ascontiguousarray(a) for a in plan)
+    model = np.array([controller.mass_kg, controller.kp, controller.kv, controller.drag], float)
+    true = np.array([plant.mass_kg, plant.drag_nspm, plant.rotor_lag_s], float)
+    att = np.deg2rad(dist.attitude_noise_deg)
+    chunks = range(0, k_steps, DRAW_CHUNK_STEPS)
+    for a in progress(chunks, desc="closed loop"):
+        b = min(a + DRAW_CHUNK_STEPS, k_steps)
+        m = b - a
+        p_noise, v_noise, a_noise = np.zeros((m, n, 3)), np.zeros((m, n, 3)), np.zeros((m, n, 3))
+        gusts = np.zeros((m, 3))
+        for j in range(min(m, k_steps - 1 - a)):  # no draw on the last step, as the NumPy loop
+            if dist.position_noise_m:
+                p_noise[j] = dist.position_noise_m * rng.normal(size=(n, 3))
+            if dist.velocity_noise_mps:
+                v_noise[j] = dist.velocity_noise_mps * rng.normal(size=(n, 3))
+            if dist.attitude_noise_deg:
+                a_noise[j] = att * rng.normal(size=(n, 3))
+            gusts[j] = wind.step()
+        kernel(y, a, b, k_steps - 1, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, p_noise, v_noise, a_noise, gusts,
+                   model, np.ascontiguousarray(controller.inertia, float), np.ascontiguousarray(controller.k_r, float),
+                   np.ascontiguousarray(controller.k_w, float), np.ascontiguousarray(controller.mix_inv, float), true,
+                   np.ascontiguousarray(plant.inertia_kgm2, float), np.ascontiguousarray(plant.inertia_inv, float),
+                   np.ascontiguousarray(plant.torque_map, float), float(veh.rotor_force_min_n),
+                   float(veh.rotor_force_max_n), dt, *out)
