@@ -92,16 +92,20 @@ def _step(y, u_cmd, wind, dt, mass, inertia, inertia_inv, torque_map, drag, lag,
     _derivative(tmp, u_cmd, wind, k4, mass, inertia, inertia_inv, torque_map, drag, lag)
     for i in range(22):
         y[i] = y[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-    r = np.empty((3, 3))
-    for a in range(3):
-        for b in range(3):
-            r[a, b] = y[6 + 3 * a + b]
-    rtr = r.T @ r
+    # tmp holds R (0:9) and R^T R (9:18) now that the stages are done (no allocation per step)
+    for a in range(9):
+        tmp[a] = y[6 + a]
     for a in range(3):
         for b in range(3):
             s = 0.0
             for c in range(3):
-                s += r[a, c] * ((3.0 if c == b else 0.0) - rtr[c, b])
+                s += tmp[3 * c + a] * tmp[3 * c + b]
+            tmp[9 + 3 * a + b] = s
+    for a in range(3):
+        for b in range(3):
+            s = 0.0
+            for c in range(3):
+                s += tmp[3 * a + c] * ((3.0 if c == b else 0.0) - tmp[9 + 3 * c + b])
             y[6 + 3 * a + b] = 0.5 * s
 
 
@@ -118,6 +122,9 @@ def run(y, k_begin, k_end, k_last, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, 
     k1, k2, k3, k4, tmp = np.empty(22), np.empty(22), np.empty(22), np.empty(22), np.empty(22)
     rm = np.empty((3, 3))
     rd = np.empty((3, 3))
+    rt_rd = np.empty((3, 3))
+    skew = np.empty((3, 3))
+    tau = np.empty(3)
     u_cmd = np.empty(4)
     for k in range(k_begin, k_end):
         j = k - k_begin
@@ -161,8 +168,12 @@ def run(y, k_begin, k_end, k_last, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, 
             rd[0, 2], rd[1, 2], rd[2, 2] = b30, b31, b32
             thrust = fx * rm[0, 2] + fy * rm[1, 2] + fz * rm[2, 2]
             # attitude loop
-            rt_rd = rm.T @ rd
-            skew = rd.T @ rm - rt_rd
+            for a in range(3):
+                for b in range(3):
+                    rt_rd[a, b] = rm[0, a] * rd[0, b] + rm[1, a] * rd[1, b] + rm[2, a] * rd[2, b]
+            for a in range(3):
+                for b in range(3):
+                    skew[a, b] = rt_rd[b, a] - rt_rd[a, b]  # Rd^T R - R^T Rd
             e0, e1, e2 = 0.5 * skew[2, 1], 0.5 * skew[0, 2], 0.5 * skew[1, 0]
             wr0 = rt_rd[0, 0] * w_ff[k, i, 0] + rt_rd[0, 1] * w_ff[k, i, 1] + rt_rd[0, 2] * w_ff[k, i, 2]
             wr1 = rt_rd[1, 0] * w_ff[k, i, 0] + rt_rd[1, 1] * w_ff[k, i, 1] + rt_rd[1, 2] * w_ff[k, i, 2]
@@ -176,7 +187,6 @@ def run(y, k_begin, k_end, k_last, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, 
             g0, g1, g2 = _cross(w0, w1, w2, jw0, jw1, jw2)
             c0, c1, c2 = _cross(w0, w1, w2, wr0, wr1, wr2)
             q0, q1, q2 = c0 - wd0, c1 - wd1, c2 - wd2
-            tau = np.empty(3)
             for a in range(3):
                 tau[a] = (-(k_r[a, 0] * e0 + k_r[a, 1] * e1 + k_r[a, 2] * e2)
                           - (k_w[a, 0] * (w0 - wr0) + k_w[a, 1] * (w1 - wr1) + k_w[a, 2] * (w2 - wr2))
