@@ -59,3 +59,20 @@ def assert_same_numbers(a: bytes, b: bytes, name: str = "", rel: float = 1e-9) -
     assert len(na) == len(nb), name
     bad = [(x, y) for x, y in zip(na, nb) if abs(x - y) > rel * max(1.0, abs(x), abs(y))]
     assert not bad, f"{name}: {len(bad)} numbers differ, e.g. {bad[:3]}"
+
+
+def worst_ellipsoid(flown, horizontal_m, vertical_m) -> tuple[float, tuple[int, int]]:
+    """An independent oracle of the clearance ellipsoids on sampled world positions ``flown``
+    (N, T, 3): the smallest over pairs and samples of ``(dx^2 + dy^2)/(a_i + a_j)^2 + dz^2/(c_i +
+    c_j)^2`` (>= 1 keeps every ellipsoid; spheres when the radii are equal), and its pair."""
+    import numpy as np
+
+    worst, pair = np.inf, (-1, -1)
+    for i in range(len(flown)):
+        for j in range(i + 1, len(flown)):
+            d = flown[i] - flown[j]
+            a, c = horizontal_m[i] + horizontal_m[j], vertical_m[i] + vertical_m[j]
+            q = float(((d[:, 0] ** 2 + d[:, 1] ** 2) / a**2 + d[:, 2] ** 2 / c**2).min())
+            if q < worst:
+                worst, pair = q, (i, j)
+    return worst, pair

@@ -10,16 +10,19 @@ import numpy as np
 import pytest
 import yaml
 from cflib.crazyflie.mem.trajectory_memory import Poly4D
-from conftest import PROBLEMS
+from conftest import PROBLEMS, worst_ellipsoid
 
 from vrbopt import load_show, parse_show, solve_show
 from vrbopt.cli import main
 from vrbopt.outputs.crazyflie import HEADER, csv_text
-from vrbopt.outputs.crazyflie_export import HL_COMMANDER_HZ, REGION_PIECES, bundle, export_crazyflie
+from vrbopt.outputs.crazyflie_export import REGION_PIECES, bundle, export_crazyflie
 from vrbopt.sampling import evaluate
 
 F32 = np.float32
 MEMORY_PIECES = 4096 // 132  # the firmware's default trajectory memory
+#: The high-level commander's rate (RATE_HL_COMMANDER in the firmware's stabilizer_types.h): the
+#: last setpoint a relative start re-anchors on is at most one period old.
+HL_COMMANDER_HZ = 100.0
 
 
 # ------------------------------------------------------------------ consumers, from their sources
@@ -230,8 +233,8 @@ def fake_crazyflie_py(calls, positions=None):
 
 
 def parts_show() -> dict:
-    """Four Crazyflies, 60 s: a square hopping between keyframes every 0.75 s (up to 0.8 m/s), more
-    pieces at a 0.1 mm tolerance than one upload holds."""
+    """Four Crazyflies, 60 s: a square hopping between keyframes every 0.75 s (up to 1.55 m/s),
+    more pieces at a 0.1 mm tolerance than one upload holds."""
     team = [{"name": f"cf{i + 1}", "clearance_m": 0.1, "slot": i} for i in range(4)]
     kf = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
           {"t_s": 4, "position_m": [0, 0, 1.2], "euler_deg": [0, 0, 0]}]
@@ -326,17 +329,14 @@ def test_a_show_in_parts_replayed_through_the_servers_timing_keeps_its_certifica
         err = np.linalg.norm(flown[n] - plan[:, n], axis=1).max()
         # relative=False: the setpoints do not move with where a vehicle stood (the placement)
         assert err <= x.tolerance_m + x.certificate.allowance_m[name] - x.placement_m + 1e-6, (name, err)
-    vertical = result.show.clearance_vertical_m
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            dd = flown[i] - flown[j]
-            a = result.show.clearance_m[i] + result.show.clearance_m[j]
-            c = vertical[i] + vertical[j]
-            q = (dd[:, 0] ** 2 + dd[:, 1] ** 2) / a**2 + dd[:, 2] ** 2 / c**2
-            assert q.min() >= 1.0 - 1e-9, (names[i], names[j], q.min())
-    # continuous within the switch jumps the skew allows (1 kHz steps of a show below 1 m/s)
+    q, pair = worst_ellipsoid(flown, result.show.clearance_m, result.show.clearance_vertical_m)
+    assert q >= 1.0 - 1e-9, (pair, q)
+    # continuous but for the switch jumps the skew allows: a 1 ms step at the top speed (1.55 m/s),
+    # plus that speed times the skew
+    top = float(np.linalg.norm(evaluate(result.vrb, result.local, t - t0 - mid + result.vrb.start).position[1],
+                               axis=-1).max())
     step = np.linalg.norm(np.diff(flown, axis=1), axis=-1)
-    assert step.max() < 1e-3 * 1.0 + skew * 1.0
+    assert step.max() < top * (1e-3 + skew)
 
 
 def test_every_file_loads_in_the_crazyswarm_loader_even_a_short_show(tmp_path):
@@ -505,14 +505,8 @@ def test_a_one_upload_show_replayed_through_crazyswarm2s_start_keeps_its_clearan
             flown.append(piecewise_eval(d, c, t - begins[k]).astype(float) + (shifts[k] if relative else 0.0))
             err = np.linalg.norm(flown[-1] - plan[:, k], axis=1).max()
             assert err <= x.tolerance_m + x.certificate.allowance_m[name] + 1e-6, (relative, name, err)
-        flown = np.array(flown)
-        for i in range(len(names)):
-            for j in range(i + 1, len(names)):
-                dd = flown[i] - flown[j]
-                a = result.show.clearance_m[i] + result.show.clearance_m[j]
-                cc = vertical[i] + vertical[j]
-                q = (dd[:, 0] ** 2 + dd[:, 1] ** 2) / a**2 + dd[:, 2] ** 2 / cc**2
-                assert q.min() >= 1.0 - 1e-9, (relative, names[i], names[j], q.min())
+        q, pair = worst_ellipsoid(np.array(flown), result.show.clearance_m, vertical)
+        assert q >= 1.0 - 1e-9, (relative, pair, q)
 
 
 def test_a_show_that_needs_parts_is_refused_unless_asked(paper, tmp_path, capsys):

@@ -6,12 +6,14 @@ import itertools
 import numpy as np
 import pytest
 import yaml
+from conftest import worst_ellipsoid
 
 from vrbopt import parse_show, solve_show
 from vrbopt.cli import main
 from vrbopt.compare import compare_show, table
 from vrbopt.polynomial import PiecewisePolynomial
 from vrbopt.transitions import OutcomeKind, ScpTransition, TransitionRequest
+from vrbopt.transitions.paths import local_paths
 from vrbopt.transitions.scp import _Basis
 from vrbopt.vehicle import preset
 from vrbopt.vrb import VrbTrajectory
@@ -40,19 +42,12 @@ def cube_swap_spec(method: str | None = None) -> dict:
 
 
 def world_separation(request: TransitionRequest, local: PiecewisePolynomial, n: int = 20001) -> float:
-    """An independent oracle: the smallest pair value of the clearance metric, sampled densely in
-    the world frame (the hover VRB does not turn, so world offsets are local offsets), as a
-    fraction of the pair's clearance: >= 1 keeps every ellipsoid."""
-    t = np.linspace(request.t0, request.t1, n)
-    r = local(t)  # (T, N, 3)
-    a = request.clearance_m
+    """The smallest pair value of the clearance metric as a fraction of the pair's clearance,
+    sampled densely in the world frame (the hover VRB does not turn, so world offsets are local
+    offsets): >= 1 keeps every ellipsoid."""
+    flown = local(np.linspace(request.t0, request.t1, n)).transpose(1, 0, 2)  # (N, T, 3)
     c = request.clearance_m if request.clearance_vertical_m is None else request.clearance_vertical_m
-    worst = np.inf
-    for i, j in itertools.combinations(range(request.n_vehicles), 2):
-        d = r[:, i] - r[:, j]
-        q = (d[:, 0] ** 2 + d[:, 1] ** 2) / (a[i] + a[j]) ** 2 + d[:, 2] ** 2 / (c[i] + c[j]) ** 2
-        worst = min(worst, float(np.sqrt(q.min())))
-    return worst
+    return float(np.sqrt(worst_ellipsoid(flown, request.clearance_m, c)[0]))
 
 
 def crazyflie_request(a: np.ndarray, b: np.ndarray, duration: float) -> TransitionRequest:
@@ -96,7 +91,7 @@ def test_hard_swaps_keep_every_ellipsoid(case):
     req = crazyflie_request(a, b, duration)
     plan = ScpTransition().plan(req)
     assert plan.outcome.kind is OutcomeKind.OK and plan.outcome.label == "converged", plan.outcome
-    assert plan.outcome.iterations is not None and plan.outcome.iterations <= 40
+    assert plan.outcome.iterations is not None and plan.outcome.iterations <= 15  # 4-12 measured, the cap 40
     assert world_separation(req, plan.local) >= 1.0 - 1e-9  # every pair outside its ellipsoid
     assert_boundary(req, plan.local)
     assert not req.certify(plan.local).violations
@@ -133,7 +128,7 @@ def test_the_objective_is_the_integrated_squared_snap():
     basis = _Basis.make(method.basis_degree, np.array([0.5]))
     coeffs = rng.normal(size=(3, 3, method.basis_degree + 1)) * 200.0
     t = np.linspace(0.0, 1.0, 400001)
-    snap = lambda c: np.trapezoid(np.sum(method._local(req, c)(t, 4) ** 2, axis=(1, 2)), t)  # noqa: E731
+    snap = lambda c: np.trapezoid(np.sum(local_paths(req, c, method.basis_degree)(t, 4) ** 2, axis=(1, 2)), t)  # noqa: E731
     assert method._objective(req, basis, coeffs) == pytest.approx(snap(coeffs) / snap(0 * coeffs), rel=1e-6)
     assert np.linalg.eigvalsh(basis.gram).min() > 0  # positive definite (exact quadrature)
     # the lone vehicle's closed form is the minimum: no perturbation lowers the objective

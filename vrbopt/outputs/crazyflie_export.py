@@ -75,9 +75,6 @@ BROADCAST_SKEW_MS = 14.0
 #: How long (s) fly_show.py waits after starting a part before uploading into the region the
 #: previous part flew from (far beyond the starts' latency: tens of milliseconds).
 UPLOAD_GUARD_S = 0.5
-#: The high-level commander's rate (Hz, ``RATE_HL_COMMANDER`` in the firmware's
-#: ``stabilizer_types.h``): the last setpoint a relative start re-anchors on is at most one period old.
-HL_COMMANDER_HZ = 100.0
 #: The shortest overlap (s) of a part with the next that passes without a warning: a switch
 #: that late (the host's scheduling, the radio's queue) still flies on.
 SWITCH_LATE_S = 0.1
@@ -485,10 +482,12 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
     tol = default_tolerance(result) if tol_m is None else float(tol_m)
     tol_yaw = math.radians(tol_yaw_deg)
     vehicle, warnings = target_vehicle(result)
-    cflib_skew = unicast_skew = (START_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
+    # starts made one vehicle after another (the cflib script's links, a show in parts' unicasts)
+    sequential_skew = (START_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
     broadcast_skew = (BROADCAST_SKEW_MS if start_skew_ms is None else start_skew_ms) / 1000.0
     if storage == "compressed":
-        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, cflib_skew, warnings, placement_m)
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, sequential_skew, warnings,
+                              placement_m)
         if x is None:
             raise SpecError([f"--crazyflie-storage compressed: the show does not fit the trajectory memory "
                              f"({MEMORY_BYTES} bytes) in the compressed format within --tolerance-m {tol:g} (its "
@@ -497,7 +496,7 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
         return x
     t, bounds, cuts, worst = fit_show(result, tol, tol_yaw, fit_rate_hz, result.show.ground_z_m)
     if storage == "auto" and len(cuts) > 2:
-        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, cflib_skew,
+        x = compressed_export(result, tol, tol_yaw, fit_rate_hz, vehicle, max_uptime_s, sequential_skew,
                               list(warnings), placement_m)
         if x is not None:
             return x
@@ -511,7 +510,7 @@ def export_crazyflie(result: ShowResult, tol_m: float | None = None, tol_yaw_deg
     fit = evaluate(result.vrb, result.local, t)
     in_parts = len(cuts) > 2
     # one upload: one broadcast start (its repeats skew it); parts: unicast starts, vehicle by vehicle
-    skew = unicast_skew if in_parts else broadcast_skew
+    skew = sequential_skew if in_parts else broadcast_skew
     if in_parts:
         switch_speed = float(np.max(np.linalg.norm(fit.position[1][cuts[1:-1]], axis=-1)))
         warnings.append(f"the show flies in {len(cuts) - 1} upload parts, uploaded while it flies and started vehicle "

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
@@ -96,28 +97,10 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     out_sat = np.zeros((k_steps, n), dtype=bool)
     kernel = _compiled() if settings.compiled is not False else None
     if settings.compiled and kernel is None:
-        raise RuntimeError("the compiled closed loop needs Numba (pip install 'vrbopt[fast-csv]')")
-    if kernel is not None:
-        _run_compiled(kernel, y, k_steps, n, dist, rng, wind, controller, plant, veh, dt,
-                      (p_d, v_d, a_d, heading, w_ff, wdot_ff, lead), (out_p, out_r, out_u, out_sat))
-    for k in progress(range(k_steps) if kernel is None else (), desc="closed loop"):
-        p, v, w = y[:, 0:3], y[:, 3:6], y[:, 15:18]
-        r = y[:, 6:15].reshape(n, 3, 3)
-        out_p[k], out_r[k], out_u[k] = p, r, y[:, 18:22]
-        if k == k_steps - 1:
-            break
-        # measurements
-        p_m = p + dist.position_noise_m * rng.normal(size=p.shape) if dist.position_noise_m else p
-        v_m = v + dist.velocity_noise_mps * rng.normal(size=v.shape) if dist.velocity_noise_mps else v
-        # a small rotation error, to first order: R (I + [phi]x)
-        r_m = (r + r @ hat_matrix(np.deg2rad(dist.attitude_noise_deg) * rng.normal(size=(n, 3)))
-               if dist.attitude_noise_deg else r)
-        u_cmd = controller.command(k, p_m, v_m, r_m, w, p_d[k], v_d[k], a_d[k], heading[k], w_ff[k], wdot_ff[k])
-        clipped = np.clip(u_cmd, veh.rotor_force_min_n, veh.rotor_force_max_n)
-        out_sat[k] = np.any(clipped != u_cmd, axis=1)
-        if lag <= 0:
-            y[:, 18:22] = clipped
-        y = plant.step(y, clipped, wind.step(), dt)
+        raise RuntimeError("the compiled closed loop needs Numba (pip install 'vrbopt[fast]')")
+    run = _run_numpy if kernel is None else partial(_run_compiled, kernel)
+    run(y, k_steps, n, dist, rng, wind, controller, plant, veh, dt,
+        (p_d, v_d, a_d, heading, w_ff, wdot_ff, lead), (out_p, out_r, out_u, out_sat))
     # attitude error: the angle of R_plan^T R
     cos_err = (np.einsum("knij,knij->kn", ff.rotation, out_r) - 1.0) / 2.0
     out_att = np.arccos(np.clip(cos_err, -1.0, 1.0))
@@ -134,31 +117,55 @@ def _compiled():
     return _kernel.compiled()
 
 
+def _draw_step(dist: Disturbances, rng: np.random.Generator, n: int):
+    """One step's measurement noise (position, velocity, attitude; (N, 3) each, None when off),
+    drawn in this order; the gust is drawn after it (``Wind.step``). Both loops draw through here,
+    so they fly the same disturbances."""
+    p = dist.position_noise_m * rng.normal(size=(n, 3)) if dist.position_noise_m else None
+    v = dist.velocity_noise_mps * rng.normal(size=(n, 3)) if dist.velocity_noise_mps else None
+    a = np.deg2rad(dist.attitude_noise_deg) * rng.normal(size=(n, 3)) if dist.attitude_noise_deg else None
+    return p, v, a
+
+
+def _run_numpy(y, k_steps, n, dist, rng, wind, controller, plant, veh, dt, plan, out) -> None:
+    """The closed loop in NumPy, step by step, every vehicle at once; fills ``out``."""
+    p_d, v_d, a_d, heading, w_ff, wdot_ff, _ = plan
+    out_p, out_r, out_u, out_sat = out
+    for k in progress(range(k_steps), desc="closed loop"):
+        p, v, w = y[:, 0:3], y[:, 3:6], y[:, 15:18]
+        r = y[:, 6:15].reshape(n, 3, 3)
+        out_p[k], out_r[k], out_u[k] = p, r, y[:, 18:22]
+        if k == k_steps - 1:
+            break
+        p_noise, v_noise, a_noise = _draw_step(dist, rng, n)
+        p_m = p if p_noise is None else p + p_noise
+        v_m = v if v_noise is None else v + v_noise
+        r_m = r if a_noise is None else r + r @ hat_matrix(a_noise)  # R (I + [phi]x), to first order
+        u_cmd = controller.command(k, p_m, v_m, r_m, w, p_d[k], v_d[k], a_d[k], heading[k], w_ff[k], wdot_ff[k])
+        clipped = np.clip(u_cmd, veh.rotor_force_min_n, veh.rotor_force_max_n)
+        out_sat[k] = np.any(clipped != u_cmd, axis=1)
+        if plant.rotor_lag_s <= 0:
+            y[:, 18:22] = clipped
+        y = plant.step(y, clipped, wind.step(), dt)
+
+
 def _run_compiled(kernel, y, k_steps, n, dist, rng, wind, controller, plant, veh, dt, plan, out) -> None:
-    """The closed loop through the compiled kernel, chunk by chunk: the draws in the NumPy loop's
-    order (position, velocity and attitude noise, then the gust, step by step), so both paths fly
-    the same disturbances."""
+    """The closed loop through the compiled kernel, chunk by chunk, the draws made first
+    (:func:`_draw_step`, then the gust, step by step, as the NumPy loop makes them)."""
     p_d, v_d, a_d, heading, w_ff, wdot_ff, lead = (np.ascontiguousarray(a) for a in plan)
     model = np.array([controller.mass_kg, controller.kp, controller.kv, controller.drag], float)
     true = np.array([plant.mass_kg, plant.drag_nspm, plant.rotor_lag_s], float)
-    att = np.deg2rad(dist.attitude_noise_deg)
-    chunks = range(0, k_steps, DRAW_CHUNK_STEPS)
-    for a in progress(chunks, desc="closed loop"):
+    matrices = [np.ascontiguousarray(m, float) for m in (controller.inertia, controller.k_r, controller.k_w,
+                                                          controller.mix_inv)]
+    plant_matrices = [np.ascontiguousarray(m, float) for m in (plant.inertia_kgm2, plant.inertia_inv, plant.torque_map)]
+    for a in progress(range(0, k_steps, DRAW_CHUNK_STEPS), desc="closed loop"):
         b = min(a + DRAW_CHUNK_STEPS, k_steps)
-        m = b - a
-        p_noise, v_noise, a_noise = np.zeros((m, n, 3)), np.zeros((m, n, 3)), np.zeros((m, n, 3))
-        gusts = np.zeros((m, 3))
-        for j in range(min(m, k_steps - 1 - a)):  # no draw on the last step, as the NumPy loop
-            if dist.position_noise_m:
-                p_noise[j] = dist.position_noise_m * rng.normal(size=(n, 3))
-            if dist.velocity_noise_mps:
-                v_noise[j] = dist.velocity_noise_mps * rng.normal(size=(n, 3))
-            if dist.attitude_noise_deg:
-                a_noise[j] = att * rng.normal(size=(n, 3))
+        noise = np.zeros((3, b - a, n, 3))  # position, velocity, attitude
+        gusts = np.zeros((b - a, 3))
+        for j in range(min(b - a, k_steps - 1 - a)):  # no draw on the last step, as the NumPy loop
+            for q, drawn in enumerate(_draw_step(dist, rng, n)):
+                if drawn is not None:
+                    noise[q, j] = drawn
             gusts[j] = wind.step()
-        kernel(y, a, b, k_steps - 1, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, p_noise, v_noise, a_noise, gusts,
-                   model, np.ascontiguousarray(controller.inertia, float), np.ascontiguousarray(controller.k_r, float),
-                   np.ascontiguousarray(controller.k_w, float), np.ascontiguousarray(controller.mix_inv, float), true,
-                   np.ascontiguousarray(plant.inertia_kgm2, float), np.ascontiguousarray(plant.inertia_inv, float),
-                   np.ascontiguousarray(plant.torque_map, float), float(veh.rotor_force_min_n),
-                   float(veh.rotor_force_max_n), dt, *out)
+        kernel(y, a, b, k_steps - 1, p_d, v_d, a_d, heading, w_ff, wdot_ff, lead, *noise, gusts, model, *matrices, true,
+               *plant_matrices, float(veh.rotor_force_min_n), float(veh.rotor_force_max_n), dt, *out)

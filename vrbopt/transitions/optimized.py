@@ -56,6 +56,7 @@ from .paths import (  # noqa: F401 (re-exported: the path basis and helpers both
     _progress_on,
     faded_pad,
     groups,
+    local_paths,
     recheck,
 )
 from .scp import ScpTransition
@@ -274,20 +275,6 @@ class OptimizedTransition:
     name: str = "optimized"
 
     # ------------------------------------------------------------------ pieces
-    def _local(self, request: TransitionRequest, coeffs: np.ndarray) -> PiecewisePolynomial:
-        """The paths from the coefficients C (N, 3, p+1), as ``PIECES`` polynomial pieces over
-        the window (well-conditioned coefficients for evaluation and the certificate)."""
-        a, b = request.start, request.goal
-        pieces = []
-        for k in range(PIECES):
-            lo, width = k / PIECES, 1.0 / PIECES
-            poly = np.einsum("nam,mj->jna", coeffs, _basis_polys(self.basis_degree, lo, width))
-            poly[: PROGRESS.size] += _progress_on(lo, width)[:, None, None] * (b - a)[None]
-            poly[0] += a
-            pieces.append(poly)
-        breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
-        return PiecewisePolynomial(breaks, np.array(pieces))
-
     def _seed_coeffs(self, request: TransitionRequest, seed: PiecewisePolynomial) -> np.ndarray:
         """Least-squares fit of the seed's deviation from the straight path in the basis."""
         p = self.basis_degree
@@ -415,7 +402,7 @@ class OptimizedTransition:
                 status_text = ret
                 result = None
                 break
-            result = self._local(request, x.reshape(request.n_vehicles, 3, self.basis_degree + 1))
+            result = local_paths(request, x.reshape(request.n_vehicles, 3, self.basis_degree + 1), self.basis_degree)
             report = request.certify(result)
             missed = {v.indices for v in report.violations}
             if not missed:

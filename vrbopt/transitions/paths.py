@@ -127,3 +127,18 @@ def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=No
                                           request.vehicle, names)[1]
         problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
     return problems
+
+
+def local_paths(request: TransitionRequest, coeffs: np.ndarray, degree: int) -> PiecewisePolynomial:
+    """The paths of the coefficients C (N, 3, degree+1) over the window, as ``PIECES`` polynomial
+    pieces (well-conditioned local coefficients for evaluation and the certificate)."""
+    a, b = request.start, request.goal
+    pieces = []
+    for k in range(PIECES):
+        lo, width = k / PIECES, 1.0 / PIECES
+        poly = np.einsum("nam,mj->jna", coeffs, _basis_polys(degree, lo, width))
+        poly[: PROGRESS.size] += _progress_on(lo, width)[:, None, None] * (b - a)[None]
+        poly[0] += a
+        pieces.append(poly)
+    breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
+    return PiecewisePolynomial(breaks, np.array(pieces))

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from typing import Annotated
 
 import clarabel
@@ -47,7 +48,6 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..flatness import GRAVITY_MPS2
-from ..polynomial import PiecewisePolynomial
 from .base import (
     PROGRESS,
     MethodEntry,
@@ -57,7 +57,7 @@ from .base import (
     TransitionPlan,
     TransitionRequest,
 )
-from .paths import PAD_FADE, PIECES, _basis_polys, _progress_on, groups, recheck
+from .paths import PAD_FADE, PIECES, _basis_polys, _progress_on, groups, local_paths, recheck
 
 P = np.polynomial.polynomial
 
@@ -126,6 +126,7 @@ def _refined(tau: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
     return np.unique(np.concatenate([tau, extra]))
 
 
+@lru_cache(maxsize=16)
 def _snap_gram(p: int) -> tuple[np.ndarray, np.ndarray, float]:
     """The snap Gram matrix of phi beta_m, its coupling to s and s^2, integrated over
     [0, 1] by Gauss-Legendre on ``PIECES`` sub-intervals, each from its own well-conditioned
@@ -142,15 +143,10 @@ def _snap_gram(p: int) -> tuple[np.ndarray, np.ndarray, float]:
         gram += width * (snaps * w) @ snaps.T
         lin += width * (snaps * w) @ s4
         straight += width * float(np.sum(w * s4 * s4))
-    return 0.5 * (gram + gram.T), lin, straight
-
-
-@dataclass
-class _State:
-    """An iterate: coefficients (N, 3, p+1) and what they give at the samples."""
-
-    coeffs: np.ndarray
-    paths: np.ndarray  # (K, N, 3) positions at the samples
+    gram = 0.5 * (gram + gram.T)
+    gram.setflags(write=False)
+    lin.setflags(write=False)
+    return gram, lin, straight
 
 
 @dataclass(frozen=True)
@@ -165,19 +161,6 @@ class ScpTransition:
     tolerance: float = 1e-3  # the merit's relative change that counts as converged
     estimate_duration: bool = True  # a failure says the shortest duration that succeeds
     name: str = "scp"
-
-    # ------------------------------------------------------------------ pieces
-    def _local(self, request: TransitionRequest, coeffs: np.ndarray) -> PiecewisePolynomial:
-        a, b = request.start, request.goal
-        pieces = []
-        for k in range(PIECES):
-            lo, width = k / PIECES, 1.0 / PIECES
-            poly = np.einsum("nam,mj->jna", coeffs, _basis_polys(self.basis_degree, lo, width))
-            poly[: PROGRESS.size] += _progress_on(lo, width)[:, None, None] * (b - a)[None]
-            poly[0] += a
-            pieces.append(poly)
-        breaks = request.t0 + request.duration_s * np.arange(PIECES + 1) / PIECES
-        return PiecewisePolynomial(breaks, np.array(pieces))
 
     @staticmethod
     def _paths(request: TransitionRequest, basis: _Basis, coeffs: np.ndarray, d: int = 0) -> np.ndarray:
@@ -271,46 +254,29 @@ class ScpTransition:
         return np.sqrt(np.maximum(np.sum(e * e, axis=1) - squash[i, j] * along**2, 0.0))
 
     # ------------------------------------------------------------------ limits
-    def _vrb_samples(self, request: TransitionRequest, basis: _Basis):
-        assert request.vrb is not None  # limits need the VRB and the vehicle
-        return request.vrb.state(request.t0 + basis.tau * request.duration_s)
-
-    def _thrust_affine(self, request: TransitionRequest, basis: _Basis, st):
-        """The thrust acceleration at the samples as an affine map of each vehicle's coefficients:
-        (K, 3, 3, p+1) J such that a_i(tau_k) = a0[k, i] + sum J[k, row, ax, m] C_i[ax, m], and a0
-        (K, N, 3) the straight part's (Theorem 2 with drag)."""
+    def _thrust_model(self, request: TransitionRequest, basis: _Basis) -> tuple[np.ndarray, np.ndarray]:
+        """The thrust acceleration at the samples as an affine map of each vehicle's coefficients
+        (Theorem 2 with the drag): a_i(tau_k) = a0[k, i] + sum J[k, row, ax, m] C_i[ax, m], with a0
+        (K, N, 3) the straight part's and J (K, 3, 3, p+1). Made once per set of samples."""
+        assert request.vrb is not None and request.vehicle is not None  # limits need both
+        st = request.vrb.state(request.t0 + basis.tau * request.duration_s)
         big_t = request.duration_s
-        veh = request.vehicle
-        assert veh is not None
-        drag = veh.drag_nspm / veh.mass_kg
-        r0, r1, r2 = st.rotation[0], st.rotation[1], st.rotation[2]  # (K, 3, 3) R, R', R''
+        drag = request.vehicle.drag_nspm / request.vehicle.mass_kg
+        r0, r1, r2 = st.rotation[:3]  # (K, 3, 3) R, R', R''
         # d/dt = (1/T) d/dtau: r' = r_tau / T, r'' = r_tautau / T^2
-        phi = basis.phi_b
-        jac = (np.einsum("kra,km->kram", r2 + drag * r1, phi[0])
-               + np.einsum("kra,km->kram", 2.0 * r1 + drag * r0, phi[1] / big_t)
-               + np.einsum("kra,km->kram", r0, phi[2] / big_t**2))
+        maps = (r2 + drag * r1, (2.0 * r1 + drag * r0) / big_t, r0 / big_t**2)  # on r, r_tau, r_tautau
+        jac = sum(np.einsum("kra,km->kram", mp, basis.phi_b[d]) for d, mp in enumerate(maps))
+        straight = [self._paths(request, basis, np.zeros((request.n_vehicles, 3, basis.p + 1)), d) for d in range(3)]
         acc_v = st.position[2] + np.array([0.0, 0.0, GRAVITY_MPS2]) + drag * st.position[1]  # (K, 3)
-        return jac, acc_v
-
-    def _thrust(self, request, basis, st, coeffs):
-        """(K, N, 3) the thrust accelerations of the iterate."""
-        jac, acc_v = self._thrust_affine(request, basis, st)
-        straight = np.zeros_like(coeffs)
-        paths = [self._paths(request, basis, straight, d) for d in range(3)]
-        big_t = request.duration_s
-        veh = request.vehicle
-        drag = veh.drag_nspm / veh.mass_kg
-        r0, r1, r2 = st.rotation[:3]
-        a0 = (acc_v[:, None, :] + np.einsum("kra,kna->knr", r2 + drag * r1, paths[0])
-              + np.einsum("kra,kna->knr", 2.0 * r1 + drag * r0, paths[1] / big_t)
-              + np.einsum("kra,kna->knr", r0, paths[2] / big_t**2))
-        return a0 + np.einsum("kram,nam->knr", jac, coeffs), a0, jac
+        a0 = acc_v[:, None, :] + sum(np.einsum("kra,kna->knr", mp, straight[d]) for d, mp in enumerate(maps))
+        return a0, jac
 
     # ------------------------------------------------------------------ one QP
-    def _qp(self, request, basis, members, state, rows, rho, weight, limit_rows):
+    def _qp(self, request, basis, members, coeffs, rows, rho, weight, limit_rows):
         """Solve the convexified problem for the vehicles ``members`` (indices into the request)
-        within the trust region rho around the iterate. Returns the new coefficients of the
-        members (M, 3, p+1), the predicted merit and the QP's status."""
+        within the trust region rho around the iterate ``coeffs`` (N, 3, p+1). Returns the new
+        coefficients of the members (M, 3, p+1) and Clarabel's iterations; raises QpError when
+        Clarabel does not solve it."""
         p1 = basis.p + 1
         m = members.size
         nv = m * 3 * p1
@@ -354,7 +320,7 @@ class ScpTransition:
             b_blocks.append(np.zeros(ns))
             cones.append(clarabel.NonnegativeConeT(ns))
         # trust region |c - c_prev| <= rho
-        c_prev = state.coeffs[members].ravel() * PHI_MAX
+        c_prev = coeffs[members].ravel() * PHI_MAX
         eye = sp.hstack([sp.identity(nv), sp.csc_matrix((nv, ns))])
         a_blocks += [eye, -eye]
         b_blocks += [c_prev + rho * PHI_MAX, rho * PHI_MAX - c_prev]
@@ -377,35 +343,38 @@ class ScpTransition:
         x = np.asarray(sol.x)
         return x[:nv].reshape(m, 3, p1) / PHI_MAX, int(sol.iterations)
 
-    def _limit_rows(self, request, basis, st, members, coeffs, near_all: bool):
+    def _limit_rows(self, request, basis, members, acc, thrust):
         """Second-order cone rows of the thrust and tilt for the members' vehicle-samples near a
-        bound: |a| <= f_max/m, a_z >= cos(tilt) |a|, and a_hat . a >= f_min/m."""
+        bound: |a| <= f_max/m, a_z >= cos(tilt) |a|, and a_hat . a >= f_min/m. ``acc`` (K, N, 3):
+        the iterate's thrust accelerations; ``thrust``: :meth:`_thrust_model`."""
         veh = request.vehicle
-        acc, a0, jac = self._thrust(request, basis, st, coeffs)
+        a0, jac = thrust
         lo, hi = veh.thrust_min_n / veh.mass_kg, veh.thrust_max_n / veh.mass_kg
         cos_t = float(np.cos(veh.max_tilt_rad))
-        p1 = basis.p + 1
-        m = members.size
-        nv = m * 3 * p1
+        width = 3 * (basis.p + 1)
+        nv = members.size * width
         out = []
         norm = np.linalg.norm(acc[:, members], axis=-1)  # (K, M)
         tilt_room = acc[:, members, 2] - cos_t * norm
-        near = near_all | (norm > (1.0 - LIMIT_NEAR) * hi) | (norm < (1.0 + LIMIT_NEAR) * lo) | (tilt_room < LIMIT_NEAR * norm)
+        near = (norm > (1.0 - LIMIT_NEAR) * hi) | (norm < (1.0 + LIMIT_NEAR) * lo) | (tilt_room < LIMIT_NEAR * norm)
         for k, loc in zip(*np.nonzero(near)):
             n = int(members[loc])
-            # a = a0 + J c: rows of J for this vehicle's columns
-            block = np.zeros((3, nv))
-            block[:, loc * 3 * p1:(loc + 1) * 3 * p1] = jac[k].reshape(3, 3 * p1)
+            # a = a0 + J c on this vehicle's columns only; s = b - A x with s = (t; a)
+            block = jac[k].reshape(3, width)
             const = a0[k, n]
-            # SOC (hi; a): s = b - A x with s = (hi, a0 + J c)
-            mat = sp.csc_matrix(np.vstack([np.zeros((1, nv)), -block]))
-            out.append((mat, np.concatenate([[hi], const]), clarabel.SecondOrderConeT(4)))
-            # SOC (a_z / cos; a)
-            tilt = np.vstack([-block[2:3] / cos_t, -block])
-            out.append((sp.csc_matrix(tilt), np.concatenate([[const[2] / cos_t], const]), clarabel.SecondOrderConeT(4)))
-            # a_hat . a >= lo
+
+            def rows(dense: np.ndarray, first: int = loc * width) -> sp.csc_matrix:
+                """``dense`` (R, width) on this vehicle's columns of an (R, nv) matrix."""
+                r, c = np.indices(dense.shape)
+                return sp.csc_matrix((dense.ravel(), (r.ravel(), first + c.ravel())), shape=(dense.shape[0], nv))
+
+            out.append((rows(np.vstack([np.zeros((1, width)), -block])), np.concatenate([[hi], const]),
+                        clarabel.SecondOrderConeT(4)))  # |a| <= hi
+            out.append((rows(np.vstack([-block[2:3] / cos_t, -block])), np.concatenate([[const[2] / cos_t], const]),
+                        clarabel.SecondOrderConeT(4)))  # |a| <= a_z / cos(tilt)
             a_hat = acc[k, n] / max(np.linalg.norm(acc[k, n]), 1e-12)
-            out.append((sp.csc_matrix(-(a_hat @ block)[None, :]), np.array([a_hat @ const - lo]), clarabel.NonnegativeConeT(1)))
+            out.append((rows(-(a_hat @ block)[None, :]), np.array([a_hat @ const - lo]),
+                        clarabel.NonnegativeConeT(1)))  # a_hat . a >= lo
         return out
 
     # ------------------------------------------------------------------ merit
@@ -442,7 +411,7 @@ class ScpTransition:
             if not converged:
                 reason = f"iteration limit ({self.max_iterations} iterations) reached before the separation converged"
                 break
-            result = self._local(request, coeffs)
+            result = local_paths(request, coeffs, self.basis_degree)
             report = request.certify(result)
             if not report.violations:
                 break
@@ -450,8 +419,7 @@ class ScpTransition:
             reason = f"a dip between {tau.size} samples: {report.violations[0].message()}"
             tau = _refined(tau, [((v.start_s - request.t0) / request.duration_s, (v.end_s - request.t0) / request.duration_s)
                                  for v in report.violations])
-        n_samples = tau.size
-        info = {"iterations": history, "samples": n_samples}
+        info = {"iterations": history, "samples": tau.size}
         elapsed = time.perf_counter() - t_start
         if result is not None:
             problems = recheck(request, result)
@@ -459,7 +427,7 @@ class ScpTransition:
                 return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "converged", solver_status="Clarabel",
                                                                  iterations=iterations), elapsed, info)
             reason = f"its result fails a check: {problems[0]}"
-        local = result if result is not None else self._local(request, coeffs)
+        local = result if result is not None else local_paths(request, coeffs, self.basis_degree)
         if self.estimate_duration and request.n_vehicles <= ESTIMATE_MAX_VEHICLES:
             shortest = self.shortest_duration(request)
             info["shortest_duration_s"] = shortest
@@ -506,12 +474,13 @@ class ScpTransition:
         metric = self._metric(request, basis)
         lim_max = float(np.max(request.pair_limits()))
         weight = PENALTY
-        st = self._vrb_samples(request, basis) if with_limits else None
+        thrust = self._thrust_model(request, basis) if with_limits else None
         n = request.n_vehicles
         for it in range(1, self.max_iterations + 1):
             paths = self._paths(request, basis, coeffs)
             rows = self._pair_rows(request, basis, paths, NEAR * lim_max, metric)
             merit0, viol0 = self._merit(request, basis, coeffs, rows, metric, weight)
+            acc = thrust[0] + np.einsum("kram,nam->knr", thrust[1], coeffs) if thrust is not None else None
             qp_its = 0
             for _ in range(ADD_ROUNDS):  # pairs the step brings near get rows too, and the QP again
                 k, i, j, normal, bound, soft = rows
@@ -520,14 +489,13 @@ class ScpTransition:
                 for members in parts:
                     inside = np.isin(i, members)
                     sub_rows = tuple(x[inside] for x in rows)
-                    limit_rows = self._limit_rows(request, basis, st, members, coeffs, False) if with_limits else []
+                    limit_rows = self._limit_rows(request, basis, members, acc, thrust) if thrust is not None else []
                     if not inside.any() and not limit_rows:
                         # no row: the model is the exact objective, its minimiser needs no trust region
                         new[members] = -(request.goal - request.start)[members][:, :, None] * basis.free[None, None, :]
                         continue
                     try:
-                        c, its = self._qp(request, basis, members, _State(coeffs, paths), sub_rows, rho, weight,
-                                          limit_rows)
+                        c, its = self._qp(request, basis, members, coeffs, sub_rows, rho, weight, limit_rows)
                     except QpError as exc:
                         if not limit_rows:
                             raise
@@ -544,7 +512,6 @@ class ScpTransition:
                 extra = self._rows_at(request, basis, paths, metric, *(x[add] for x in missed[:3]))
                 rows = tuple(np.concatenate([x, y]) for x, y in zip(rows, extra))
             k = rows[0]
-            parts = groups(n, set(zip(rows[1].tolist(), rows[2].tolist())))
             merit1, viol1 = self._merit(request, basis, new, rows, metric, weight)
             step = float(np.max(np.abs(new - coeffs))) if new.size else 0.0
             history.append({"iteration": it, "rows": int(k.size), "groups": len(parts), "merit": merit1,
