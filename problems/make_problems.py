@@ -264,7 +264,7 @@ def scale_formations(n_x: int = 40, n_y: int = 25, spacing: float = 0.8, radius:
 
 
 def scale_keyframes(duration_s: float, alt: float = 3.0) -> list[dict]:
-    """Take off (5 s), drift along a slow 10 m loop while turning once, land (5 s)."""
+    """Take off (5 s), drift along a slow 10 m loop while turning half a turn, land (5 s)."""
     # level flight at the cruise keyframes: z's derivatives 1..4 pinned to zero (free, the spline
     # overshoots the altitude after the climb and sags between keyframes)
     level = {name: {"z": 0} for name in ("velocity", "acceleration", "jerk", "snap")}
@@ -275,8 +275,8 @@ def scale_keyframes(duration_s: float, alt: float = 3.0) -> list[dict]:
     for k in range(1, n_mid):
         a = 2 * math.pi * k / n_mid
         keyframes.append({"t_s": 5 + cruise * k / n_mid, "position_m": [5 * math.sin(a), 5 - 5 * math.cos(a), alt],
-                          "euler_deg": [0, 0, 360 * k / n_mid], **level})
-    turn = 360 if n_mid > 1 else 0
+                          "euler_deg": [0, 0, 180 * k / n_mid], **level})
+    turn = 180 if n_mid > 1 else 0
     keyframes += [{"t_s": duration_s - 5, "position_m": [0, 0, alt], "euler_deg": [0, 0, turn], **level},
                   {"t_s": duration_s, "position_m": [0, 0, 0], "euler_deg": [0, 0, turn]}]
     return keyframes
@@ -284,13 +284,19 @@ def scale_keyframes(duration_s: float, alt: float = 3.0) -> list[dict]:
 
 def scale_show(path: Path, duration_s: float, transitions: bool, name: str) -> None:
     """1000 Crazyflies: a 40 x 25 grid (0.8 m) that flies a slow loop; with ``transitions``, grid ->
-    circle (40 m) -> grid with optimized transitions of 25 s each, holds filling the rest."""
+    circle (50 m radius) -> grid with optimized transitions of 45 s each, holds filling the rest.
+
+    The circle's spacing (0.314 m) is just above the team's 0.3 m separation; the transitions are
+    long enough for the Crazyflie's 3 m/s horizontal speed limit: a rest-to-rest minimum-snap move
+    peaks at 35/16 of its mean speed (50 m in 45 s: 2.43 m/s), beside the half turn's 0.92 m/s at
+    the circle."""
     formations = scale_formations()
     if transitions:
-        hold = math.floor((duration_s - 50.0) / 3)  # whole seconds, so the durations add up exactly
-        rest = duration_s - 50.0 - 2 * hold
-        sequence = [{"hold": "grid", "duration_s": hold}, {"transition": "circle", "duration_s": 25, "method": "optimized"},
-                    {"hold": "circle", "duration_s": rest}, {"transition": "grid", "duration_s": 25, "method": "optimized"},
+        move = 45.0
+        hold = math.floor((duration_s - 2 * move) / 3)  # whole seconds, so the durations add up exactly
+        rest = duration_s - 2 * move - 2 * hold
+        sequence = [{"hold": "grid", "duration_s": hold}, {"transition": "circle", "duration_s": move, "method": "optimized"},
+                    {"hold": "circle", "duration_s": rest}, {"transition": "grid", "duration_s": move, "method": "optimized"},
                     {"hold": "grid", "duration_s": hold}]
         what = "grid, circle and back with optimized transitions"
     else:

@@ -3022,131 +3022,131 @@ keyframes:
     snap: {z: 0}
   - t_s: 15
     position_m: [1.806208, 0.337639, 3]
-    euler_deg: [0, 0, 21.176471]
+    euler_deg: [0, 0, 10.588235]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 25
     position_m: [3.368478, 1.304955, 3]
-    euler_deg: [0, 0, 42.352941]
+    euler_deg: [0, 0, 21.176471]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 35
     position_m: [4.475816, 2.771308, 3]
-    euler_deg: [0, 0, 63.529412]
+    euler_deg: [0, 0, 31.764706]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 45
     position_m: [4.978671, 4.538658, 3]
-    euler_deg: [0, 0, 84.705882]
+    euler_deg: [0, 0, 42.352941]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 55
     position_m: [4.809128, 6.368315, 3]
-    euler_deg: [0, 0, 105.882353]
+    euler_deg: [0, 0, 52.941176]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 65
     position_m: [3.990086, 8.013173, 3]
-    euler_deg: [0, 0, 127.058824]
+    euler_deg: [0, 0, 63.529412]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 75
     position_m: [2.632161, 9.251086, 3]
-    euler_deg: [0, 0, 148.235294]
+    euler_deg: [0, 0, 74.117647]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 85
     position_m: [0.918748, 9.914865, 3]
-    euler_deg: [0, 0, 169.411765]
+    euler_deg: [0, 0, 84.705882]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 95
     position_m: [-0.918748, 9.914865, 3]
-    euler_deg: [0, 0, 190.588235]
+    euler_deg: [0, 0, 95.294118]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 105
     position_m: [-2.632161, 9.251086, 3]
-    euler_deg: [0, 0, 211.764706]
+    euler_deg: [0, 0, 105.882353]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 115
     position_m: [-3.990086, 8.013173, 3]
-    euler_deg: [0, 0, 232.941176]
+    euler_deg: [0, 0, 116.470588]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 125
     position_m: [-4.809128, 6.368315, 3]
-    euler_deg: [0, 0, 254.117647]
+    euler_deg: [0, 0, 127.058824]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 135
     position_m: [-4.978671, 4.538658, 3]
-    euler_deg: [0, 0, 275.294118]
+    euler_deg: [0, 0, 137.647059]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 145
     position_m: [-4.475816, 2.771308, 3]
-    euler_deg: [0, 0, 296.470588]
+    euler_deg: [0, 0, 148.235294]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 155
     position_m: [-3.368478, 1.304955, 3]
-    euler_deg: [0, 0, 317.647059]
+    euler_deg: [0, 0, 158.823529]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 165
     position_m: [-1.806208, 0.337639, 3]
-    euler_deg: [0, 0, 338.823529]
+    euler_deg: [0, 0, 169.411765]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 175
     position_m: [0, 0, 3]
-    euler_deg: [0, 0, 360]
+    euler_deg: [0, 0, 180]
     velocity: {z: 0}
     acceleration: {z: 0}
     jerk: {z: 0}
     snap: {z: 0}
   - t_s: 180
     position_m: [0, 0, 0]
-    euler_deg: [0, 0, 360]
+    euler_deg: [0, 0, 180]
 sequence:
-  - {hold: grid, duration_s: 43}
-  - {transition: circle, duration_s: 25, method: optimized}
-  - {hold: circle, duration_s: 44}
-  - {transition: grid, duration_s: 25, method: optimized}
-  - {hold: grid, duration_s: 43}
+  - {hold: grid, duration_s: 30}
+  - {transition: circle, duration_s: 45, method: optimized}
+  - {hold: circle, duration_s: 30}
+  - {transition: grid, duration_s: 45, method: optimized}
+  - {hold: grid, duration_s: 30}
 spline:
   floor_z_m: 0.0
