@@ -85,3 +85,25 @@ def test_bernstein_hull_bounds_the_polynomial():
     assert values.min() - b.min() < 0.05 * (values.max() - values.min())  # tight with subdivision
     # end coefficients are exact values
     assert np.allclose(b[:, 0], np.polynomial.polynomial.polyval(np.arange(16) / 16, a))
+
+
+def test_gathered_is_the_diagonal_of_the_whole_evaluation_and_independent_of_the_other_pairs():
+    """Column cols[k] at time t[k]: against evaluating every column at every time (the matrix
+    path), for positions (N, 3) and yaws (N,), derivatives 0..4, right and left at breaks; a pair's
+    numbers are the same bits alone as among 200 others."""
+    from vrbopt.polynomial import Gathered
+
+    rng = np.random.default_rng(7)
+    breaks = np.array([0.0, 0.5, 1.3, 2.0])
+    for value in ((7, 3), (7,)):
+        pp = PiecewisePolynomial(breaks, rng.normal(size=(3, 9) + value))
+        t = np.concatenate([rng.uniform(0, 2, 197), breaks[1:]])
+        cols = rng.integers(0, 7, t.size)
+        for side in ("right", "left"):
+            got = Gathered(pp, cols).derivatives(t, 4, side)
+            want = pp.derivatives(t, 4, side)[:, np.arange(t.size), cols][:, :, None]
+            assert got.shape == (5, t.size, 1) + value[1:]
+            scale = np.abs(want).max(axis=1, keepdims=True)
+            assert np.all(np.abs(got - want) <= 1e-13 * scale)
+            alone = Gathered(pp, cols[5:6]).derivatives(t[5:6], 4, side)
+            assert np.array_equal(alone[:, 0], got[:, 5])

@@ -274,3 +274,32 @@ def test_sampled_limits_use_the_one_tolerance(excess, broken):
     assert np.allclose(state.rotor_force_n, veh.mass_kg * 9.81 / 4, rtol=0, atol=1e-12)
     _, violations = check_actuators(np.zeros(1), state, veh, ["a"])
     assert sorted(v.quantity for v in violations) == (["rotor_force_n", "thrust_n"] if broken else [])
+
+
+def test_a_team_failing_together_costs_the_sum_of_its_vehicles_and_gets_their_verdicts():
+    """40 vehicles accelerate from rest at 1 .. 1.975 m/s^2, so each crosses the Crazyflie's 3 m/s
+    horizontal speed limit at its own time (3 / a s): the team's certificate is the union of the
+    certificates of each vehicle alone (same episodes, same values), and it evaluates exactly as
+    many interval-vehicles as they do together (refining one vehicle does not re-evaluate the
+    others; it used to cost pairs x team)."""
+    h, n = 4.0, 40
+    accel = 1.0 + np.arange(n) / n
+    vrb_c = np.zeros((1, 1, 6))
+    vrb_c[0, 0, 2] = 1.0
+    vrb = VrbTrajectory(PiecewisePolynomial(np.array([0.0, h]), vrb_c))
+    local_c = np.zeros((1, 3, n, 3))
+    local_c[0, 2, :, 0] = 0.5 * accel * h**2  # x = a t^2 / 2 in tau = t / h
+    local = PiecewisePolynomial(np.array([0.0, h]), local_c)
+    cf = preset("crazyflie")
+    names = [f"v{k:02d}" for k in range(n)]
+    team = certify_limits(vrb, local, cf, names, 500.0, None)
+    alone = [certify_limits(vrb, PiecewisePolynomial(local.breaks, local_c[:, :, k : k + 1]), cf, [names[k]], 500.0, None)
+             for k in range(n)]
+    want = sorted((v for c in alone for v in c.violations), key=lambda v: (v.vehicle, v.start_s))
+    got = sorted(team.violations, key=lambda v: (v.vehicle, v.start_s))
+    assert [(v.vehicle, v.quantity, v.bound) for v in got] == [(m, "speed_xy_mps", False) for m in names]
+    for g, w, a in zip(got, want, accel):
+        assert (g.vehicle, g.start_s, g.end_s) == (w.vehicle, w.start_s, w.end_s)
+        assert g.value == pytest.approx(w.value, rel=1e-12) and g.value == pytest.approx(a * h, rel=1e-9)
+        assert abs(g.start_s - 3.0 / a) < 4e-2  # the episode starts on the interval where it crosses
+    assert team.intervals == sum(c.intervals for c in alone)

@@ -37,7 +37,7 @@ from .checks import (
 )
 from .executor import Serial
 from .flatness import flat_bounds, flat_to_state
-from .polynomial import PiecewisePolynomial
+from .polynomial import Gathered, PiecewisePolynomial
 from .progress import progress
 from .sampling import evaluate
 from .vehicle import VehicleModel
@@ -89,7 +89,7 @@ class PlanSource:
     """The planned flight: a VRB trajectory carrying the local plan (every vehicle flies the VRB's yaw)."""
 
     vrb: VrbTrajectory
-    local: PiecewisePolynomial
+    local: PiecewisePolynomial | Gathered
 
     @property
     def span(self) -> tuple[float, float]:
@@ -109,10 +109,11 @@ class PlanSource:
         yaw = enc.IJet(np.repeat(coords.c[:3, :, None, 5], n, axis=2), np.repeat(coords.r[:3, :, None, 5], n, axis=2))
         return pos, yaw
 
-    def single(self, n: int) -> PlanSource:
-        """The flight of vehicle n alone (its numbers are the same bits as in the whole)."""
-        c = self.local.coefficients
-        return PlanSource(self.vrb, PiecewisePolynomial(self.local.breaks, c[:, :, n : n + 1]))
+    def pairs(self, columns: np.ndarray) -> PlanSource:
+        """The flight of vehicle ``columns[k]`` over the k-th interval (or at the k-th time) only:
+        K intervals of one vehicle each, where the whole is K x N."""
+        assert isinstance(self.local, PiecewisePolynomial)
+        return PlanSource(self.vrb, Gathered(self.local, columns))
 
     def restrict(self, t0: float, t1: float) -> PlanSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
@@ -129,8 +130,8 @@ class FlownSource:
     """A flown flight given as world-frame pieces: positions (value shape (N, 3), m) and yaws
     (value shape (N,), rad) on common breaks, e.g. the pieces an export uploads."""
 
-    position: PiecewisePolynomial
-    yaw: PiecewisePolynomial
+    position: PiecewisePolynomial | Gathered
+    yaw: PiecewisePolynomial | Gathered
 
     @property
     def span(self) -> tuple[float, float]:
@@ -142,11 +143,10 @@ class FlownSource:
     def enclosures(self, lo: np.ndarray, hi: np.ndarray) -> tuple[enc.IJet, enc.IJet]:
         return enc.enclose(self.position, lo, hi, 4), enc.enclose(self.yaw, lo, hi, 2)
 
-    def single(self, n: int) -> FlownSource:
-        """The flight of vehicle n alone."""
-        p, y = self.position, self.yaw
-        return FlownSource(PiecewisePolynomial(p.breaks, p.coefficients[:, :, n : n + 1]),
-                           PiecewisePolynomial(y.breaks, y.coefficients[:, :, n : n + 1]))
+    def pairs(self, columns: np.ndarray) -> FlownSource:
+        """The flight of vehicle ``columns[k]`` over the k-th interval only (see PlanSource.pairs)."""
+        assert isinstance(self.position, PiecewisePolynomial) and isinstance(self.yaw, PiecewisePolynomial)
+        return FlownSource(Gathered(self.position, columns), Gathered(self.yaw, columns))
 
     def restrict(self, t0: float, t1: float) -> FlownSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
@@ -239,30 +239,39 @@ def _localized(source, vehicle: VehicleModel, names: list[str], floor_z_m, viola
     """The violations with the worst point of each of the first :data:`LOCALIZE_MAX` attained
     episodes searched closer: 9 points across +-``width_s`` of its worst time (within the
     episode), then +-1/4 of that around the worst, :data:`LOCALIZE_ROUNDS` times (a resolution of
-    width / 4^rounds), on that vehicle alone. The episodes come merged, in time order, so the
-    search depends on nothing but the flight."""
+    width / 4^rounds), on that vehicle alone (every episode's points in one evaluation per round).
+    The episodes come merged, in time order, so the search depends on nothing but the flight."""
     index = {name: n for n, name in enumerate(names)}
-    out, done = [], 0
-    for v in violations:
-        if v.bound or v.quantity in ("free_fall", "heading_singular") or done >= LOCALIZE_MAX:
-            out.append(v)
-            continue
-        done += 1
-        n = index[v.vehicle]
-        one = source.single(n)
-        floor = floor_z_m[n] if isinstance(floor_z_m, np.ndarray) else floor_z_m
-        best_t, best_m, best_v, best_l = v.time_s, None, v.value, v.limit
-        half = width_s
-        for _ in range(LOCALIZE_ROUNDS):
-            t = np.clip(best_t + half * np.linspace(-1.0, 1.0, 9), v.start_s, v.end_s)
-            margin, value, limit = (a[:, 0] for a in _points(one, vehicle, floor, t)[v.quantity])
-            k = int(np.argmin(margin))
-            if best_m is None or margin[k] < best_m:
-                best_t, best_m, best_v, best_l = float(t[k]), float(margin[k]), float(value[k]), float(limit[k])
-            half /= 4.0
-        if best_m is not None and best_m < -TOLERANCE and abs(best_v - best_l) > abs(v.value - v.limit):
-            v = Violation(v.vehicle, v.quantity, best_t, best_v, best_l, v.start_s, v.end_s, v.indices, v.bound)
-        out.append(v)
+    chosen = [e for e, v in enumerate(violations) if not v.bound and v.quantity not in ("free_fall", "heading_singular")]
+    chosen = chosen[:LOCALIZE_MAX]
+    if not chosen:
+        return list(violations)
+    eps = [violations[e] for e in chosen]
+    cols = np.repeat([index[v.vehicle] for v in eps], 9)
+    start, end = (np.array([getattr(v, a) for v in eps])[:, None] for a in ("start_s", "end_s"))
+    best_t = np.array([v.time_s for v in eps])
+    best = np.full((3, len(eps)), np.inf)  # margin, value, limit of the best point so far
+    by_quantity = {q: np.array([k for k, v in enumerate(eps) if v.quantity == q]) for q in {v.quantity for v in eps}}
+    half, offsets = width_s, np.linspace(-1.0, 1.0, 9)
+    pairs, floor = source.pairs(cols), _floor(floor_z_m, cols)
+    for _ in range(LOCALIZE_ROUNDS):
+        t = np.clip(best_t[:, None] + half * offsets, start, end)  # (E, 9)
+        points = _points(pairs, vehicle, floor, t.ravel())
+        for q, rows in by_quantity.items():
+            margin, value, limit = (np.broadcast_to(a, (t.size, 1)).reshape(t.shape)[rows] for a in points[q])
+            k = np.argmin(margin, axis=1)
+            pick = np.arange(rows.size), k
+            better = margin[pick] < best[0, rows]
+            upd = rows[better]
+            best[:, upd] = np.stack([margin[pick], value[pick], limit[pick]])[:, better]
+            best_t[upd] = t[upd, k[better]]
+        half /= 4.0
+    out = list(violations)
+    for k, (e, v) in enumerate(zip(chosen, eps)):
+        m, value, limit = best[:, k]
+        if m < -TOLERANCE and abs(value - limit) > abs(v.value - v.limit):
+            out[e] = Violation(v.vehicle, v.quantity, float(best_t[k]), float(value), float(limit), v.start_s, v.end_s,
+                               v.indices, v.bound)
     return out
 
 
@@ -273,66 +282,85 @@ def _certify_task(task) -> tuple[int, list[Violation], dict[str, Margin]]:
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
     evaluated = _certify_part(source, vehicle, names, floor_z_m, lo, hi, violations, worst)
-    return evaluated, violations, worst
+    return evaluated, merge_episodes(violations), worst  # merged here: the parts are consecutive in time
 
 
 def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo: np.ndarray, hi: np.ndarray,
                   violations: list[Violation], worst: dict[str, Margin]) -> int:
     """Certify the intervals [lo, hi] (refining where inconclusive); adds to ``violations`` and
-    ``worst``, returns the intervals evaluated."""
-    evaluated = 0
+    ``worst``, returns the interval-vehicles evaluated.
+
+    Every vehicle is bounded on every interval once; from there on the work is on (interval,
+    vehicle) pairs and on the quantities still open for each: what is settled for one vehicle is
+    not evaluated again because another is refined there (a team failing together costs its own
+    pairs, not pairs x team)."""
+    checks = _checks(*_bounds(source, vehicle, lo, hi), vehicle, floor_z_m)
+    evaluated = lo.size * len(names)
+    _update_worst(worst, checks, lo, hi)
+    quantities = list(checks)
+    broken = np.stack([checks[q][0] < -TOLERANCE for q in quantities], axis=-1)  # (M, N, Q)
+    rows, cols = np.nonzero(broken.any(axis=-1))
+    lo, hi, open_ = lo[rows], hi[rows], broken[rows, cols]  # pairs: (K,), (K,), (K, Q)
+    checks = {q: tuple(np.broadcast_to(a, broken.shape[:2])[rows, cols][:, None] for a in checks[q]) for q in quantities}
     for depth in range(MAX_REFINEMENTS + 1):
+        if depth and lo.size:
+            pairs = source.pairs(cols)
+            checks = _checks(*_bounds(pairs, vehicle, lo, hi), vehicle, _floor(floor_z_m, cols))
+            evaluated += lo.size
+            _update_worst(worst, checks, lo, hi, cols)
+            open_ &= np.stack([checks[q][0][:, 0] < -TOLERANCE for q in quantities], axis=-1)
+            size, keep = lo.size, np.flatnonzero(open_.any(axis=-1))
+            lo, hi, cols, open_ = lo[keep], hi[keep], cols[keep], open_[keep]
+            checks = {q: tuple(np.broadcast_to(a, (size, 1))[keep] for a in checks[q]) for q in quantities}
         if lo.size == 0:
             break
-        evaluated += lo.size
-        fb, motion = _bounds(source, vehicle, lo, hi)
-        checks = _checks(fb, motion, vehicle, floor_z_m)
-        _update_worst(worst, checks, lo, hi)
-        rows = np.flatnonzero(np.any([c[0] < -TOLERANCE for c in checks.values()], axis=(0, 2)))
-        if rows.size == 0:
-            break
-        mid = 0.5 * (lo[rows] + hi[rows])
-        points = _points(source, vehicle, floor_z_m, mid)
-        unresolved = np.zeros(rows.size, dtype=bool)
-        # where many intervals are inconclusive (more than SETTLE_ROWS), a vehicle already failing
-        # at an interval's midpoint (any quantity) is not refined there: its other inconclusive
-        # bounds on that interval are reported as bounds. That vehicle's verdict is the same, and
-        # a show that breaks its limits everywhere (a 999,999 degree yaw) costs seconds, not
-        # 2^20 halvings of every interval; a local failure is still refined to what it is.
-        failing = np.zeros((rows.size, len(names)), dtype=bool)
-        if rows.size > SETTLE_ROWS:
-            for q, (margin, _, _) in checks.items():
-                failing |= (margin[rows] < -TOLERANCE) & (points[q][0] < -TOLERANCE)
-        final = depth == MAX_REFINEMENTS or rows.size > MAX_REFINED
-        for q, (margin, bound, limit) in checks.items():
-            p_margin, value, p_limit = points[q]
-            for m, n in zip(*np.nonzero(margin[rows] < -TOLERANCE)):
-                i = rows[m]
-                if p_margin[m, n] < -TOLERANCE:  # attained at the midpoint
-                    violations.append(Violation(names[n], q, float(mid[m]), float(value[m, n]), float(p_limit[m, n]),
-                                                float(lo[i]), float(hi[i])))
-                elif final or failing[m, n]:  # only the bound is known to break the limit
-                    violations.append(Violation(names[n], q, float(mid[m]), float(bound[i, n]), float(limit[i, n]),
-                                                float(lo[i]), float(hi[i]), bound=True))
-                else:
-                    unresolved[m] = True
-        split = rows[unresolved]
-        centre = 0.5 * (lo[split] + hi[split])
-        lo, hi = np.concatenate([lo[split], centre]), np.concatenate([centre, hi[split]])
+        mid = 0.5 * (lo + hi)
+        points = _points(source.pairs(cols), vehicle, _floor(floor_z_m, cols), mid)
+        attained = np.stack([points[q][0][:, 0] < -TOLERANCE for q in quantities], axis=-1) & open_
+        # where many pairs are inconclusive (more than SETTLE_ROWS), a vehicle already failing at
+        # an interval's midpoint (any quantity) is not refined there: its other inconclusive bounds
+        # on that interval are reported as bounds. Its verdict is the same, and a show that breaks
+        # its limits everywhere (a 999,999 degree yaw) costs seconds, not 2^20 halvings of every
+        # interval; a local failure is still refined to what it is.
+        settled = attained.any(axis=-1) if lo.size > SETTLE_ROWS else np.zeros(lo.size, dtype=bool)
+        final = depth == MAX_REFINEMENTS or lo.size > MAX_REFINED
+        as_bound = open_ & ~attained & (final | settled)[:, None]
+        for j, q in enumerate(quantities):
+            ks = np.flatnonzero(attained[:, j] | as_bound[:, j])
+            if ks.size == 0:
+                continue
+            at = attained[ks, j]
+            value, limit = (np.where(at, np.broadcast_to(p, (lo.size, 1))[ks, 0], np.broadcast_to(b, (lo.size, 1))[ks, 0])
+                            for p, b in zip(points[q][1:], checks[q][1:]))
+            violations += [Violation(names[n], q, t, v, lim, a, b, bound=not x) for n, t, v, lim, a, b, x in
+                           zip(cols[ks].tolist(), mid[ks].tolist(), value.tolist(), limit.tolist(), lo[ks].tolist(),
+                               hi[ks].tolist(), at.tolist())]
+        open_ &= ~(attained | as_bound)
+        split = np.flatnonzero(open_.any(axis=-1))
+        lo, hi = np.concatenate([lo[split], mid[split]]), np.concatenate([mid[split], hi[split]])
+        cols, open_ = np.concatenate([cols[split], cols[split]]), np.concatenate([open_[split], open_[split]])
     return evaluated
 
 
-def _update_worst(worst: dict[str, Margin], checks: dict, lo: np.ndarray, hi: np.ndarray) -> None:
-    """Keep, per quantity, the smallest margin among the intervals whose bound passed."""
+def _floor(floor_z_m, cols: np.ndarray):
+    """The floor of pairs' vehicles: (K, 1) when there is one per vehicle."""
+    return floor_z_m[cols][:, None] if isinstance(floor_z_m, np.ndarray) else floor_z_m
+
+
+def _update_worst(worst: dict[str, Margin], checks: dict, lo: np.ndarray, hi: np.ndarray,
+                  columns: np.ndarray | None = None) -> None:
+    """Keep, per quantity, the smallest margin among the intervals whose bound passed; the checks
+    are (M, N) over intervals x vehicles, or (K, 1) over pairs whose vehicles are ``columns``."""
     for q, (margin, bound, limit) in checks.items():
         passed = np.where(margin >= -TOLERANCE, margin, np.inf)
         if q in ("free_fall", "heading_singular") or not np.isfinite(passed).any():
             continue
-        # the earliest of equal margins (a hold at one height ties on every interval): the same
-        # choice whatever order the parts and refinements come in
+        # the earliest of equal margins (a hold at one height ties on every interval), then the
+        # first vehicle: the same choice whatever order the parts and refinements come in
         rows, cols = np.nonzero(passed == passed.min())
         mid = 0.5 * (lo[rows] + hi[rows])
-        k = np.lexsort((cols, mid))[0]
+        who = cols if columns is None else columns[rows]
+        k = np.lexsort((who, mid))[0]
         m, n = rows[k], cols[k]
         if q not in worst or (passed[m, n], mid[k]) < (worst[q].margin, worst[q].time_s):
             worst[q] = Margin(float(passed[m, n]), float(bound[m, n]), float(limit[m, n]), float(mid[k]))

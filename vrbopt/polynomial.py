@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from math import comb, factorial
+from math import comb, factorial, perm
 
 import numpy as np
 
@@ -260,3 +260,45 @@ def smoothstep_coefficients(rest_order: int = 4) -> np.ndarray:
             rows.append(row)
             rhs.append(1.0 if (end == 1.0 and k == 0) else 0.0)
     return np.linalg.solve(np.array(rows), np.array(rhs))
+
+
+@dataclass(frozen=True, eq=False)
+class Gathered:
+    """One column per time: column ``columns[k]`` of ``pp``'s first value axis, evaluated only at
+    the k-th time. It is the diagonal of evaluating every column at every time (K values where that
+    is K x N), for work on (time, vehicle) pairs such as the certificate's refinement.
+
+    Duck-types the part of :class:`PiecewisePolynomial` that evaluation uses (``degree``,
+    ``value_shape`` = (1, *rest), ``derivatives``). Each value is Horner's rule applied
+    elementwise, so it does not depend on the other pairs (nor on the machine's vector width).
+    """
+
+    pp: PiecewisePolynomial
+    columns: np.ndarray  # (K,) int
+
+    @property
+    def degree(self) -> int:
+        return self.pp.degree
+
+    @property
+    def value_shape(self) -> tuple[int, ...]:
+        return (1,) + self.pp.value_shape[1:]
+
+    def derivatives(self, t: np.ndarray, k_max: int, side: str = "right", k_min: int = 0) -> np.ndarray:
+        """Derivatives k_min..k_max of pair k's column at t[k]: ``(k_max-k_min+1, K, 1, *rest)``."""
+        t = np.asarray(t, dtype=float)
+        if t.shape != self.columns.shape:
+            raise ValueError(f"one time per pair: {t.shape} times for {self.columns.shape} pairs")
+        idx = self.pp.piece_index(t, side)
+        tau = (t - self.pp.breaks[idx]) / self.pp.durations[idx]
+        c = self.pp.coefficients[idx, :, self.columns]  # (K, deg+1, *rest)
+        rest = (1,) * (c.ndim - 2)
+        tau, h = tau.reshape((-1,) + rest), self.pp.durations[idx].reshape((-1,) + rest)
+        deg = self.degree
+        out = np.zeros((k_max - k_min + 1, t.size) + c.shape[2:])
+        for k in range(k_min, min(k_max, deg) + 1):
+            acc = c[:, deg] * float(perm(deg, k))  # perm(j, k) = j (j-1) ... (j-k+1)
+            for j in range(deg - 1, k - 1, -1):
+                acc = acc * tau + c[:, j] * float(perm(j, k))
+            out[k - k_min] = acc / h**k
+        return out[:, :, None]
