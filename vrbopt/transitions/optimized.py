@@ -365,9 +365,10 @@ class OptimizedTransition:
     def plan(self, request: TransitionRequest) -> TransitionPlan:
         t_start = time.perf_counter()
         # the SCP method's converged paths seed the NLP (feasible at its samples, near a local
-        # optimum); when it gives up, the vector field as the paper has it, swirled if it stalls
-        seed_plan = ScpTransition(basis_degree=self.basis_degree, clearance_pad=self.clearance_pad,
-                                  limits=self.limits).plan(request)
+        # optimum; not certified: the NLP's result is); when it gives up, the vector field as the
+        # paper has it, swirled if it stalls
+        seed_plan = ScpTransition(basis_degree=self.basis_degree, clearance_pad=self.clearance_pad, limits=self.limits,
+                                  estimate_duration=False, seed_only=True).plan(request)
         scp_failed = "" if seed_plan.outcome.ok else f" (scp {seed_plan.outcome})"
         if not seed_plan.outcome.ok:
             seed_plan = VectorFieldTransition(**self.seed).plan(request)

@@ -160,6 +160,7 @@ class ScpTransition:
     limits: bool = True
     tolerance: float = 1e-3  # the merit's relative change that counts as converged
     estimate_duration: bool = True  # a failure says the shortest duration that succeeds
+    seed_only: bool = False  # return the paths converged at the samples, uncertified (a seed for another method)
     name: str = "scp"
 
     @staticmethod
@@ -412,6 +413,10 @@ class ScpTransition:
                 reason = f"iteration limit ({self.max_iterations} iterations) reached before the separation converged"
                 break
             result = local_paths(request, coeffs, self.basis_degree)
+            if self.seed_only:
+                return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "converged at the samples (a seed)",
+                                                                 solver_status="Clarabel", iterations=iterations),
+                                      time.perf_counter() - t_start, {"iterations": history, "samples": tau.size})
             report = request.certify(result)
             if not report.violations:
                 break
@@ -422,7 +427,7 @@ class ScpTransition:
         info = {"iterations": history, "samples": tau.size}
         elapsed = time.perf_counter() - t_start
         if result is not None:
-            problems = recheck(request, result)
+            problems = recheck(request, result, report)  # the clearance just certified
             if not problems:
                 return TransitionPlan(result, self.name, Outcome(OutcomeKind.OK, "converged", solver_status="Clarabel",
                                                                  iterations=iterations), elapsed, info)
@@ -481,7 +486,7 @@ class ScpTransition:
             rows = self._pair_rows(request, basis, paths, NEAR * lim_max, metric)
             merit0, viol0 = self._merit(request, basis, coeffs, rows, metric, weight)
             acc = thrust[0] + np.einsum("kram,nam->knr", thrust[1], coeffs) if thrust is not None else None
-            qp_its = 0
+            qp_its, clipped = 0, False
             for _ in range(ADD_ROUNDS):  # pairs the step brings near get rows too, and the QP again
                 k, i, j, normal, bound, soft = rows
                 parts = groups(n, set(zip(i.tolist(), j.tolist())))
@@ -491,8 +496,15 @@ class ScpTransition:
                     sub_rows = tuple(x[inside] for x in rows)
                     limit_rows = self._limit_rows(request, basis, members, acc, thrust) if thrust is not None else []
                     if not inside.any() and not limit_rows:
-                        # no row: the model is the exact objective, its minimiser needs no trust region
-                        new[members] = -(request.goal - request.start)[members][:, :, None] * basis.free[None, None, :]
+                        # no row: the model is the exact objective, and its minimiser is taken
+                        # within the trust region like any step (a rejected step shrinks it: a
+                        # vehicle jumping there would otherwise bring the same new pairs every time)
+                        best = -(request.goal - request.start)[members][:, :, None] * basis.free[None, None, :]
+                        # (scaled along the segment, on which the snap only falls)
+                        gap = best - coeffs[members]
+                        reach = np.abs(gap).max(axis=(1, 2), initial=0.0)
+                        clipped = clipped or bool(np.any(reach > rho))
+                        new[members] = coeffs[members] + gap * np.minimum(1.0, rho / np.maximum(reach, 1e-300))[:, None, None]
                         continue
                     try:
                         c, its = self._qp(request, basis, members, coeffs, sub_rows, rho, weight, limit_rows)
@@ -526,6 +538,7 @@ class ScpTransition:
             else:
                 rho *= 0.5
             settled = abs(merit0 - merit1) <= self.tolerance * max(1.0, abs(merit1)) or step * PHI_MAX < 1e-6 * lim_max
+            settled = settled and not clipped  # a vehicle still on its way to its minimiser
             if settled and viol1 > FEASIBLE and weight < MAX_PENALTY:
                 # the slack is cheaper than the snap it would take to remove it: an exact penalty
                 # needs a weight above the rows' multipliers, so raise it and go on
