@@ -160,19 +160,24 @@ def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray
     """
     m = q.shape[1] - 1
     basis = subdivided_bernstein(m, n_sub)
-    b = np.einsum("qij,pj->pqi", basis, q)  # (P, n_sub, m+1)
+    flat = basis.reshape(-1, m + 1).T  # (m+1, n_sub (m+1)): one matrix product for every pair
+    b = q @ flat  # (P, n_sub (m+1))
     # the change of basis rounds: widen the bound by the standard forward-error bound of the
-    # product, (m + 1) eps |B| |q| (coefficient by coefficient)
-    rounding = (m + 1) * np.finfo(float).eps * np.einsum("qij,pj->pqi", np.abs(basis), np.abs(q))
-    lower = (b - rounding).min(axis=(1, 2))
+    # product, (m + 1) eps |B| |q| (coefficient by coefficient, whatever the order of the sum)
+    low = np.abs(q) @ np.abs(flat)
+    low *= (m + 1) * np.finfo(float).eps
+    np.subtract(b, low, out=low)
+    lower = low.min(axis=1)
+    b = b.reshape(q.shape[0], n_sub, m + 1)
     ends = np.concatenate([b[:, :, 0], b[:, -1:, -1]], axis=1)  # values at the n_sub+1 nodes
     k = np.argmin(ends, axis=1)
     lo = np.maximum(k - 1, 0) / n_sub
     hi = np.minimum(k + 1, n_sub) / n_sub
     tau = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, FINE_SAMPLES)[None, :]
     vals = np.zeros_like(tau)
-    for j in range(m, -1, -1):  # Horner, one pair per row
-        vals = vals * tau + q[:, j : j + 1]
+    for j in range(m, -1, -1):  # Horner, one pair per row (in place: the same roundings)
+        vals *= tau
+        vals += q[:, j : j + 1]
     best = np.argmin(vals, axis=1)
     rows = np.arange(q.shape[0])
     return np.minimum(lower, vals[rows, best]), vals[rows, best], tau[rows, best]
