@@ -91,3 +91,40 @@ def test_bad_executor_flags_are_named(tmp_path, capsys, flags, message):
     assert message in capsys.readouterr().err
     assert not out.exists()
 
+
+
+FAULTS = """
+import resource, sys
+import numpy as np
+from vrbopt.executor import dynamic_allocator
+
+def faults():
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(200):  # 1 MiB arrays, written then freed: mapped afresh each time, or reused
+        a = np.ones(1 << 17)
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+fixed = faults()
+done = dynamic_allocator()
+print(fixed, done, faults(), dynamic_allocator())
+"""
+
+
+def test_a_worker_started_with_dasks_malloc_threshold_gets_the_dynamic_allocator_back():
+    """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which pins glibc's mmap
+    threshold at 128 KiB: every 1 MiB array then faults its 256 pages in afresh. After
+    dynamic_allocator() (run once before a worker's first task) the heap reuses them; without the
+    variable it changes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    out = subprocess.run([sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True).stdout
+    fixed, done, dynamic, again = out.split()
+    assert int(fixed) >= 200 * 200 and done == "True" and int(dynamic) < 2_000 and again == "False", out
+    env.pop("MALLOC_TRIM_THRESHOLD_")
+    out = subprocess.run([sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True).stdout
+    plain, done, _, _ = out.split()
+    assert int(plain) < 2_000 and done == "False", out

@@ -63,8 +63,36 @@ def release_memory() -> None:
         _TRIM(0)
 
 
+#: glibc's mallopt parameters, and the ceilings its dynamic thresholds reach on 64-bit systems.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_CEILING, _TRIM_CEILING = 32 << 20, 64 << 20
+_allocator_set = False
+
+
+def dynamic_allocator() -> bool:
+    """Undo a fixed malloc threshold in this process (once; glibc only), returns whether it did.
+
+    Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536. Any such variable turns off
+    glibc's dynamic mmap threshold, which then stays at 128 KiB: every array above it is a fresh
+    mmap whose pages fault in again and are unmapped when freed (measured here: the sampling and
+    checks 5x slower, a whole show 3.8x slower than local processes on the same cores). The
+    thresholds are set to the ceilings the dynamic ones reach (32 MiB mmap, 64 MiB trim); memory
+    is still given back after each task (:func:`release_memory`)."""
+    global _allocator_set
+    if _allocator_set or not any(k in os.environ for k in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")):
+        return False
+    _allocator_set = True
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_CEILING)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_CEILING))
+
+
 def _run_task(fn: Callable, task: Any) -> Any:
-    """A task in a worker, its freed memory given back when it is done."""
+    """A task in a worker (the allocator's thresholds dynamic again where a launcher fixed them),
+    its freed memory given back when it is done."""
+    dynamic_allocator()
     result = fn(task)
     release_memory()
     return result
