@@ -17,7 +17,7 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
 4. ``problems/grid_100.yaml`` (100 vehicles, 48 s, 4 optimized transitions): wall and peak with
    1 and 2 workers.
 5. ``problems/show_1000.yaml`` (1000 vehicles, 3 minutes, 2 optimized transitions): wall and
-   peak with 2 workers, Parquet and CSV tables (left out with ``--quick``).
+   peak with 2 workers: CSV at 5 Hz, Parquet and CSV at 100 Hz (left out with ``--quick``).
 6. The files of ``grid_25`` with 1 process, 2 worker processes and a Dask LocalCluster: equal?
 
 Whole runs are single runs (minutes each); the machine is shared, so expect 10-30 % between runs.
@@ -236,6 +236,37 @@ def same_files(spec: Path, work: Path) -> dict:
     return {"runs": list(digests), "identical": all(d == first for d in digests.values())}
 
 
+def dask_ratio(spec: Path, repeat: int) -> dict | None:
+    """``solve_show`` of one spec with n = 1 and 2 local worker processes against a Dask
+    LocalCluster of n workers x 1 thread (nanny processes, so the workers carry the
+    MALLOC_TRIM_THRESHOLD_ Dask sets), the same cores, one process: the first (cold) run of each
+    apart, then warm runs alternated; medians. None without the ``cluster`` extra."""
+    try:
+        import distributed
+    except ImportError:
+        return None
+    show = load_show(spec)
+    out = {}
+    for n in (1, 2):
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, dashboard_address=None)
+        client = distributed.Client(cluster)
+        runs = {"local": LocalProcesses(n), "dask": DaskCluster(client=client)}
+        times: dict[str, list[float]] = {k: [] for k in runs}
+        for _ in range(repeat + 1):
+            for name, executor in runs.items():
+                t0 = time.perf_counter()
+                solve_show(show, executor=executor)
+                times[name].append(time.perf_counter() - t0)
+        for executor in runs.values():
+            executor.close()
+        client.close()
+        cluster.close()
+        local, dask = (statistics.median(times[k][1:]) for k in ("local", "dask"))
+        out[n] = {"local_cold_s": times["local"][0], "dask_cold_s": times["dask"][0], "local_s": local, "dask_s": dask,
+                  "ratio": dask / local}
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="leave out the 3-minute 1000-vehicle show")
@@ -286,14 +317,23 @@ def main() -> int:
 
     if not args.quick:
         report["show_1000"] = {}
-        for fmt in ("parquet", "csv"):
-            m = report["show_1000"][fmt] = run_cli(["solve", "problems/show_1000.yaml", "--out", str(work / "out_1000"),
-                                                    "--workers", "2", "--table-format", fmt])
-            print(f"show_1000 (1000 vehicles, 3 minutes, 2 optimized transitions), {fmt}, 2 workers: "
-                  f"{m['wall_s']:.1f} s, peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < 300 s, < 4 GB)")
+        for fmt, rate, target in (("csv", "5", 60), ("parquet", None, 120), ("csv", None, 120)):
+            key = fmt if rate is None else f"{fmt}_{rate}hz"
+            m = report["show_1000"][key] = run_cli(["solve", "problems/show_1000.yaml", "--out", str(work / "out_1000"),
+                                                    "--workers", "2", "--table-format", fmt]
+                                                   + ([] if rate is None else ["--rate", rate]))
+            at = "100 Hz" if rate is None else f"{rate} Hz"
+            print(f"show_1000 (1000 vehicles, 3 minutes, 2 optimized transitions), {fmt} at {at}, 2 workers: "
+                  f"{m['wall_s']:.1f} s, peak {m['peak_gb']:.2f} GB, exit {m['exit']}   (target < {target} s, < 2 GB)")
             print(f"  {m['first_line']}")
             shutil_rm(work / "out_1000")
 
+    r = report["dask"] = dask_ratio(ROOT / "problems" / "grid_100.yaml", 3)
+    if r is not None:
+        print("grid_100 solved (no tables) with local worker processes against a Dask LocalCluster, same cores")
+        for n, m in r.items():
+            print(f"  {n} worker(s): local {m['local_s']:5.2f} s, Dask {m['dask_s']:5.2f} s warm (medians), ratio "
+                  f"{m['ratio']:.2f}x (target <= 1.2); cold {m['local_cold_s']:.2f} / {m['dask_cold_s']:.2f} s")
     r = report["executors"] = same_files(ROOT / "problems" / "grid_25.yaml", work)
     print(f"grid_25 files with {', '.join(r['runs'])}: identical = {r['identical']}")
     if args.json:
