@@ -206,9 +206,16 @@ def matvec(m: IJet, v: IJet) -> IJet:
             for j in live:
                 if j > k:
                     break
-                mc, mr, vc, vr = m.c[k - j], m.r[k - j], v.c[j][..., None, :], v.r[j][..., None, :]
-                c[k] += np.sum(mc * vc, axis=-1)
-                r[k] += np.sum(np.abs(mc) * wide[j][..., None, :] + mr * (np.abs(vc) + vr), axis=-1)
+                mc, mr, vc, vr, vw = m.c[k - j], m.r[k - j], v.c[j], v.r[j], wide[j]
+                va = np.abs(vc) + vr
+                # the sum over the row, written out: the same additions in the same order as a
+                # reduction over an axis of 3, without its (..., 3, 3) temporaries
+                for i in range(3):
+                    ci, ri, ai = mc[..., i, :], mr[..., i, :], np.abs(mc[..., i, :])
+                    c[k][..., i] += (ci[..., 0] * vc[..., 0] + ci[..., 1] * vc[..., 1]) + ci[..., 2] * vc[..., 2]
+                    r[k][..., i] += ((ai[..., 0] * vw[..., 0] + ri[..., 0] * va[..., 0])
+                                     + (ai[..., 1] * vw[..., 1] + ri[..., 1] * va[..., 1])) \
+                        + (ai[..., 2] * vw[..., 2] + ri[..., 2] * va[..., 2])
         r = _widen(c, r)
     return IJet(c, r)
 
