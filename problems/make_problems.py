@@ -312,7 +312,77 @@ def scale_show(path: Path, duration_s: float, transitions: bool, name: str) -> N
     )
 
 
+#: A 5 x 7 bitmap font for the letters of the record show's text (rows top to bottom).
+FONT = {
+    "V": ["X...X", "X...X", "X...X", "X...X", "X...X", ".X.X.", "..X.."],
+    "R": ["XXXX.", "X...X", "X...X", "XXXX.", "X.X..", "X..X.", "X...X"],
+    "B": ["XXXX.", "X...X", "X...X", "XXXX.", "X...X", "X...X", "XXXX."],
+}
+
+
+def text_points(word: str, n: int, spacing: float) -> list[list[float]]:
+    """At least n points of ``word`` in the x-z plane (y = 0), centred: each lit pixel of the 5 x 7
+    font is a k x k block of points ``spacing`` apart (k the smallest that gives n points), then
+    the first n in a fixed order."""
+    pixels = [(c * 6 + x, 6 - y) for c, ch in enumerate(word) for y, row in enumerate(FONT[ch])
+              for x, lit in enumerate(row) if lit == "X"]
+    k = math.ceil(math.sqrt(n / len(pixels)))
+    pts = [((px * k + i) * spacing, (py * k + j) * spacing) for px, py in pixels for j in range(k) for i in range(k)]
+    pts = sorted(pts, key=lambda p: (round(p[1], 6), round(p[0], 6)))[:n]
+    cx = (min(p[0] for p in pts) + max(p[0] for p in pts)) / 2
+    cz = (min(p[1] for p in pts) + max(p[1] for p in pts)) / 2
+    return [[x - cx, 0.0, z - cz] for x, z in pts]
+
+
+def sphere_points(n: int, radius: float) -> list[list[float]]:
+    """n points spread over a sphere (the Fibonacci lattice)."""
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    out = []
+    for k in range(n):
+        z = 1.0 - 2.0 * (k + 0.5) / n
+        r = math.sqrt(1.0 - z * z)
+        out.append([radius * r * math.cos(golden * k), radius * r * math.sin(golden * k), radius * z])
+    return out
+
+
+def record_show(path: Path, n_side: int = 100, duration_s: float = 600.0) -> None:
+    """A record-size show: n_side^2 Crazyflies (10,000 by default), 10 minutes: a grid (1 m) that
+    takes off, becomes a sphere (20 m radius, about 0.7 m between neighbours), then the word "VRB"
+    standing up (0.6 m), then the grid again and lands, with vector-field transitions of 100 s
+    (slow enough for the Crazyflie's 3 m/s, 2 m/s climb and 1.5 m/s descent over tens of metres).
+    Checked at 25 Hz, tables at 5 Hz in Parquet (a 500 Hz check of 10,000 vehicles for 10
+    minutes would be 3e9 vehicle-samples; the certificate bounds every instant between samples
+    whatever the rate)."""
+    n = n_side * n_side
+    grid = [[(i - (n_side - 1) / 2) * 1.0, (j - (n_side - 1) / 2) * 1.0, 0.0] for j in range(n_side) for i in range(n_side)]
+    formations = {"grid": grid, "sphere": sphere_points(n, 20.0), "text": text_points("VRB", n, 0.6)}
+    alt, up = 40.0, 30.0
+    level = {name: {"z": 0} for name in ("velocity", "acceleration", "jerk", "snap")}
+    keyframes = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
+                 {"t_s": up, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0], **level},
+                 {"t_s": duration_s - up, "position_m": [0, 0, alt], "euler_deg": [0, 0, 90], **level},
+                 {"t_s": duration_s, "position_m": [0, 0, 0], "euler_deg": [0, 0, 90]}]
+    move = 100.0
+    hold = (duration_s - 3 * move) / 4
+    sequence = [{"hold": "grid", "duration_s": hold}, {"transition": "sphere", "duration_s": move, "method": "vector_field"},
+                {"hold": "sphere", "duration_s": hold}, {"transition": "text", "duration_s": move, "method": "vector_field"},
+                {"hold": "text", "duration_s": hold}, {"transition": "grid", "duration_s": move, "method": "vector_field"},
+                {"hold": "grid", "duration_s": hold}]
+    write_show(
+        path, name=path.stem, description=f"{n} Crazyflies: grid, sphere, the word VRB and back ({duration_s:g} s)",
+        vehicle={"preset": "crazyflie"},
+        team=[{"name": f"cf{i + 1:05d}", "clearance_m": 0.1, "slot": i} for i in range(n)],
+        formations=formations, keyframes=keyframes, sequence=sequence,
+        spline={"floor_z_m": 0.0}, output={"rate_hz": 5, "check_rate_hz": 25},
+    )
+
+
 if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:2] == ["--record"]:  # not shipped (2 MB): python problems/make_problems.py --record [OUT]
+        record_show(Path(sys.argv[2]) if len(sys.argv) > 2 else HERE / "record_10000.yaml")
+        sys.exit(0)
     paper_airshow()
     fig8_transition()
     two_vehicle()

@@ -252,3 +252,24 @@ def test_a_big_csv_table_is_announced_before_the_solve(tmp_path, capsys, monkeyp
     assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(tmp_path / "b")]) == 0
     err = capsys.readouterr().err
     assert "warning: setpoints.csv will be about 0.0012 GB (2.4e+03 rows" in err, err
+
+
+def test_the_record_show_generator_writes_a_valid_ten_thousand_vehicle_show(tmp_path):
+    """problems/make_problems.py --record: 10,000 vehicles, three formations whose nearest
+    neighbours (a k-d tree, not the validator) are 1 m (grid), 0.6 m (text) and at least 0.5 m
+    (sphere) apart, 10 minutes; the spec validates (exit 0)."""
+    import sys
+
+    from scipy.spatial import cKDTree
+
+    sys.path.insert(0, str(PROBLEMS))
+    import make_problems
+
+    path = tmp_path / "record.yaml"
+    make_problems.record_show(path)
+    assert main(["validate", str(path), "--quiet"]) == 0
+    data = yaml.safe_load(path.read_text())
+    assert len(data["team"]) == 10_000 and sum(s["duration_s"] for s in data["sequence"]) == 600
+    nearest = {name: float(cKDTree(np.array(p)).query(np.array(p), k=2)[0][:, 1].min())
+               for name, p in data["formations"].items()}
+    assert nearest["grid"] == pytest.approx(1.0) and nearest["text"] == pytest.approx(0.6) and nearest["sphere"] > 0.5

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
 
 from . import jet
 from .polynomial import PiecewisePolynomial
@@ -33,7 +34,8 @@ def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
     position), so ties resolve the same way whatever order the vehicles are listed in.
     """
     order = np.lexsort(current.T[::-1])
-    cost = np.sum((current[order][:, None, :] - goal_slots[None, :, :]) ** 2, axis=-1)
+    # (N, N) squared distances without an (N, N, 3) temporary (10,000 vehicles: 0.8 GB, not 3.2)
+    cost = cdist(current[order], goal_slots, "sqeuclidean")
     rows, cols = linear_sum_assignment(cost)
     slot = np.empty(current.shape[0], dtype=int)
     slot[order[rows]] = cols
