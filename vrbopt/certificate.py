@@ -89,7 +89,7 @@ class PlanSource:
     """The planned flight: a VRB trajectory carrying the local plan (every vehicle flies the VRB's yaw)."""
 
     vrb: VrbTrajectory
-    local: PiecewisePolynomial | Gathered
+    local: PiecewisePolynomial
 
     @property
     def span(self) -> tuple[float, float]:
@@ -112,8 +112,8 @@ class PlanSource:
     def pairs(self, columns: np.ndarray) -> PlanSource:
         """The flight of vehicle ``columns[k]`` over the k-th interval (or at the k-th time) only:
         K intervals of one vehicle each, where the whole is K x N."""
-        assert isinstance(self.local, PiecewisePolynomial)
-        return PlanSource(self.vrb, Gathered(self.local, columns))
+        # a Gathered stands in for the plan where only evaluation is asked of it (enclosures, points)
+        return PlanSource(self.vrb, Gathered(self.local, columns))  # type: ignore[arg-type]
 
     def restrict(self, t0: float, t1: float) -> PlanSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
@@ -130,8 +130,8 @@ class FlownSource:
     """A flown flight given as world-frame pieces: positions (value shape (N, 3), m) and yaws
     (value shape (N,), rad) on common breaks, e.g. the pieces an export uploads."""
 
-    position: PiecewisePolynomial | Gathered
-    yaw: PiecewisePolynomial | Gathered
+    position: PiecewisePolynomial
+    yaw: PiecewisePolynomial
 
     @property
     def span(self) -> tuple[float, float]:
@@ -145,8 +145,7 @@ class FlownSource:
 
     def pairs(self, columns: np.ndarray) -> FlownSource:
         """The flight of vehicle ``columns[k]`` over the k-th interval only (see PlanSource.pairs)."""
-        assert isinstance(self.position, PiecewisePolynomial) and isinstance(self.yaw, PiecewisePolynomial)
-        return FlownSource(Gathered(self.position, columns), Gathered(self.yaw, columns))
+        return FlownSource(Gathered(self.position, columns), Gathered(self.yaw, columns))  # type: ignore[arg-type]
 
     def restrict(self, t0: float, t1: float) -> FlownSource:
         """The same flight with only the pieces owning some time in [t0, t1] (same bits there)."""
@@ -294,7 +293,8 @@ def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo
     vehicle) pairs and on the quantities still open for each: what is settled for one vehicle is
     not evaluated again because another is refined there (a team failing together costs its own
     pairs, not pairs x team)."""
-    checks = _checks(*_bounds(source, vehicle, lo, hi), vehicle, floor_z_m)
+    fb, motion = _bounds(source, vehicle, lo, hi)
+    checks = _checks(fb, motion, vehicle, floor_z_m)
     evaluated = lo.size * len(names)
     _update_worst(worst, checks, lo, hi)
     quantities = list(checks)
@@ -305,7 +305,8 @@ def _certify_part(source, vehicle: VehicleModel, names: list[str], floor_z_m, lo
     for depth in range(MAX_REFINEMENTS + 1):
         if depth and lo.size:
             pairs = source.pairs(cols)
-            checks = _checks(*_bounds(pairs, vehicle, lo, hi), vehicle, _floor(floor_z_m, cols))
+            fb, motion = _bounds(pairs, vehicle, lo, hi)
+            checks = _checks(fb, motion, vehicle, _floor(floor_z_m, cols))
             evaluated += lo.size
             _update_worst(worst, checks, lo, hi, cols)
             open_ &= np.stack([checks[q][0][:, 0] < -TOLERANCE for q in quantities], axis=-1)
