@@ -172,3 +172,61 @@ def test_appending_a_part_file_without_the_kernel_copy(tmp_path, monkeypatch, fa
         files.append_file(f, part, part.stat().st_size)
         f.write(b",tail")
     assert (tmp_path / "out").read_bytes() == b"head," + part.read_bytes() + b",tail"
+
+
+def test_a_signal_interrupts_a_long_native_call_at_once():
+    """interruptible(): the call blocks (without the GIL, as SciPy's assignment of 10,000 vehicles
+    does for minutes) until an event that is only set afterwards; SIGTERM sent while it blocks
+    raises Interrupted in the main thread, so the command unwinds instead of waiting for the call."""
+    import threading
+
+    from vrbopt.signals import Interrupted, install_handlers, interruptible
+
+    started, release, seen_inside = threading.Event(), threading.Event(), []
+
+    def blocked():
+        started.set()
+        try:
+            release.wait()  # in the main thread (no helper) the signal would be raised right here
+        except BaseException as exc:
+            seen_inside.append(exc)
+            raise
+        return "returned"
+
+    def send():
+        started.wait()
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    saved = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    install_handlers()
+    try:
+        threading.Thread(target=send, daemon=True).start()
+        with pytest.raises(Interrupted) as caught:
+            interruptible(blocked)
+        assert caught.value.signum == signal.SIGTERM and not release.is_set() and not seen_inside
+    finally:
+        release.set()
+        signal.signal(signal.SIGINT, saved[0])
+        signal.signal(signal.SIGTERM, saved[1])
+    assert interruptible(lambda a, b: a + b, 2, 3) == 5
+    with pytest.raises(ZeroDivisionError):
+        interruptible(lambda: 1 / 0)
+
+
+def test_a_large_assignment_in_the_helper_thread_is_the_same_assignment():
+    """1200 vehicles (above INTERRUPTIBLE_N): the slots are SciPy's minimum-cost assignment of
+    the same cost matrix, computed directly here."""
+    import numpy as np
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    from vrbopt.formation import INTERRUPTIBLE_N, assign_slots
+
+    rng = np.random.default_rng(3)
+    n = INTERRUPTIBLE_N + 200
+    current, goal = rng.uniform(-10, 10, (n, 3)), rng.uniform(-10, 10, (n, 3))
+    slot = assign_slots(current, goal)
+    cost = cdist(current, goal, "sqeuclidean")
+    rows, cols = linear_sum_assignment(cost)
+    assert sorted(slot.tolist()) == list(range(n))
+    assert cost[np.arange(n), slot].sum() == pytest.approx(cost[rows, cols].sum(), rel=1e-12)

@@ -15,7 +15,11 @@ from scipy.spatial.distance import cdist
 
 from . import jet
 from .polynomial import PiecewisePolynomial
+from .signals import interruptible
 from .vrb import K_MAX, VrbState
+
+#: Vehicles from which the assignment runs in a helper thread (it takes seconds from about 2,000).
+INTERRUPTIBLE_N = 1000
 
 
 def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
@@ -36,7 +40,8 @@ def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
     order = np.lexsort(current.T[::-1])
     # (N, N) squared distances without an (N, N, 3) temporary (10,000 vehicles: 0.8 GB, not 3.2)
     cost = cdist(current[order], goal_slots, "sqeuclidean")
-    rows, cols = linear_sum_assignment(cost)
+    # minutes at 10,000 vehicles: where it is long, in a helper thread, so Ctrl-C is not held up
+    rows, cols = interruptible(linear_sum_assignment, cost) if len(cost) >= INTERRUPTIBLE_N else linear_sum_assignment(cost)
     slot = np.empty(current.shape[0], dtype=int)
     slot[order[rows]] = cols
     return slot

@@ -12,6 +12,7 @@ and Python runs the handler in the main thread anyway.)
 from __future__ import annotations
 
 import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -53,3 +54,25 @@ def deferred() -> Iterator[None]:
         if not _state["depth"] and _state["pending"]:
             signum, _state["pending"] = _state["pending"], 0
             raise Interrupted(signum)
+
+
+def interruptible(fn, *args):
+    """``fn(*args)`` in a helper thread, waited for in short slices, so that a signal is handled
+    at once in the main thread: for long native calls that release the GIL (SciPy's assignment
+    of 10,000 vehicles runs for minutes, and Python runs signal handlers only between bytecodes
+    of the main thread). The helper is a daemon: an interrupted command does not wait for it."""
+    out: dict = {}
+
+    def run() -> None:
+        try:
+            out["value"] = fn(*args)
+        except BaseException as exc:  # handed to the caller
+            out["error"] = exc
+
+    helper = threading.Thread(target=run, daemon=True, name="vrbopt-native")
+    helper.start()
+    while helper.is_alive():
+        helper.join(0.1)
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
