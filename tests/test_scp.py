@@ -190,16 +190,26 @@ def test_a_hundred_vehicles_from_a_turned_grid_into_a_cube():
 
 
 def test_the_rows_pad_is_the_faded_pad():
-    """The rows' vectorised pad equals paths.faded_pad pair by pair (ellipsoids, slots closer than
-    the padded clearance at one end)."""
-    from vrbopt.transitions.paths import faded_pad
+    """paths.faded_pad for all rows at once equals the pad written out pair by pair here
+    (ellipsoids, slots closer than the padded clearance at one end)."""
+    from vrbopt.transitions.paths import PAD_FADE, faded_pad
+
+    def one_pair(req, i, j, pad, tau):  # the definition, one pair at a time
+        lim = req.clearance_m[i] + req.clearance_m[j]
+        squash = 1.0 - (lim / req.vertical_limits()[i, j]) ** 2
+        ups = req.up(np.array([req.t0, req.t1]))
+        room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
+                for e, u in ((x[i] - x[j], u) for x, u in zip((req.start, req.goal), ups))]
+        return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE,
+                                  room[1] + pad * (1.0 - tau) / PAD_FADE])
+
     rng = np.random.default_rng(5)
     a = rng.normal(size=(6, 3)) * 0.3
     b = rng.normal(size=(6, 3)) * 0.3
     b[1] = b[0] + [0.2, 0.0, 0.0]  # at the horizontal clearance, inside the pad
     req = crazyflie_request(a, b, 4.0)
-    method = ScpTransition(clearance_pad=0.05)
     tau = rng.uniform(0, 1, 40)
     for i, j in itertools.combinations(range(6), 2):
-        got = method._faded_pads(req, np.full(tau.size, i), np.full(tau.size, j), tau)
-        assert np.allclose(got, faded_pad(req, i, j, 0.05, tau), rtol=0, atol=1e-15)
+        got = faded_pad(req, np.full(tau.size, i), np.full(tau.size, j), 0.05, tau)
+        assert np.allclose(got, one_pair(req, i, j, 0.05, tau), rtol=0, atol=1e-15)
+        assert np.array_equal(faded_pad(req, i, j, 0.05, tau), got)  # one pair, many samples: the same

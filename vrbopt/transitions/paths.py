@@ -60,18 +60,25 @@ def groups(n: int, pairs) -> list[np.ndarray]:
 PAD_FADE = 0.25
 
 
-def faded_pad(request: TransitionRequest, i: int, j: int, pad: float, tau: np.ndarray) -> np.ndarray:
-    """(K,) the clearance pad of pair (i, j) at the samples tau: ``pad`` in the middle of the
-    window, never more near an end than the pair's own slots there allow (their distance over
-    s_i + s_j, minus one), ramping linearly over ``PAD_FADE`` of the window. The padded constraint
-    is then satisfiable wherever the unpadded one is, so the pad never makes a feasible
-    transition infeasible."""
-    lim = request.clearance_m[i] + request.clearance_m[j]
-    squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
-    ups = request.up(np.array([request.t0, request.t1])) if squash else np.zeros((2, 3))
-    room = [float(np.clip(np.sqrt(max(e @ e - squash * (e @ u) ** 2, 0.0)) / lim - 1.0, 0.0, pad))
-            for e, u in ((x[i] - x[j], u) for x, u in zip((request.start, request.goal), ups))]
-    return np.minimum.reduce([np.full_like(tau, pad), room[0] + pad * tau / PAD_FADE, room[1] + pad * (1.0 - tau) / PAD_FADE])
+def faded_pad(request: TransitionRequest, i, j, pad: float, tau: np.ndarray) -> np.ndarray:
+    """The clearance pad of pairs (i, j) at the samples tau (one pair and (K,) samples, or (R,)
+    pairs with a sample each): ``pad`` in the middle of the window, never more near an end than
+    the pair's own slots there allow (their distance in the clearance metric over s_i + s_j,
+    minus one), ramping linearly over ``PAD_FADE`` of the window. The padded constraint is then
+    satisfiable wherever the unpadded one is, so the pad never makes a feasible transition
+    infeasible."""
+    s = request.clearance_m
+    c = s if request.clearance_vertical_m is None else request.clearance_vertical_m
+    lim = s[i] + s[j]  # as pair_limits() and vertical_limits(), without their (N, N) matrices
+    squash = 1.0 - (lim / (c[i] + c[j])) ** 2
+    ups = request.up(np.array([request.t0, request.t1]))
+    rooms = []
+    for x, u in zip((request.start, request.goal), ups):
+        e = x[i] - x[j]
+        metric = np.sqrt(np.maximum(np.sum(e * e, axis=-1) - squash * np.sum(e * u, axis=-1) ** 2, 0.0))
+        rooms.append(np.clip(metric / lim - 1.0, 0.0, pad))
+    return np.minimum.reduce([np.full_like(tau, pad), rooms[0] + pad * tau / PAD_FADE,
+                              rooms[1] + pad * (1.0 - tau) / PAD_FADE])
 
 
 @lru_cache(maxsize=256)

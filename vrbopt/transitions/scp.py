@@ -57,7 +57,7 @@ from .base import (
     TransitionPlan,
     TransitionRequest,
 )
-from .paths import PAD_FADE, PIECES, _basis_polys, _progress_on, groups, local_paths, recheck
+from .paths import PIECES, _basis_polys, _progress_on, faded_pad, groups, local_paths, recheck
 
 P = np.polynomial.polynomial
 
@@ -224,22 +224,8 @@ class ScpTransition:
             me[small] -= (sq[small] * np.sum(u[small] * me[small], axis=1))[:, None] * u[small]
             norm_m[small] = np.sqrt(np.sum(me[small] * side[small], axis=1))
         normal = me / norm_m[:, None]
-        bound = lim[i, j] * (1.0 + self._faded_pads(request, i, j, basis.tau[k]))
+        bound = lim[i, j] * (1.0 + faded_pad(request, i, j, self.clearance_pad, basis.tau[k]))
         return k, i, j, normal, bound, norm_m < bound * (1.0 - 1e-12)
-
-    def _faded_pads(self, request: TransitionRequest, i: np.ndarray, j: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """(R,) :func:`.paths.faded_pad` of the pairs (i, j) at the samples tau, for all rows at once."""
-        pad = self.clearance_pad
-        lim = request.pair_limits()[i, j]
-        squash = 1.0 - (lim / request.vertical_limits()[i, j]) ** 2
-        ups = request.up(np.array([request.t0, request.t1]))
-        rooms = []
-        for x, u in zip((request.start, request.goal), ups):
-            e = x[i] - x[j]
-            metric = np.sqrt(np.maximum(np.sum(e * e, axis=1) - squash * (e @ u) ** 2, 0.0))
-            rooms.append(np.clip(metric / lim - 1.0, 0.0, pad))
-        return np.minimum.reduce([np.full_like(tau, pad), rooms[0] + pad * tau / PAD_FADE,
-                                  rooms[1] + pad * (1.0 - tau) / PAD_FADE])
 
     def _metric(self, request: TransitionRequest, basis: _Basis) -> tuple[np.ndarray, np.ndarray]:
         squash = 1.0 - (request.pair_limits() / request.vertical_limits()) ** 2
