@@ -34,8 +34,8 @@ def main() -> int:
     rows = []
     from dataclasses import replace
 
-    from vrbopt.sim.closed_loop import _compiled
-    paths = ("numpy", "compiled") if _compiled() is not None else ("numpy",)
+    from vrbopt.sim._kernel import compiled
+    paths = ("numpy", "compiled") if compiled() is not None else ("numpy",)
     if "compiled" in paths:  # compile (or load the cache) once, outside the timings
         warm = solve_show(load_show(ROOT / "problems" / "two_vehicle.yaml"))
         simulate(warm, SimulationSettings(control_rate_hz=50.0, compiled=True))

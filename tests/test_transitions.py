@@ -170,13 +170,13 @@ def test_repulsion_field_against_the_pairwise_formula(n):
 
 
 def test_groups_are_the_components_of_the_pairs_and_lone_vehicles_in_runs():
-    from vrbopt.transitions import optimized
+    from vrbopt.transitions import paths
 
-    got = [g.tolist() for g in optimized.groups(40, {(3, 7), (7, 9), (20, 21)})]
+    got = [g.tolist() for g in paths.groups(40, {(3, 7), (7, 9), (20, 21)})]
     lone = [i for i in range(40) if i not in (3, 7, 9, 20, 21)]
     assert [3, 7, 9] in got and [20, 21] in got
     runs = [g for g in got if g not in ([3, 7, 9], [20, 21])]
-    assert [v for g in runs for v in g] == lone and all(len(g) <= optimized.LONE_PER_NLP for g in runs)
+    assert [v for g in runs for v in g] == lone and all(len(g) <= paths.LONE_PER_NLP for g in runs)
     assert sorted(v for g in got for v in g) == list(range(40))
 
 

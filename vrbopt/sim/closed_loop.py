@@ -95,7 +95,7 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     out_r = np.empty((k_steps, n, 3, 3))
     out_u = np.empty((k_steps, n, 4))
     out_sat = np.zeros((k_steps, n), dtype=bool)
-    kernel = _compiled() if settings.compiled is not False else None
+    kernel = _kernel.compiled() if settings.compiled is not False else None
     if settings.compiled and kernel is None:
         raise RuntimeError("the compiled closed loop needs Numba (pip install 'vrbopt[fast]')")
     run = _run_numpy if kernel is None else partial(_run_compiled, kernel)
@@ -107,14 +107,8 @@ def simulate(result: ShowResult, settings: SimulationSettings = SimulationSettin
     return SimulationResult(t, p_d, out_p, out_att, out_u, out_sat, settings, time.perf_counter() - wall)
 
 
-
 #: Steps whose draws (noise, gusts) are made at once for the compiled loop (bounded memory).
 DRAW_CHUNK_STEPS = 4096
-
-
-def _compiled():
-    """The compiled loop (:func:`._kernel.run`), or None without Numba."""
-    return _kernel.compiled()
 
 
 def _draw_step(dist: Disturbances, rng: np.random.Generator, n: int):

@@ -46,19 +46,7 @@ from .base import (
     TransitionRequest,
     straight_plan,
 )
-from .paths import (  # noqa: F401 (re-exported: the path basis and helpers both NLP methods share)
-    LONE_PER_NLP,
-    PAD_FADE,
-    PAIR_REACH,
-    PIECES,
-    _basis_polys,
-    _integral_product,
-    _progress_on,
-    faded_pad,
-    groups,
-    local_paths,
-    recheck,
-)
+from .paths import PAIR_REACH, _basis_polys, _integral_product, faded_pad, groups, local_paths, recheck
 from .scp import ScpTransition
 from .vector_field import VectorFieldTransition
 
