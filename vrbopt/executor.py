@@ -44,15 +44,15 @@ from .signals import deferred
 _ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
 
 
-def _malloc_trim():
-    """glibc's malloc_trim, or None elsewhere."""
+def _glibc(name: str):
+    """A function of glibc (``malloc_trim``, ``mallopt``), or None elsewhere."""
     try:
-        return ctypes.CDLL("libc.so.6").malloc_trim
+        return getattr(ctypes.CDLL("libc.so.6"), name)
     except (OSError, AttributeError):
         return None
 
 
-_TRIM = _malloc_trim()
+_TRIM = _glibc("malloc_trim")
 
 
 def release_memory() -> None:
@@ -82,11 +82,9 @@ def dynamic_allocator() -> bool:
     if _allocator_set or not any(k in os.environ for k in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")):
         return False
     _allocator_set = True
-    try:
-        mallopt = ctypes.CDLL("libc.so.6").mallopt
-    except (OSError, AttributeError):
-        return False
-    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_CEILING)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_CEILING))
+    mallopt = _glibc("mallopt")
+    return mallopt is not None and bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_CEILING)) \
+        and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_CEILING))
 
 
 def _run_task(fn: Callable, task: Any) -> Any:
