@@ -67,7 +67,7 @@ class LimitCertificate:
 
     violations: list[Violation]
     worst: dict[str, Margin]
-    intervals: int  # intervals evaluated, refinements included
+    intervals: int  # interval-vehicles evaluated, refinements included
 
     @property
     def extremes(self) -> dict[str, Margin]:
