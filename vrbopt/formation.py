@@ -14,16 +14,24 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from . import jet
+from .auction import auction
 from .polynomial import PiecewisePolynomial
 from .signals import interruptible
 from .vrb import K_MAX, VrbState
 
 #: Vehicles from which the assignment runs in a helper thread (it takes seconds from about 2,000).
 INTERRUPTIBLE_N = 1000
+#: Vehicles from which the assignment is the auction's (:mod:`.auction`) instead of SciPy's exact
+#: one, which is cubic on a show's point clouds (2,500 vehicles: 10-15 s against about 1 s).
+AUCTION_N = 2000
+#: The auction's tolerance: its total squared distance is within this of the minimum, m^2.
+AUCTION_TOL_M2 = 1e-6
 
 
 def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
-    """Minimum total squared distance assignment of vehicles to the next formation's slots.
+    """Minimum total squared distance assignment of vehicles to the next formation's slots: SciPy's
+    exact assignment up to :data:`AUCTION_N` vehicles, from there the auction's, within
+    :data:`AUCTION_TOL_M2` of the minimum (its duality gap is checked).
 
     Parameters
     ----------
@@ -41,7 +49,12 @@ def assign_slots(current: np.ndarray, goal_slots: np.ndarray) -> np.ndarray:
     # (N, N) squared distances without an (N, N, 3) temporary (10,000 vehicles: 0.8 GB, not 3.2)
     cost = cdist(current[order], goal_slots, "sqeuclidean")
     # minutes at 10,000 vehicles: where it is long, in a helper thread, so Ctrl-C is not held up
-    rows, cols = interruptible(linear_sum_assignment, cost) if len(cost) >= INTERRUPTIBLE_N else linear_sum_assignment(cost)
+    if len(cost) >= AUCTION_N:
+        rows, cols = np.arange(len(cost)), interruptible(auction, cost, AUCTION_TOL_M2)[0]
+    elif len(cost) >= INTERRUPTIBLE_N:
+        rows, cols = interruptible(linear_sum_assignment, cost)
+    else:
+        rows, cols = linear_sum_assignment(cost)
     slot = np.empty(current.shape[0], dtype=int)
     slot[order[rows]] = cols
     return slot
