@@ -348,7 +348,7 @@ def sphere_points(n: int, radius: float) -> list[list[float]]:
 def record_show(path: Path, n_side: int = 100, duration_s: float = 600.0) -> None:
     """A record-size show: n_side^2 Crazyflies (10,000 by default), 10 minutes: a grid (1 m) that
     takes off, becomes a sphere (20 m radius, about 0.7 m between neighbours), then the word "VRB"
-    standing up (0.6 m), then the grid again and lands, with vector-field transitions of 100 s
+    standing up (0.6 m), then the grid again and lands (75 s up and down, 40 m), with vector-field transitions of 100 s
     (slow enough for the Crazyflie's 3 m/s, 2 m/s climb and 1.5 m/s descent over tens of metres).
     Checked at 25 Hz, tables at 5 Hz in Parquet (a 500 Hz check of 10,000 vehicles for 10
     minutes would be 3e9 vehicle-samples; the certificate bounds every instant between samples
@@ -356,7 +356,7 @@ def record_show(path: Path, n_side: int = 100, duration_s: float = 600.0) -> Non
     n = n_side * n_side
     grid = [[(i - (n_side - 1) / 2) * 1.0, (j - (n_side - 1) / 2) * 1.0, 0.0] for j in range(n_side) for i in range(n_side)]
     formations = {"grid": grid, "sphere": sphere_points(n, 20.0), "text": text_points("VRB", n, 0.6)}
-    alt, up = 40.0, 30.0
+    alt, up = 40.0, 75.0  # a rest-to-rest min-snap climb peaks at 2.46x its mean speed: 1.31 m/s
     level = {name: {"z": 0} for name in ("velocity", "acceleration", "jerk", "snap")}
     keyframes = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
                  {"t_s": up, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0], **level},

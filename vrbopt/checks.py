@@ -66,6 +66,7 @@ class Violation:
         return {"vehicle": self.vehicle, "quantity": self.quantity, "time_s": self.time_s,
                 "value": float(self.value) if np.isfinite(self.value) else None, "limit": self.limit,
                 "start_s": self.start_s, "end_s": self.end_s, "bound": self.bound, "message": self.message(),
+                **({"vehicle_indices": [int(i) for i in self.indices]} if self.indices else {}),
                 **({"horizontal_offset_m": self.offsets_m[0], "vertical_offset_m": self.offsets_m[1],
                     "binding_radius": self.binds} if self.offsets_m else {})}
 

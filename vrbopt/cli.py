@@ -1,4 +1,4 @@
-"""Command line: ``vrbopt validate | solve | compare | export | simulate | report``.
+"""Command line: ``vrbopt validate | solve | compare | export | simulate | report | view``.
 
 This module parses arguments, calls the library and maps outcomes to exit codes: 0 every check
 passed; 2 bad input (a spec or an option; one line per problem, nothing written); 3 solved, but a
@@ -28,9 +28,10 @@ from .executor import Serial, make_executor, worker_count
 from .outputs import write_atomic, write_outputs
 from .outputs.columns import SETPOINT_COLUMNS, part_rows
 from .outputs.figures import show_report, transition_figures
-from .outputs.files import OutputFolder, check_free_space, check_output_path
+from .outputs.files import MANIFEST, OutputFolder, check_free_space, check_output_path, verify_folder
 from .outputs.formats import FORMATS
 from .outputs.parquet import require_pyarrow
+from .outputs.player import is_player, player_html, read_view
 from .outputs.summary import simulation_summary, solve_summary
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
@@ -87,6 +88,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
     s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
     s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
+    s.add_argument("--html", action="store_true", help="also write player.html, the 3-D player (see vrbopt view)")
     s.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
                    help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
                         "needs vrbopt[parquet])")
@@ -95,6 +97,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default=",".join(method_names()),
                    help=f"comma-separated methods, of: {', '.join(method_names())} (default: all)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
+    w = sub.add_parser("view", epilog=_epilog("vrbopt view out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter,
+                       parents=[quiet], help="a self-contained 3-D player (one HTML file) of a folder of vrbopt solve")
+    w.add_argument("folder", help="a result folder of vrbopt solve")
+    w.add_argument("--html", default=None, metavar="FILE",
+                   help="write the player to FILE (outside the folder; an existing file only if it is a vrbopt "
+                        "player, or with --force); default: player.html added to the folder, republished whole")
+    w.add_argument("--force", action="store_true", help="overwrite FILE even if vrbopt did not write it")
     m = sub.add_parser("simulate", epilog=_epilog("vrbopt simulate problems/paper_airshow.yaml --out out/flight --disturbances standard"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="fly the planned show in closed loop (SE(3) controller, disturbances)")
     m.add_argument("spec", help="show spec (YAML)")
     _simulation_options(m)
@@ -261,6 +270,8 @@ def _solve(args, show, t0: float) -> int:
     with OutputFolder(args.out, args.force) as out:
         write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor,
                       table_format=args.table_format)
+        if args.html:  # read back from what was written: the player shows the files
+            write_atomic(out.path / PLAYER_FILE, player_html(read_view(out.path)))
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
     return _verdict(result.diagnostics.passed)
 
@@ -369,6 +380,39 @@ def _compare(args, show, t0: float) -> int:
     return EXIT_CHECKS_FAILED if broken else EXIT_OK
 
 
+PLAYER_FILE = "player.html"
+
+
+def _view(args) -> int:
+    folder = Path(os.path.realpath(Path(args.folder).expanduser()))
+    if not folder.is_dir():
+        raise UsageError([f"{args.folder}: not a folder"])
+    if problems := verify_folder(folder):
+        raise UsageError([f"{args.folder}: {p} (not an intact result of vrbopt solve)" for p in problems])
+    html = player_html(read_view(folder))
+    if args.html is not None:
+        target = Path(os.path.realpath(Path(args.html).expanduser()))
+        if folder == target.parent or folder in target.parents:
+            raise UsageError([f"--html: {args.html}: inside the result folder, which its manifest would not list; "
+                              "leave --html out to add player.html to the folder"])
+        if target.is_dir():
+            raise UsageError([f"--html: {args.html}: is a folder"])
+        if target.exists() and not args.force and not is_player(target):
+            raise UsageError([f"--html: {args.html}: exists and is not a vrbopt player (--force overwrites it)"])
+        if not os.access(target.parent, os.W_OK | os.X_OK):
+            raise UsageError([f"--html: {args.html}: {target.parent} is not writable"])
+        write_atomic(target, html)
+    else:
+        target = check_output_path("view", args.folder) / PLAYER_FILE
+        with OutputFolder(folder) as out:  # the same files (linked, not copied) and the player
+            for entry in os.scandir(folder):
+                if entry.is_file(follow_symlinks=False) and entry.name not in (MANIFEST, PLAYER_FILE):
+                    os.link(entry.path, out.path / entry.name)
+            write_atomic(out.path / PLAYER_FILE, html)
+    print(f"player: {target} ({len(html) / 1e6:.3g} MB); open it in a browser")
+    return EXIT_OK
+
+
 COMMANDS = {"validate": _validate, "solve": _solve, "compare": _compare, "export": _export,
             "simulate": _simulate, "report": _simulate}
 
@@ -387,6 +431,8 @@ def main(argv: list[str] | None = None) -> int:
     progress_settings.QUIET = args.quiet
     args.executor, failed = Serial(), True
     try:
+        if args.command == "view":
+            return _view(args)
         if hasattr(args, "out"):
             args.out = check_output_path("--out", args.out, protect=[Path(args.spec)], force=args.force)
         if hasattr(args, "workers"):

@@ -171,6 +171,7 @@ def plan_dict(result: ShowResult) -> dict:
         "vehicle_model": show.vehicle.as_dict(),
         "vehicles": [
             {"name": n, "clearance_m": float(r),
+             **({"color": list(show.colours[n])} if n in show.colours else {}),
              **({} if show.clearance_vertical_m is None else {"clearance_vertical_m": float(show.clearance_vertical_m[k])})}
             for k, (n, r) in enumerate(zip(show.vehicle_names, show.clearance_m))
         ],
