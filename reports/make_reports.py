@@ -7,6 +7,12 @@ setpoint tables are not committed, they are rebuilt in a second) and ``vrbopt ex
 crazyflie`` (pieces and worst fit error per vehicle); for the problems with transitions worth
 comparing: ``vrbopt compare`` (table and figures); and ``vrbopt report --disturbances standard``
 (closed-loop figures and page) for the smaller problems.
+
+    python reports/make_reports.py --player
+
+Screenshots of the 3-D player (``vrbopt solve --html``) in headless Chromium (Debian's, driven by
+Playwright) into ``reports/player/``: the paper show, the 100-vehicle grid, and a failing variant of
+the two-vehicle show at its first violation, one click from the summary.
 """
 
 from __future__ import annotations
@@ -14,8 +20,11 @@ from __future__ import annotations
 import contextlib
 import io
 import shutil
+import sys
 import tempfile
 from pathlib import Path
+
+import yaml
 
 from vrbopt.cli import main  # the installed package (pip install -e . for a working tree)
 
@@ -71,6 +80,40 @@ def build_reports() -> None:
         print(f"{name} report: exit {code}")
 
 
+def player_screenshots(chromium: str = "/usr/bin/chromium") -> None:
+    from playwright.sync_api import sync_playwright
+
+    out = ROOT / "reports" / "player"
+    out.mkdir(parents=True, exist_ok=True)
+    failing = yaml.safe_load((ROOT / "problems" / "two_vehicle.yaml").read_text())
+    failing["keyframes"][2]["position_m"] = [60.0, 40.0, 1.2]  # too far, too fast for a Crazyflie
+    # (name, spec, script run on the page before the screenshot)
+    shots = [("paper_airshow", ROOT / "problems" / "paper_airshow.yaml",
+              "vrbPlayer.seek(9.5); vrbPlayer.select([0, 1])"),
+             ("grid_100", ROOT / "problems" / "grid_100.yaml", "vrbPlayer.seek(vrbPlayer.times().at(-1) * 0.45)"),
+             ("failing_two_vehicle", None, "document.getElementById('first-violation').click()")]
+    with tempfile.TemporaryDirectory() as tmp, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox", "--enable-unsafe-swiftshader"])
+        for name, spec, script in shots:
+            if spec is None:
+                spec = Path(tmp) / f"{name}.yaml"
+                spec.write_text(yaml.safe_dump(failing))
+            folder = Path(tmp) / name
+            code, _ = run(["solve", str(spec), "--out", str(folder), "--html", "--quiet"])
+            page = browser.new_page(viewport={"width": 1400, "height": 860})
+            page.goto((folder / "player.html").as_uri())
+            page.wait_for_function("window.vrbPlayer !== undefined")
+            page.evaluate(script)
+            page.screenshot(path=str(out / f"{name}.png"))
+            page.close()
+            print(f"{name} player: solve exit {code}, reports/player/{name}.png")
+        browser.close()
+
+
 if __name__ == "__main__":
-    build()
-    build_reports()
+    if sys.argv[1:] == ["--player"]:
+        player_screenshots()
+    else:
+        build()
+        build_reports()
+        player_screenshots()

@@ -11,6 +11,7 @@ import argparse
 import csv
 import io
 import os
+import shutil
 import sys
 import time
 from dataclasses import replace
@@ -114,6 +115,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("spec", help="show spec (YAML); the show is solved first")
     e.add_argument("--format", required=True, choices=list(FORMATS),
                    help="; ".join(f"{f.name}: {f.summary}" for f in FORMATS.values()))
+    e.add_argument("--html", action="store_true",
+                   help="also write player.html, the 3-D player of the exported plan (see vrbopt view)")
     e.add_argument("--tolerance-m", type=float, default=None,
                    help="position fit tolerance of the exported trajectories (default: a quarter of the plan's "
                         "smallest clearance margin, at most 0.01 m)")
@@ -329,6 +332,11 @@ def _export(args, show, t0: float) -> int:
         for name, data in x.files.items():
             write_atomic(folder.path / name, data)
         write_atomic(folder.path / x.report_name, json_text(x.report))
+        if args.html:  # the plan's tables beside the result, in the staging area (never published)
+            tables = folder.path.parent / "player-tables"
+            write_outputs(result, tables, executor=args.executor)
+            write_atomic(folder.path / PLAYER_FILE, player_html(read_view(tables)))
+            shutil.rmtree(tables)
     if x.flown_violations:
         broken.append(f"the {x.flown} break the plan's checks: "
                       + ", ".join(sorted({v.quantity for v in x.flown_violations})))

@@ -119,20 +119,27 @@ def _read_csv_rows(path: Path, columns: list[str], wanted: np.ndarray, n_vehicle
 
 
 def _read_parquet_rows(path: Path, columns: list[str], wanted: np.ndarray, n_vehicles: int) -> tuple[np.ndarray, np.ndarray]:
-    """As :func:`_read_csv_rows`, from a Parquet table (read batch by batch)."""
-    _, pq = require_pyarrow()
-    table = pq.ParquetFile(path)
+    """As :func:`_read_csv_rows`, from a Parquet table: only the row groups that hold a wanted
+    sample are read, one at a time."""
+    pa, pq = require_pyarrow()
+    table = pq.ParquetFile(path, memory_map=True)
     out = np.empty((wanted.size, n_vehicles, len(columns) + 1))
     row, filled = 0, 0
-    for batch in table.iter_batches(columns=["t_s", *columns], batch_size=max(65536, n_vehicles)):
-        rows = np.column_stack([batch.column(i).to_numpy(zero_copy_only=False) for i in range(batch.num_columns)])
-        sample = (row + np.arange(rows.shape[0])) // n_vehicles
-        keep = np.isin(sample, wanted)
-        if keep.any():
+    for g in range(table.metadata.num_row_groups):
+        n_rows = table.metadata.row_group(g).num_rows
+        first, last = row // n_vehicles, (row + n_rows - 1) // n_vehicles
+        lo, hi = np.searchsorted(wanted, [first, last + 1])
+        if hi > lo:
+            part = table.read_row_group(g, columns=["t_s", *columns])
+            rows = np.column_stack([part.column(i).to_numpy() for i in range(part.num_columns)])
+            sample = (row + np.arange(n_rows)) // n_vehicles
+            keep = np.isin(sample, wanted[lo:hi])
             k = np.searchsorted(wanted, sample[keep])
             out[k, (row + np.flatnonzero(keep)) % n_vehicles] = rows[keep]
             filled += int(keep.sum())
-        row += rows.shape[0]
+            del part
+            pa.default_memory_pool().release_unused()
+        row += n_rows
     if filled != out.shape[0] * n_vehicles:
         raise UsageError([f"{path}: holds {row} rows, fewer than the samples plan.json announces"])
     return out[:, 0, 0], out[..., 1:]
