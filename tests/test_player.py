@@ -227,3 +227,17 @@ def test_failing_show_lists_its_violations(tmp_path):
         assert [names[i] for i in got["vehicles"]] == want["vehicle"].split("-") if "vehicle_indices" in want \
             else [names[i] for i in got["vehicles"]] == [want["vehicle"]]
     assert min(read_view(out).actuator) < 0  # the broken limit shows in the plot
+
+
+def test_compare_writes_a_player_per_method(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", str(PROBLEMS / "paper_airshow.yaml"), "--out", str(out), "--quiet", "--no-figures",
+                 "--methods", "straight,scp", "--html"]) == 0
+    straight = embedded((out / "player_straight.html").read_text())["meta"]
+    scp = embedded((out / "player_scp.html").read_text())["meta"]
+    assert scp["passed"] and not scp["violations"]
+    # straight lines cut through the clearance (0.495 m against 0.6 m): pairs, named by index
+    pairs = [v for v in straight["violations"] if v["quantity"] == "separation_m"]
+    assert not straight["passed"] and pairs and all(len(v["vehicles"]) == 2 for v in pairs)
+    assert {p["method"] for p in straight["phases"] if p["kind"] == "transition"} == {"straight"}
+    assert verify_folder(out) == []

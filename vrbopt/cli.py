@@ -98,6 +98,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--methods", default=",".join(method_names()),
                    help=f"comma-separated methods, of: {', '.join(method_names())} (default: all)")
     c.add_argument("--no-figures", action="store_true", help="write the tables only")
+    c.add_argument("--html", action="store_true",
+                   help="also write player_METHOD.html: the whole show flown with each method, in the 3-D player")
     w = sub.add_parser("view", epilog=_epilog("vrbopt view out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter,
                        parents=[quiet], help="a self-contained 3-D player (one HTML file) of a folder of vrbopt solve")
     w.add_argument("folder", help="a result folder of vrbopt solve")
@@ -375,6 +377,14 @@ def _compare(args, show, t0: float) -> int:
             for c in comparisons:
                 transition_figures(show, c, out)
         write_atomic(out / "comparison.txt", "\n".join(lines) + "\n")
+        if args.html:
+            for method in methods:  # every transition flown with it, solved and checked like the spec
+                flown = replace(show, phases=tuple(replace(p, method=method) if p.kind == "transition" else p
+                                                   for p in show.phases))
+                tables = folder.path.parent / f"player-tables-{method}"  # staging area, never published
+                write_outputs(solve_show(flown), tables)
+                write_atomic(out / f"player_{method}.html", player_html(read_view(tables)))
+                shutil.rmtree(tables)
     # the verdict is the flown method's: the one the spec names for each transition
     flown = [r for c in comparisons for r in c.rows if r.method == show.phases[c.index].method]
     broken = [r for r in flown if not r.feasible or r.outcome in ("failed", "stalled")]

@@ -47,6 +47,8 @@ DISPLAY_RATE_HZ = 25.0
 #: Most bytes of quantised positions (int16 x 3 per vehicle and frame) before base64: the page
 #: stays under 60 MB with its other data.
 MAX_POSITION_BYTES = 42e6
+#: Vehicle-frames whose actuator margins are computed at once.
+ACTUATOR_CHUNK = 200_000
 #: Neighbours per vehicle searched for the separation margin.
 NEIGHBOURS = 6
 #: The marker in the page's head by which an existing file is known as a vrbopt player.
@@ -270,7 +272,9 @@ def read_view(folder: str | Path) -> ViewData:
                     "method": p.get("method")} for p in plan["phases"]],
         "violations": violations, "transitions": diag.get("transitions", []), "warnings": diag.get("warnings", []),
     }
-    return ViewData(t, positions, vrb, separation_margin(positions, a, c), actuator_margin(limits, rows), meta)
+    step = max(1, int(ACTUATOR_CHUNK // n))  # frames at a time: the margins' temporaries stay small
+    actuator = np.concatenate([actuator_margin(limits, rows[f: f + step]) for f in range(0, rows.shape[0], step)])
+    return ViewData(t, np.ascontiguousarray(positions), vrb, separation_margin(positions, a, c), actuator, meta)
 
 
 def _b64(a: np.ndarray, dtype) -> str:
