@@ -64,7 +64,8 @@ class VectorFieldTransition:
     name: str = "vector_field"
 
     def influence(self, request: TransitionRequest) -> float:
-        limit = float(np.max(request.pair_limits())) if request.n_vehicles > 1 else 0.0
+        # max over pairs of s_i + s_j (the diagonal included, as before): twice the largest, exactly
+        limit = 2.0 * float(np.max(request.clearance_m)) if request.n_vehicles > 1 else 0.0
         return self.influence_m if self.influence_m is not None else 1.25 * limit
 
     def repulsion_field(self, request: TransitionRequest):
@@ -79,13 +80,28 @@ class VectorFieldTransition:
         """
         n = request.n_vehicles
         d_inf = self.influence(request)
-        limits = request.pair_limits()
         gain = self.repulsion_gain_mps
-        inv_band = 1.0 / np.maximum(d_inf - limits, 1e-9)  # 1 / (D - s_i - s_j)
         swirl = self.swirl
-        squash = 1.0 - (limits / request.vertical_limits()) ** 2  # 1 - k^2 per pair; 0 for spheres
-        shaped = bool(np.any(squash != 0.0))
-        reach = d_inf / np.sqrt(max(float(np.min(1.0 - squash)), 1e-12)) if shaped else d_inf
+        s = request.clearance_m
+        c = s if request.clearance_vertical_m is None else request.clearance_vertical_m
+
+        def pair_terms(i, j):
+            """1 / (D - s_i - s_j) and 1 - k^2 of the pairs (i, j) (index arrays or broadcasting
+            ones): per pair, so a big team holds no (N, N) matrices."""
+            lim = s[i] + s[j]
+            return 1.0 / np.maximum(d_inf - lim, 1e-9), 1.0 - (lim / (c[i] + c[j])) ** 2
+
+        # the least 1 - squash over all pairs (the diagonal included, as the (N, N) matrices had
+        # it), a block of rows at a time; none differs from 0 when every vehicle's radii agree
+        shaped, least, reach = False, np.inf, d_inf
+        if np.any(s != c):
+            rows = max(1, 4_000_000 // n)
+            for a in range(0, n, rows):
+                sq = pair_terms(np.arange(a, min(a + rows, n))[:, None], np.arange(n)[None, :])[1]
+                shaped = shaped or bool(np.any(sq != 0.0))
+                least = min(least, float(np.min(1.0 - sq)))
+            if shaped:
+                reach = d_inf / np.sqrt(max(least, 1e-12))
         t0, span = request.t0, request.duration_s
 
         def metric(diff, tau, sq):
@@ -99,6 +115,7 @@ class VectorFieldTransition:
             return np.sqrt(np.maximum((diff * diff).sum(axis=-1) - sq * along * along, 0.0)), grad
 
         if n <= DENSE_TEAM:  # dense pair matrices are cheapest for small teams
+            inv_band, squash = pair_terms(np.arange(n)[:, None], np.arange(n)[None, :])
             self_pairs = np.where(np.eye(n, dtype=bool), np.inf, 0.0)
 
             def dense(r, tau=0.0):
@@ -121,8 +138,9 @@ class VectorFieldTransition:
                 return out
             i, j = pairs[:, 0], pairs[:, 1]
             diff = r[i] - r[j]
-            d, grad = metric(diff, tau, squash[i, j]) if shaped else (np.linalg.norm(diff, axis=1), diff)
-            x = np.maximum((d_inf - d) * inv_band[i, j], 0.0)
+            inv_band, squash = pair_terms(i, j)
+            d, grad = metric(diff, tau, squash) if shaped else (np.linalg.norm(diff, axis=1), diff)
+            x = np.maximum((d_inf - d) * inv_band, 0.0)
             push = grad / d[:, None]
             if swirl:
                 push = push + swirl * _side(diff)
