@@ -241,3 +241,18 @@ def test_compare_writes_a_player_per_method(tmp_path):
     assert not straight["passed"] and pairs and all(len(v["vehicles"]) == 2 for v in pairs)
     assert {p["method"] for p in straight["phases"] if p["kind"] == "transition"} == {"straight"}
     assert verify_folder(out) == []
+
+
+def test_names_cannot_break_out_of_the_page():
+    from vrbopt.outputs.player import ViewData, player_html
+
+    bad = "</script><script>alert(1)</script><!--"
+    t = np.array([0.0, 1.0])
+    meta = {"show": "<b>show</b>", "names": [bad, "b"], "colors": [[1, 2, 3], [4, 5, 6]], "clearance_m": [0.1, 0.1],
+            "clearance_vertical_m": [0.1, 0.1], "passed": True, "min_separation": None, "table_rate_hz": 1.0,
+            "display_rate_hz": 1.0, "decimated": False, "phases": [], "violations": [], "transitions": [],
+            "warnings": []}
+    page = player_html(ViewData(t, np.zeros((2, 2, 3)) + [[[0, 0, 1], [1, 0, 1]]], np.zeros((2, 12)), np.zeros(2),
+                                np.zeros(2), meta))
+    assert page.count("</script>") == 2 and "<!--" not in page and "<b>" not in page
+    assert embedded(page)["meta"]["names"][0] == bad

@@ -299,8 +299,8 @@ def player_html(view: ViewData) -> str:
             "sep": _b64(view.separation_m, "f4"), "act": _b64(view.actuator, "f4")}
     files = resources.files("vrbopt.outputs") / "player"
     page = (files / "player.html").read_text(encoding="utf-8")
-    # JSON inside <script>: "</" must not close the element
-    payload = json.dumps(data, allow_nan=False, separators=(",", ":")).replace("</", "<\\/")
+    # JSON inside <script>: no "<" at all, so that no "</script" or "<!--" in a name can end it
+    payload = json.dumps(data, allow_nan=False, separators=(",", ":")).replace("<", "\\u003c")
     return (page.replace("/*STYLE*/", (files / "player.css").read_text(encoding="utf-8"))
                 .replace("{{TITLE}}", _escape(f"{view.meta['show']}: vrbopt player"))
                 .replace("/*DATA*/", payload)

@@ -301,7 +301,8 @@
     for (let f = 0; f < F; f++) { const x = xOf(T[f], w); if (f) g.lineTo(x, y(series[f])); else g.moveTo(x, y(series[f])); }
     g.stroke();
   }
-  function drawBar() { drawTimeline(); plot(sepc, SEP, "0 (clearance)"); plot(actc, ACT, "0 (limit)"); }
+  function drawBar() { drawTimeline(); if (N > 1) plot(sepc, SEP, "0 (clearance)"); plot(actc, ACT, "0 (limit)"); }
+  if (N < 2) sepc.closest("figure").querySelector("figcaption").textContent = "no pairs: one vehicle";
   const cursors = [tl, sepc, actc].map((c) => {
     const d = document.createElement("div"); d.className = "cursor"; c.parentNode.insertBefore(d, c.nextSibling); return d;
   });
@@ -311,7 +312,7 @@
     [tl, sepc, actc].forEach((c, k) => {
       const d = cursors[k]; d.style.left = `${c.offsetLeft + xOf(st.t, c.clientWidth) - 1}px`; d.style.top = `${c.offsetTop}px`; d.style.height = `${c.clientHeight}px`;
     });
-    readout[0].textContent = `${SEP[f].toPrecision(3)} m`; readout[1].textContent = ACT[f].toPrecision(3);
+    if (N > 1) readout[0].textContent = `${SEP[f].toPrecision(3)} m`; readout[1].textContent = ACT[f].toPrecision(3);
     $("clock").textContent = `${st.t.toFixed(2)} s / ${T1.toFixed(2)} s` + (closest < Infinity ? ` \u00b7 closest pair at ${closest.toFixed(2)}\u00d7 its clearance \u00b7 ${closePairs} pairs under 1.5\u00d7` : "");
     $("selected").textContent = st.selected.map((i) => `${M.names[i]}: (${P[3 * i].toFixed(3)}, ${P[3 * i + 1].toFixed(3)}, ${P[3 * i + 2].toFixed(3)}) m`).join("\n");
   }
