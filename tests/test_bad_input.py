@@ -214,3 +214,22 @@ def test_random_mutations_of_a_spec_never_end_in_a_traceback(tmp_path):
             if code == 0:
                 code = main(["solve", str(spec), "--out", str(tmp_path / "out"), "--quiet"])
         assert code in (0, 1, 2, 3), (trial, data)
+
+
+def test_a_team_too_big_for_this_machines_memory_is_refused(tmp_path, capsys, monkeypatch):
+    import vrbopt.cli as cli
+
+    data = changed(lambda d: None)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    need, assign = cli.solve_memory(cli.load_show(spec))
+    # the estimate: 250 kB a vehicle and the assignment's 2 x 2 costs (two vehicles)
+    assert need == 2 * 250e3 + 9.0 * 4 and assign == 36.0
+    monkeypatch.setattr(cli, "available_memory", lambda: need - 1)
+    out = tmp_path / "out"
+    assert main(["solve", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "team: 2 vehicles need about" in err and "available here" in err
+    assert not out.exists() and main(["validate", str(spec)]) == 0  # validating needs no memory
+    monkeypatch.setattr(cli, "available_memory", lambda: need)
+    assert main(["solve", str(spec), "--out", str(out), "--quiet"]) == 0

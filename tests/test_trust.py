@@ -255,8 +255,10 @@ def test_every_option_has_help_and_help_shows_exit_codes():
 
 # ------------------------------------------------------------------ caps (slow)
 @pytest.mark.slow
-def test_9999_vehicles_validate_within_2_gb(tmp_path):
-    n, side = 9999, 100
+def test_a_team_at_the_cap_validates_within_2_gb(tmp_path):
+    from vrbopt.spec import MAX_VEHICLES
+
+    n, side = MAX_VEHICLES - 1, 142
     data = {"format": "vrbopt-show/1", "name": "big", "vehicle": {"preset": "crazyflie"},
             "team": [{"name": f"v{i}", "clearance_m": 0.1, "slot": i} for i in range(n)],
             "formations": {"g": [[0.5 * (i % side), 0.5 * (i // side), 0.0] for i in range(n)],

@@ -25,7 +25,7 @@ from . import progress as progress_settings
 from .compare import compare_show, table
 from .entry import exit_code
 from .errors import ExecutionError, InputError, SolverError, UsageError
-from .executor import Serial, make_executor, worker_count
+from .executor import Serial, available_memory, make_executor, worker_count
 from .outputs import write_atomic, write_outputs
 from .outputs.columns import SETPOINT_COLUMNS, part_rows
 from .outputs.figures import show_report, transition_figures
@@ -228,6 +228,8 @@ def _load(args):
     if (rows := output_rows(show)) > MAX_OUTPUT_ROWS:
         raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
                           f"{MAX_OUTPUT_ROWS:g} supported: lower the rate"])
+    if args.command != "validate":
+        check_memory(show)
     if args.command == "solve" and args.table_format == "csv":
         # the table, and (a table of several parts) one part twice while the kernel copies it
         # from a worker's file
@@ -236,6 +238,30 @@ def _load(args):
         if rows * SETPOINT_ROW_BYTES > BIG_TABLE_BYTES:
             print(big_table_warning(show, rows), file=sys.stderr)
     return show
+
+
+#: Bytes a solve holds per vehicle besides the slot assignment (plan, checks, certificates, the
+#: JSON files), and per entry of the assignment's N x N costs (float64, and its slack).
+SOLVE_BYTES_PER_VEHICLE, ASSIGNMENT_BYTES_PER_ENTRY = 250e3, 9.0
+
+
+def solve_memory(show) -> tuple[float, float]:
+    """(bytes a solve of ``show`` needs, of which the slot assignment's), estimated from the
+    record-size shows measured (docs/command-line.md, Limits)."""
+    n = show.n_vehicles
+    optimal = any(p.kind == "transition" and p.assignment in (None, "optimal") for p in show.phases)
+    assign = ASSIGNMENT_BYTES_PER_ENTRY * n * n if optimal else 0.0
+    return SOLVE_BYTES_PER_VEHICLE * n + assign, assign
+
+
+def check_memory(show) -> None:
+    """Refuse (exit 2) a show whose solve would need more memory than is available here."""
+    need, assign = solve_memory(show)
+    free = available_memory()
+    if free is not None and need > free:
+        raise UsageError([f"team: {show.n_vehicles} vehicles need about {need / 1e9:.3g} GB to solve (the slot "
+                          f"assignment's costs {assign / 1e9:.3g} GB of it), more than the {free / 1e9:.3g} GB "
+                          "available here: a smaller team, or a machine with more memory"])
 
 
 #: A CSV setpoint table expected past this size (bytes) is announced on stderr before the solve.

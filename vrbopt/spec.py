@@ -41,7 +41,7 @@ PITCH_WARNING_DEG = 80.0
 #: parses ~0.35 MB/s here even with libyaml (a Python object per scalar): 6 MB of keyframes
 #: parse and validate in about 20 s (docs/command-line.md, "Limits"); a spec written as JSON parses in a second.
 MAX_SPEC_BYTES, MAX_SPEC_VALUES = 6_000_000, 2_000_000
-MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 10_000, 100_000, 100_000
+MAX_VEHICLES, MAX_KEYFRAMES, MAX_STEPS = 20_000, 100_000, 100_000  # teams: see docs/command-line.md (Limits)
 #: Keyframe times beyond this (s) lose resolution as float64 seconds at the check rates: refused.
 MAX_ABS_TIME_S = 1e6
 #: Longest show (s).
