@@ -356,7 +356,10 @@ def record_show(path: Path, n_side: int = 100, duration_s: float = 600.0) -> Non
     n = n_side * n_side
     grid = [[(i - (n_side - 1) / 2) * 1.0, (j - (n_side - 1) / 2) * 1.0, 0.0] for j in range(n_side) for i in range(n_side)]
     formations = {"grid": grid, "sphere": sphere_points(n, 20.0), "text": text_points("VRB", n, 0.6)}
-    alt, up = 40.0, 75.0  # a rest-to-rest min-snap climb peaks at 2.46x its mean speed: 1.31 m/s
+    # 40 m, or higher for a team whose standing text would reach the ground (19,881 vehicles:
+    # 41 m below its centre); a rest-to-rest min-snap climb peaks at 2.46x its mean speed, so
+    # 75 s up and down is 1.31 m/s at 40 m (1.41 m/s at 43 m), under the 1.5 m/s descent
+    alt, up = max(40.0, 2.0 - min(p[2] for p in formations["text"])), 75.0
     level = {name: {"z": 0} for name in ("velocity", "acceleration", "jerk", "snap")}
     keyframes = [{"t_s": 0, "position_m": [0, 0, 0], "euler_deg": [0, 0, 0]},
                  {"t_s": up, "position_m": [0, 0, alt], "euler_deg": [0, 0, 0], **level},
