@@ -9,6 +9,7 @@ import yaml
 from conftest import PROBLEMS
 
 from vrbopt.cli import main
+from vrbopt.spec import MAX_VEHICLES
 
 BASE = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
 
@@ -40,8 +41,9 @@ CASES = {
                         [], "output.check_rate_hz"),
     "show of 1e6 s": (changed(lambda d: d["keyframes"][-1].update(t_s=1e6) or d["sequence"][-1].update(duration_s=1e6 - 7)),
                       [], "keyframes"),
-    "20000 vehicles": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": 0.1, "slot": i}
-                                                         for i in range(20000)])), [], "team: 20000 entries"),
+    "a team past the cap": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": 0.1, "slot": i}
+                                                              for i in range(MAX_VEHICLES + 1)])), [],
+                            f"team: {MAX_VEHICLES + 1} entries, more than the {MAX_VEHICLES} supported"),
     "alias bomb": (anchors(8, 10), [], "expands to more than"),
     "deep nesting": ("a: " + "[" * 20000 + "]" * 20000 + "\n", [], "nest"),  # libyaml: "exceeded maximum nesting depth"
     "one bad value 3000 times": (changed(lambda d: d.update(team=[{"name": f"v{i}", "clearance_m": "x", "slot": i}
@@ -69,7 +71,7 @@ def write(tmp_path, data):
 
 
 #: Cases that take seconds of parsing (a 20,000-vehicle spec): with the slow tests.
-SLOW_CASES = {"20000 vehicles"}
+SLOW_CASES = {"a team past the cap"}
 
 
 @pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES else c for c in sorted(CASES)])
