@@ -43,11 +43,11 @@ def lattice(n_side: int, duration_s: float, rate_hz: float = 25.0) -> ViewData:
     vrb = np.zeros((t.size, 12))
     vrb[:, 3] = vrb[:, 7] = vrb[:, 11] = 1
     meta = {"show": f"lattice_{n}", "names": [f"v{i}" for i in range(n)], "colors": [PALETTE[i % 10] for i in range(n)],
-            "clearance_m": [0.35] * n, "clearance_vertical_m": [0.35] * n, "passed": True, "min_separation": None,
+            "clearance_m": [0.35] * n, "clearance_vertical_m": [0.35] * n, "passed": True,
             "table_rate_hz": rate_hz, "display_rate_hz": (t.size - 1) / duration_s,
             "decimated": (t.size - 1) / duration_s < rate_hz,
             "phases": [{"kind": "hold", "start_s": 0.0, "end_s": duration_s, "formation": "lattice", "method": None}],
-            "violations": [], "transitions": [], "warnings": []}
+            "violations": [], "transitions": []}
     return ViewData(t, p, vrb, np.full(t.size, 0.4), np.full(t.size, 0.5), meta)
 
 

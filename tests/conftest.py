@@ -76,3 +76,36 @@ def worst_ellipsoid(flown, horizontal_m, vertical_m) -> tuple[float, tuple[int, 
             if q < worst:
                 worst, pair = q, (i, j)
     return worst, pair
+
+
+def solved_variant(tmp_path, change, name: str, base=PROBLEMS / "two_vehicle.yaml", *extra) -> tuple[int, Path]:
+    """(exit code, folder) of ``vrbopt solve --html`` on a shipped spec changed by ``change(data)``."""
+    import yaml
+
+    from vrbopt.cli import main
+
+    data = yaml.safe_load(Path(base).read_text())
+    change(data)
+    spec = tmp_path / f"{name}.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    out = tmp_path / name
+    return main(["solve", str(spec), "--out", str(out), "--quiet", "--html", *extra]), out
+
+
+def failing_show(tmp_path) -> Path:
+    """The two-vehicle show with a hop too far and too fast for a Crazyflie: solved (exit 3) with
+    its player; it breaks speed, acceleration, thrust and tilt limits."""
+    code, out = solved_variant(tmp_path, lambda d: d["keyframes"][2].update(position_m=[60.0, 40.0, 1.2]), "failing")
+    assert code == 3
+    return out
+
+
+def stalled_show(tmp_path) -> Path:
+    """The two-vehicle show with a head-on swap through the vector field: it stalls (a stall
+    fails the show by itself; this one breaks limits too), exit 3."""
+    def swap(d):  # the two trade places along the line between them
+        d["sequence"][1] = {"transition": "side_by_side", "duration_s": 3, "method": "vector_field", "assignment": [1, 0]}
+        d["sequence"][2] = {"hold": "side_by_side", "duration_s": 5}
+    code, out = solved_variant(tmp_path, swap, "stalled")
+    assert code == 3
+    return out

@@ -10,8 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-import yaml
-from conftest import PROBLEMS
+from conftest import PROBLEMS, failing_show, stalled_show
 
 from vrbopt.checks import Violation
 from vrbopt.cli import main
@@ -212,12 +211,7 @@ def test_view_refuses_a_changed_or_foreign_folder(tmp_path, capsys):
 
 
 def test_failing_show_lists_its_violations(tmp_path):
-    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
-    data["keyframes"][2]["position_m"] = [60.0, 40.0, 1.2]  # too far, too fast for a Crazyflie
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(yaml.safe_dump(data))
-    out = tmp_path / "out"
-    assert main(["solve", str(spec), "--out", str(out), "--quiet", "--html"]) == 3
+    out = failing_show(tmp_path)
     diag = json.loads((out / "diagnostics.json").read_text())
     meta = embedded((out / "player.html").read_text())["meta"]
     assert meta["passed"] is False and len(meta["violations"]) == len(diag["violations"]) > 0
@@ -249,10 +243,16 @@ def test_names_cannot_break_out_of_the_page():
     bad = "</script><script>alert(1)</script><!--"
     t = np.array([0.0, 1.0])
     meta = {"show": "<b>show</b>", "names": [bad, "b"], "colors": [[1, 2, 3], [4, 5, 6]], "clearance_m": [0.1, 0.1],
-            "clearance_vertical_m": [0.1, 0.1], "passed": True, "min_separation": None, "table_rate_hz": 1.0,
-            "display_rate_hz": 1.0, "decimated": False, "phases": [], "violations": [], "transitions": [],
-            "warnings": []}
+            "clearance_vertical_m": [0.1, 0.1], "passed": True, "table_rate_hz": 1.0,
+            "display_rate_hz": 1.0, "decimated": False, "phases": [], "violations": [], "transitions": []}
     page = player_html(ViewData(t, np.zeros((2, 2, 3)) + [[[0, 0, 1], [1, 0, 1]]], np.zeros((2, 12)), np.zeros(2),
                                 np.zeros(2), meta))
     assert page.count("</script>") == 2 and "<!--" not in page and "<b>" not in page
     assert embedded(page)["meta"]["names"][0] == bad
+
+
+def test_a_stalled_transition_is_in_the_page(tmp_path):
+    out = stalled_show(tmp_path)
+    meta = embedded((out / "player.html").read_text())["meta"]
+    want = [t for t in json.loads((out / "diagnostics.json").read_text())["transitions"] if t["outcome"] != "ok"]
+    assert [t["outcome"] for t in want] == ["stalled"] and meta["transitions"] == want and not meta["passed"]

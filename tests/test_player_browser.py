@@ -14,8 +14,7 @@ import time
 
 import numpy as np
 import pytest
-import yaml
-from conftest import PROBLEMS
+from conftest import PROBLEMS, failing_show, stalled_show
 
 from vrbopt.cli import main
 from vrbopt.outputs.player import PALETTE, ViewData, player_html
@@ -121,16 +120,6 @@ def test_paper_show_dots_are_where_the_table_puts_them(browser, paper):
     assert page.errors == []
 
 
-def failing_show(tmp_path):
-    data = yaml.safe_load((PROBLEMS / "two_vehicle.yaml").read_text())
-    data["keyframes"][2]["position_m"] = [60.0, 40.0, 1.2]  # too far, too fast for a Crazyflie
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(yaml.safe_dump(data))
-    out = tmp_path / "failing"
-    assert main(["solve", str(spec), "--out", str(out), "--quiet", "--html"]) == 3
-    return out
-
-
 def test_a_violation_is_one_click_away(browser, tmp_path):
     out = failing_show(tmp_path)
     diag = json.loads((out / "diagnostics.json").read_text())
@@ -158,6 +147,13 @@ def test_a_violation_is_one_click_away(browser, tmp_path):
     assert page.errors == []
 
 
+def test_a_stalled_transition_is_named_in_the_summary(browser, tmp_path):
+    page = Page(browser, stalled_show(tmp_path) / "player.html")
+    panel = page.page.inner_text("#panel")
+    assert "FAILED" in panel and "transition 1 (vector_field) stalled: cf1 held back" in panel
+    assert page.errors == []
+
+
 def lattice_view(n_side=10, duration_s=180.0, rate_hz=25.0) -> ViewData:
     """n_side^3 vehicles in a lattice (1 m) turning about z once a minute: a 1000-vehicle page."""
     t = np.arange(0, duration_s * rate_hz + 1) / rate_hz
@@ -169,10 +165,10 @@ def lattice_view(n_side=10, duration_s=180.0, rate_hz=25.0) -> ViewData:
     vrb = np.zeros((t.size, 12))
     vrb[:, 3], vrb[:, 7], vrb[:, 11] = 1, 1, 1
     meta = {"show": "lattice", "names": [f"v{i}" for i in range(n)], "colors": [PALETTE[i % 10] for i in range(n)],
-            "clearance_m": [0.35] * n, "clearance_vertical_m": [0.35] * n, "passed": True, "min_separation": None,
+            "clearance_m": [0.35] * n, "clearance_vertical_m": [0.35] * n, "passed": True,
             "table_rate_hz": rate_hz, "display_rate_hz": rate_hz, "decimated": False,
             "phases": [{"kind": "hold", "start_s": 0.0, "end_s": duration_s, "formation": "lattice", "method": None}],
-            "violations": [], "transitions": [], "warnings": []}
+            "violations": [], "transitions": []}
     return ViewData(t, p, vrb, np.full(t.size, 0.4), np.full(t.size, 0.5), meta)
 
 

@@ -360,11 +360,8 @@ def _export(args, show, t0: float) -> int:
         for name, data in x.files.items():
             write_atomic(folder.path / name, data)
         write_atomic(folder.path / x.report_name, json_text(x.report))
-        if args.html:  # the plan's tables beside the result, in the staging area (never published)
-            tables = folder.path.parent / "player-tables"
-            write_outputs(result, tables, executor=args.executor)
-            write_atomic(folder.path / PLAYER_FILE, player_html(read_view(tables)))
-            shutil.rmtree(tables)
+        if args.html:
+            write_atomic(folder.path / PLAYER_FILE, _player_of(result, folder, args.executor))
     if x.flown_violations:
         broken.append(f"the {x.flown} break the plan's checks: "
                       + ", ".join(sorted({v.quantity for v in x.flown_violations})))
@@ -407,10 +404,7 @@ def _compare(args, show, t0: float) -> int:
             for method in methods:  # every transition flown with it, solved and checked like the spec
                 flown = replace(show, phases=tuple(replace(p, method=method) if p.kind == "transition" else p
                                                    for p in show.phases))
-                tables = folder.path.parent / f"player-tables-{method}"  # staging area, never published
-                write_outputs(solve_show(flown), tables)
-                write_atomic(out / f"player_{method}.html", player_html(read_view(tables)))
-                shutil.rmtree(tables)
+                write_atomic(out / f"player_{method}.html", _player_of(solve_show(flown), folder))
     # the verdict is the flown method's: the one the spec names for each transition
     flown = [r for c in comparisons for r in c.rows if r.method == show.phases[c.index].method]
     broken = [r for r in flown if not r.feasible or r.outcome in ("failed", "stalled")]
@@ -425,6 +419,18 @@ def _compare(args, show, t0: float) -> int:
 
 
 PLAYER_FILE = "player.html"
+
+
+def _player_of(result, folder: OutputFolder, executor: Serial | None = None) -> str:
+    """The player's page of a result that is not published as tables: they are written beside
+    the result in the folder's staging area (never published), read back as ``view`` reads a
+    folder, and removed."""
+    tables = folder.path.parent / "player-tables"
+    try:
+        write_outputs(result, tables, executor=executor)
+        return player_html(read_view(tables))
+    finally:
+        shutil.rmtree(tables, ignore_errors=True)
 
 
 def _view(args) -> int:

@@ -184,7 +184,8 @@ def actuator_margin(v: SimpleNamespace, rows: np.ndarray) -> np.ndarray:
     """(F,) the worst margin over vehicles and limits as a fraction of its scale; rows (F, N, C) in
     the order of ``_TABLE_COLUMNS``."""
     col = {c: rows[..., i] for i, c in enumerate(_TABLE_COLUMNS)}
-    rotor = rows[..., 15:19]
+    f1 = _TABLE_COLUMNS.index("f1_n")
+    rotor = rows[..., f1: f1 + 4]
     thrust = col["thrust_n"]
     # tilt: the angle of the body z axis from the world's, 1 - 2 (qx^2 + qy^2) its z component
     tilt = np.arccos(np.clip(1.0 - 2.0 * (col["qx"] ** 2 + col["qy"] ** 2), -1.0, 1.0))
@@ -266,11 +267,12 @@ def read_view(folder: str | Path) -> ViewData:
     colours = [tuple(v.get("color") or PALETTE[k % len(PALETTE)]) for k, v in enumerate(plan["vehicles"])]
     meta = {
         "show": plan["show"], "names": names, "colors": colours, "clearance_m": a.tolist(), "clearance_vertical_m": c.tolist(),
-        "passed": bool(diag.get("passed")), "min_separation": diag.get("min_separation"),
+        "passed": bool(diag.get("passed")),
         "table_rate_hz": rate, "display_rate_hz": rate / stride, "decimated": rate / stride < min(rate, DISPLAY_RATE_HZ) - 1e-9,
         "phases": [{"kind": p["kind"], "start_s": p["start_s"], "end_s": p["end_s"], "formation": p["formation"],
                     "method": p.get("method")} for p in plan["phases"]],
-        "violations": violations, "transitions": diag.get("transitions", []), "warnings": diag.get("warnings", []),
+        # the verdict also fails on a failed or stalled transition, and names a fallback
+        "violations": violations, "transitions": [t for t in diag.get("transitions", []) if t["outcome"] != "ok"],
     }
     step = max(1, int(ACTUATOR_CHUNK // n))  # frames at a time: the margins' temporaries stay small
     actuator = np.concatenate([actuator_margin(limits, rows[f: f + step]) for f in range(0, rows.shape[0], step)])

@@ -396,6 +396,10 @@
       b.onclick = () => jump(0); v.appendChild(b);
     }
   }
+  for (const x of M.transitions) {  // failed or stalled (they fail the show), or fallen back
+    const p = document.createElement("p"); p.className = x.outcome === "fallback" ? "" : "fail";
+    p.textContent = `transition ${x.phase} (${x.method}) ${x.text}`; v.after(p);
+  }
   $("facts").textContent = `${N} vehicles, ${(T1 - T0).toFixed(1)} s; table at ${M.table_rate_hz} Hz, shown at ${M.display_rate_hz.toPrecision(3)} frames/s of show time (linear between); positions within ${(M.resolution_m * 1000).toPrecision(2)} mm`;
   $("note").textContent = M.decimated ? `Decimated: ${F} frames to keep the page small; the verdict's markers are exact, the plots are at the frames.` : "";
   M.violations.slice(0, 1000).forEach((x, k) => {
