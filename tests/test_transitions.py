@@ -208,3 +208,50 @@ def test_a_group_too_large_for_one_nlp_falls_back_by_name(monkeypatch):
     plan = OptimizedTransition().plan(FIG8)
     assert plan.outcome.kind is OutcomeKind.FALLBACK, plan.outcome
     assert "come near each other, more than the 1 one NLP takes" in plan.outcome.reason
+
+
+def test_the_recheck_screens_by_the_certificate_and_samples_only_where_it_fails(monkeypatch):
+    """The limit certificate over the window stands in for the sampled re-check only where no
+    sample could fail: with the body-rate limit above the peak (found on a dense grid, an oracle
+    independent of both) the grid is not sampled and nothing is reported; below it, the sampled
+    check names the breach as before."""
+    import dataclasses
+
+    from vrbopt.certificate import holds_between
+    from vrbopt.checks import TOLERANCE, check_actuators
+    from vrbopt.flatness import flat_to_state
+    from vrbopt.formation import vehicle_positions
+    from vrbopt.transitions import paths
+
+    req = SWAP
+    local = OptimizedTransition().plan(req).local
+    t = np.linspace(req.t0, req.t1, 30001)
+    state = flat_to_state(vehicle_positions(req.vrb.state(t), local), np.zeros((3, t.size, 3)), req.vehicle)
+    peak = float(np.max(np.linalg.norm(state.body_rate_radps, axis=-1)))
+    assert peak > 100 * TOLERANCE  # the swap turns the vehicles: the limits below bind
+
+    def with_limit(radps):
+        return dataclasses.replace(req, vehicle=dataclasses.replace(req.vehicle, max_body_rate_radps=radps))
+
+    # sound: wherever the certificate holds, the dense grid stays within the limit
+    for factor in (0.9, 0.99, 1.0, 1.01, 1.05, 1.2):
+        r = with_limit(factor * peak)
+        if holds_between(r.vrb, local, r.vehicle, r.vehicle_names(), r.check_rate_hz, r.t0, r.t1):
+            assert peak <= factor * peak + TOLERANCE, factor
+    holds = with_limit(1.2 * peak)
+    assert holds_between(holds.vrb, local, holds.vehicle, holds.vehicle_names(), holds.check_rate_hz, holds.t0, holds.t1)
+
+    def no_sampling(*a, **k):
+        raise AssertionError("the grid was sampled where the certificate holds")
+
+    monkeypatch.setattr(paths, "check_actuators", no_sampling)
+    assert paths.recheck(holds, local) == []
+    monkeypatch.setattr(paths, "check_actuators", check_actuators)
+
+    breaks = with_limit(0.9 * peak)
+    problems = paths.recheck(breaks, local)
+    grid = np.linspace(breaks.t0, breaks.t1, int(np.ceil(breaks.duration_s * breaks.check_rate_hz)) + 1)
+    sampled = flat_to_state(vehicle_positions(req.vrb.state(grid), local), np.zeros((3, grid.size, 3)), breaks.vehicle)
+    over = np.linalg.norm(sampled.body_rate_radps, axis=-1) > 0.9 * peak + TOLERANCE  # (T, N)
+    named = {p.split(":")[0] for p in problems if "body_rate_radps" in p}
+    assert named == {breaks.names[n] for n in np.flatnonzero(over.any(axis=0))} and named

@@ -233,6 +233,24 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
     return LimitCertificate(merge_episodes(episodes), worst, evaluated)
 
 
+def holds_between(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
+                  check_rate_hz: float, t0_s: float, t1_s: float) -> bool:
+    """Whether every limit of the certificate (no floor) holds at every instant of [t0_s, t1_s]: no
+    violation, attained or bound. A sound screen for a sampled check on that window: where it
+    holds, no sample can break a limit by more than the tolerance. Stops at the first part with a
+    violation."""
+    source = PlanSource(vrb, local)
+    lo, hi = intervals(t0_s, t1_s, CERTIFY_STRIDE / check_rate_hz, source.breaks())
+    size = max(1, CERTIFY_CHUNK // len(names))
+    for a in range(0, lo.size, size):
+        violations: list[Violation] = []
+        _certify_part(source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, None, lo[a : a + size],
+                      hi[a : a + size], violations, {})
+        if violations:
+            return False
+    return True
+
+
 def _localized(source, vehicle: VehicleModel, names: list[str], floor_z_m, violations: list[Violation],
                width_s: float) -> list[Violation]:
     """The violations with the worst point of each of the first :data:`LOCALIZE_MAX` attained

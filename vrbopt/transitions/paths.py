@@ -12,6 +12,7 @@ from math import comb
 
 import numpy as np
 
+from ..certificate import holds_between
 from ..checks import check_actuators, merge_episodes
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -119,11 +120,15 @@ def _integral_product(a: np.ndarray, b: np.ndarray) -> float:
 
 def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
     """Independent re-check of a transition: certified clearance and, when the request has a
-    VRB and a vehicle, every actuator limit on the show's check grid over the window."""
+    VRB and a vehicle, every actuator limit on the show's check grid over the window (screened
+    first by the limit certificate over the window: where that holds, the grid cannot fail)."""
     names = request.vehicle_names()
     clearance = clearance or request.certify(local)  # reuse one made already
     problems = [v.message() for v in clearance.violations]
-    if request.vrb is not None and request.vehicle is not None:
+    if request.vrb is not None and request.vehicle is not None and not holds_between(
+            request.vrb, local, request.vehicle, names, request.check_rate_hz, request.t0, request.t1):
+        # the sampled check names what breaks; where the certificate holds it would find nothing
+        # (about a third of its cost at 500 Hz), so the outcome is the same either way
         n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
         t_all = np.linspace(request.t0, request.t1, n_t)
         chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
