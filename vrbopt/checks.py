@@ -399,6 +399,21 @@ def limit_margins(vehicle: VehicleModel, rotor_n: tuple, thrust_n: tuple, tilt_r
     }
 
 
+def limit_scales(vehicle: VehicleModel) -> dict[str, float]:
+    """Per quantity, the scale a margin is divided by to compare limits of different units: the
+    width of a two-sided range, else the limit (1 where that is zero)."""
+    m = vehicle.motion
+    out = {"rotor_force_n": vehicle.rotor_force_max_n - vehicle.rotor_force_min_n,
+           "thrust_n": vehicle.thrust_max_n - vehicle.thrust_min_n, "tilt_rad": vehicle.max_tilt_rad,
+           "body_rate_radps": vehicle.max_body_rate_radps, "speed_xy_mps": m.max_speed_xy_mps,
+           "climb_mps": m.max_climb_mps, "descent_mps": m.max_descent_mps, "acceleration_xy_mps2": m.max_acceleration_mps2,
+           "acceleration_z_mps2": m.max_acceleration_mps2, "altitude_m": m.ceiling_m}
+    if m.geofence_m is not None:
+        for a, axis in enumerate("xyz"):
+            out[f"geofence_{axis}_m"] = m.geofence_m[1][a] - m.geofence_m[0][a]
+    return {q: abs(s) if s else 1.0 for q, s in out.items() if s is not None}
+
+
 def motion_margins(vehicle: VehicleModel, position: tuple, velocity: tuple, acceleration: tuple) -> dict:
     """Per motion limit of ``vehicle`` that is set: (margin, value, limit), each (..., N).
 

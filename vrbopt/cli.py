@@ -1,4 +1,4 @@
-"""Command line: ``vrbopt validate | solve | compare | export | simulate | report | view``.
+"""Command line: ``vrbopt validate | solve | retime | compare | export | simulate | report | view``.
 
 This module parses arguments, calls the library and maps outcomes to exit codes: 0 every check
 passed; 2 bad input (a spec or an option; one line per problem, nothing written); 3 solved, but a
@@ -36,8 +36,17 @@ from .outputs.player import is_player, player_html, read_view
 from .outputs.summary import simulation_summary, solve_summary
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
 from .pipeline import in_local_frame, solve_show
+from .retime import Search, retime, retime_dict, retime_summary, spec_name, table_rows
 from .sim import Disturbances, SimulationSettings, simulate, summary
-from .spec import MAX_OUTPUT_ROWS, MAX_RATE_HZ, SETPOINT_ROW_BYTES, load_show, output_rows, phase_sampling
+from .spec import (
+    MAX_OUTPUT_ROWS,
+    MAX_RATE_HZ,
+    SETPOINT_ROW_BYTES,
+    load_show,
+    output_rows,
+    phase_sampling,
+    read_spec_text,
+)
 from .transitions import method_names
 
 EXIT_OK, EXIT_SOLVER, EXIT_BAD_INPUT, EXIT_CHECKS_FAILED = 0, 1, 2, 3
@@ -84,15 +93,25 @@ def _parser() -> argparse.ArgumentParser:
                       help="replace the output folder even if it holds files vrbopt did not write (they are deleted)")
     v = sub.add_parser("validate", epilog=_epilog("vrbopt validate problems/paper_airshow.yaml"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet], help="check a show spec and report every problem")
     v.add_argument("spec", help="show spec (YAML)")
-    s = sub.add_parser("solve", epilog=_epilog("vrbopt solve problems/paper_airshow.yaml --out out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
-    s.add_argument("spec", help="show spec (YAML)")
-    s.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
-    s.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
-    s.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
-    s.add_argument("--html", action="store_true", help="also write player.html, the 3-D player (see vrbopt view)")
-    s.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
-                   help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
-                        "needs vrbopt[parquet])")
+    solving = argparse.ArgumentParser(add_help=False)
+    solving.add_argument("spec", help="show spec (YAML)")
+    solving.add_argument("--rate", type=float, default=None, metavar="HZ", help="setpoint sample rate (overrides output.rate_hz)")
+    solving.add_argument("--check-rate", type=float, default=None, metavar="HZ", help="actuator-check rate (overrides output.check_rate_hz)")
+    solving.add_argument("--no-timings", action="store_true", help="leave stage timings out of diagnostics.json (byte-identical reruns)")
+    solving.add_argument("--html", action="store_true", help="also write player.html, the 3-D player (see vrbopt view)")
+    solving.add_argument("--table-format", choices=["csv", "parquet"], default="csv",
+                         help="setpoints and VRB tables as CSV (default) or Parquet (float64, fast for big shows; "
+                              "needs vrbopt[parquet])")
+    solving.add_argument("--fastest", action="store_true",
+                         help="retime to the shortest timing that passes (shrinking where the show has slack), "
+                              "pinned keyframes kept")
+    s = sub.add_parser("solve", epilog=_epilog("vrbopt solve problems/paper_airshow.yaml --out out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run, solving], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
+    s.add_argument("--retime", action="store_true", help="when a check fails, retime the show as vrbopt retime does")
+    t = sub.add_parser("retime", epilog=_epilog("vrbopt retime problems/paper_airshow.yaml --fastest --out out/fastest"),
+                       formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run, solving],
+                       help="the smallest stretch of the durations that passes every check (or with --fastest the "
+                            "shortest timing): the retimed spec, its solve and a table of old -> new times")
+    del t
     c = sub.add_parser("compare", epilog=_epilog("vrbopt compare problems/paper_airshow.yaml --out out/compare"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
     c.add_argument("--methods", default=",".join(method_names()),
@@ -210,13 +229,30 @@ def _simulation_settings(args):
 def _load(args):
     """The show, with the rate flags applied."""
     show = load_show(args.spec)
-    rate = getattr(args, "rate", None) if args.command == "solve" else None
+    rate = getattr(args, "rate", None) if args.command in ("solve", "retime") else None
     check_rate = getattr(args, "check_rate", None)
     problems = [f"{flag}: {value:g} Hz must be in (0, {cap:g}]" for flag, value, cap in
                 (("--rate", rate, MAX_RATE_HZ), ("--check-rate", check_rate, 100_000.0))
                 if value is not None and not (0 < value <= cap)]
     if problems:
         raise UsageError(problems)
+    show = _with_rates(args, show)
+    if args.command != "validate":
+        check_memory(show)
+    if args.command in ("solve", "retime") and args.table_format == "csv":
+        # the table, and (a table of several parts) one part twice while the kernel copies it
+        # from a worker's file
+        rows, part = output_rows(show), part_rows(show.n_vehicles)
+        check_free_space("--out", args.out, (rows + (part if rows > part else 0)) * SETPOINT_ROW_BYTES)
+        if rows * SETPOINT_ROW_BYTES > BIG_TABLE_BYTES:
+            print(big_table_warning(show, rows), file=sys.stderr)
+    return show
+
+
+def _with_rates(args, show):
+    """``show`` with the rate flags applied (also every retimed show of a search)."""
+    rate = getattr(args, "rate", None) if args.command in ("solve", "retime") else None
+    check_rate = getattr(args, "check_rate", None)
     if rate is not None:
         if problems := phase_sampling(show.phases, rate, "--rate"):
             raise UsageError(problems)
@@ -228,15 +264,6 @@ def _load(args):
     if (rows := output_rows(show)) > MAX_OUTPUT_ROWS:
         raise UsageError([f"--rate: {show.rate_hz:g} Hz gives {rows:.3g} setpoint rows, more than the "
                           f"{MAX_OUTPUT_ROWS:g} supported: lower the rate"])
-    if args.command != "validate":
-        check_memory(show)
-    if args.command == "solve" and args.table_format == "csv":
-        # the table, and (a table of several parts) one part twice while the kernel copies it
-        # from a worker's file
-        part = part_rows(show.n_vehicles)
-        check_free_space("--out", args.out, (rows + (part if rows > part else 0)) * SETPOINT_ROW_BYTES)
-        if rows * SETPOINT_ROW_BYTES > BIG_TABLE_BYTES:
-            print(big_table_warning(show, rows), file=sys.stderr)
     return show
 
 
@@ -297,6 +324,8 @@ def _validate(args, show, t0: float) -> int:
 def _solve(args, show, t0: float) -> int:
     if args.table_format == "parquet":
         require_pyarrow()  # before the work, not after it
+    if args.command == "retime" or args.retime or args.fastest:
+        return _retime(args, t0)
     result = solve_show(show, executor=args.executor)
     with OutputFolder(args.out, args.force) as out:
         write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor,
@@ -305,6 +334,27 @@ def _solve(args, show, t0: float) -> int:
             write_atomic(out.path / PLAYER_FILE, player_html(read_view(out.path)))
     print("\n".join(solve_summary(result, time.perf_counter() - t0)))
     return _verdict(result.diagnostics.passed)
+
+
+def _retime(args, t0: float) -> int:
+    """vrbopt retime (and solve --retime): search, then write the chosen trial like a solve, with
+    the retimed spec, retime.csv (old -> new times) and retime.json (the search)."""
+    search = Search(read_spec_text(args.spec), args.spec, partial(_with_rates, args), args.executor)
+    found = retime(search, fastest=args.fastest)
+    result = found.chosen.result
+    with OutputFolder(args.out, args.force) as out:
+        write_outputs(result, out.path, timings=not args.no_timings, executor=args.executor,
+                      table_format=args.table_format)
+        write_atomic(out.path / spec_name(args.spec), found.chosen.text)
+        text = io.StringIO()
+        csv.writer(text, lineterminator="\n").writerows([("field", "old", "new", "factor")] + table_rows(search.data, found))
+        write_atomic(out.path / "retime.csv", text.getvalue())
+        write_atomic(out.path / "retime.json", json_text(retime_dict(found, args.fastest)))
+        if args.html:
+            write_atomic(out.path / PLAYER_FILE, player_html(read_view(out.path)))
+    lines = retime_summary(found, args.fastest) + solve_summary(result, time.perf_counter() - t0)
+    print("\n".join(lines))
+    return _verdict(found.passed)
 
 
 #: Bytes the closed loop holds per control step and vehicle (plan feed-forward and flown states;
@@ -463,7 +513,7 @@ def _view(args) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"validate": _validate, "solve": _solve, "compare": _compare, "export": _export,
+COMMANDS = {"validate": _validate, "solve": _solve, "retime": _solve, "compare": _compare, "export": _export,
             "simulate": _simulate, "report": _simulate}
 
 
@@ -498,7 +548,7 @@ def main(argv: list[str] | None = None) -> int:
                     print(capped, file=sys.stderr)
             args.executor = make_executor(args.workers, args.scheduler)
             checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
-            big_csv = args.command == "solve" and args.table_format == "csv" and is_big(show)
+            big_csv = args.command in ("solve", "retime") and args.table_format == "csv" and is_big(show)
             if checks > PARALLEL_SAMPLES or big_csv:  # large: the workers load while the spline is solved here
                 args.executor.start(partial(warm_worker, printer=big_csv))
         else:

@@ -165,6 +165,7 @@ class Keyframe(_Strict):
     acceleration: Derivative | None = None
     jerk: Derivative | None = None
     snap: Derivative | None = None
+    pin: bool = False  # vrbopt retime keeps this keyframe's time (a beat of the music)
 
 
 class Step(_Strict):
@@ -442,9 +443,9 @@ def _count_values(data, limit: int) -> int:
     return count
 
 
-def load_yaml(path: str | Path) -> dict:
-    """Read a spec file as plain data; every problem (missing, unreadable, too large, syntax,
-    duplicate or unhashable keys, nesting, alias expansion) is a SpecError naming the file."""
+def read_spec_text(path: str | Path) -> str:
+    """A spec file's text; a missing, unreadable, too large or non-UTF-8 file is a SpecError
+    naming it."""
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -456,9 +457,19 @@ def load_yaml(path: str | Path) -> dict:
     if len(raw) > MAX_SPEC_BYTES:
         raise SpecError([f"{path}: larger than {MAX_SPEC_BYTES // 1_000_000} MB, the largest spec read"])
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SpecError([f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})"]) from None
+
+
+def load_yaml(path: str | Path) -> dict:
+    """Read a spec file as plain data; every problem (missing, unreadable, too large, syntax,
+    duplicate or unhashable keys, nesting, alias expansion) is a SpecError naming the file."""
+    return parse_text(read_spec_text(path), path)
+
+
+def parse_text(text: str, path: str | Path) -> dict:
+    """A spec's text (YAML, or JSON) as plain data; problems are SpecErrors naming ``path``."""
     try:
         data = _json(text) if text.lstrip().startswith("{") else yaml.load(text, Loader=_UniqueKeyLoader)
     except _JsonError as exc:

@@ -36,7 +36,7 @@ from types import SimpleNamespace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..checks import limit_margins, motion_margins
+from ..checks import limit_margins, limit_scales, motion_margins
 from ..errors import UsageError
 from ..vehicle import MotionLimits
 from .columns import vrb_columns
@@ -166,20 +166,6 @@ def _limits(model: dict) -> SimpleNamespace:
         motion=MotionLimits(**motion, geofence_m=None if fence is None else (tuple(fence["min"]), tuple(fence["max"]))))
 
 
-def _scales(v: SimpleNamespace) -> dict[str, float]:
-    """Per quantity, the scale its margin is divided by (the width of a two-sided range, else the limit)."""
-    m: MotionLimits = v.motion
-    out = {"rotor_force_n": v.rotor_force_max_n - v.rotor_force_min_n, "thrust_n": v.thrust_max_n - v.thrust_min_n,
-           "tilt_rad": v.max_tilt_rad, "body_rate_radps": v.max_body_rate_radps,
-           "speed_xy_mps": m.max_speed_xy_mps, "climb_mps": m.max_climb_mps, "descent_mps": m.max_descent_mps,
-           "acceleration_xy_mps2": m.max_acceleration_mps2, "acceleration_z_mps2": m.max_acceleration_mps2,
-           "altitude_m": m.ceiling_m}
-    if m.geofence_m is not None:
-        for a, axis in enumerate("xyz"):
-            out[f"geofence_{axis}_m"] = m.geofence_m[1][a] - m.geofence_m[0][a]
-    return {q: abs(s) if s else 1.0 for q, s in out.items() if s is not None}
-
-
 def actuator_margin(v: SimpleNamespace, rows: np.ndarray) -> np.ndarray:
     """(F,) the worst margin over vehicles and limits as a fraction of its scale; rows (F, N, C) in
     the order of ``_TABLE_COLUMNS``."""
@@ -193,7 +179,7 @@ def actuator_margin(v: SimpleNamespace, rows: np.ndarray) -> np.ndarray:
     margins = limit_margins(v, (rotor, rotor), (thrust, thrust), tilt, rate)  # type: ignore[arg-type]
     p, vel, acc = rows[..., 0:3], rows[..., 3:6], rows[..., 6:9]
     margins.update(motion_margins(v, (p, p), (vel, vel), (acc, acc)))  # type: ignore[arg-type]
-    scales = _scales(v)
+    scales = limit_scales(v)  # type: ignore[arg-type]
     worst = np.ones(rows.shape[0])
     for q, (margin, _, _) in margins.items():
         worst = np.minimum(worst, (margin / scales.get(q, 1.0)).min(axis=1))
