@@ -19,7 +19,9 @@ passed, so it is certified like any solve.
   failed or stalled transition's) share a factor, raised until the show passes and then bisected
   to :data:`STRETCH_TOL`; clusters of such segments apart in time are then lowered one by one.
 - ``fastest``: after that, every other segment after the last pin shares one factor, bisected down
-  as far as the show still passes (shrinking below 1 where the show has slack).
+  as far as the show still passes (shrinking below 1 where the show has slack); where those are at
+  most :data:`REFINE_SEGMENTS`, each of them (those stretched before too) is then lowered on its
+  own as far as the show passes, in order (one pass of coordinate descent).
 - A transition that failed or stalled is also retimed alone, by its own method's outcome: the
   shortest duration at which it succeeds.
 
@@ -54,6 +56,9 @@ STRETCH_TOL = 0.005
 TIME_RESOLUTION_S = 1e-6
 #: Factor by which a failing stretch is raised before the bisection.
 RAISE = 1.5
+#: With --fastest, up to this many segments after the last pin are then lowered one at a time
+#: (a bisection each; past it they keep the shared factor), each first by this factor.
+REFINE_SEGMENTS, LOWER = 12, 0.85
 #: A keyframe's derivatives: spec key -> order.
 DERIVATIVES = {"velocity": 1, "acceleration": 2, "jerk": 3, "snap": 4}
 
@@ -364,12 +369,25 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
 
                 y = 1.0 if lowered(1.0) else _bisect(lowered, 1.0, chosen[run[0]])
                 chosen.update({j: y for j in run})
-    if fastest and not line.pinned[-1] and any(line.stretch_of(j)[1] == size and j not in chosen for j in range(size)):
+    tail = [j for j in range(size) if line.stretch_of(j)[1] == size] if not line.pinned[-1] else []
+    if fastest and tail:
         def shrunk(y: float) -> bool:
             return attempt(line.layout(chosen, free=y))
 
-        if not shrunk(MIN_FACTOR):
-            _bisect(shrunk, MIN_FACTOR, 1.0)
+        if any(j not in chosen for j in tail):
+            y = MIN_FACTOR if shrunk(MIN_FACTOR) else _bisect(shrunk, MIN_FACTOR, 1.0)
+            chosen.update({j: y for j in tail if j not in chosen})
+        if len(tail) <= REFINE_SEGMENTS:  # then each on its own (the stretched too), as far as it passes
+            for j in tail:
+                def alone(x: float, j=j) -> bool:
+                    return attempt(line.layout({**chosen, j: x}))
+
+                x, fail = chosen[j], chosen[j] * LOWER
+                while x > MIN_FACTOR and alone(fail):
+                    x, fail = fail, max(MIN_FACTOR, fail * LOWER)
+                if x > MIN_FACTOR and fail < x:
+                    x = _bisect(alone, fail, x)
+                chosen[j] = x
     return Retiming(line, original, passing, search.count, _transitions(search, original))
 
 
