@@ -43,6 +43,7 @@ from .checks import limit_scales
 from .errors import SpecError
 from .executor import Serial
 from .pipeline import ShowResult, phase_walk, plan_transition, solve_show, solve_vrb
+from .progress import progress
 from .spec import Show, parse_show, parse_text
 from .transitions import OutcomeKind
 
@@ -54,6 +55,8 @@ MIN_FACTOR = 0.1
 STRETCH_TOL = 0.005
 #: Times are written to this resolution (s); derivatives to 9 significant digits.
 TIME_RESOLUTION_S = 1e-6
+#: The secant step after a bisection aims this share short of the margin's zero (on the safe side).
+SECANT_BACKOFF = 0.02
 #: Factor by which a failing stretch is raised before the bisection.
 RAISE = 1.5
 #: With --fastest, up to this many segments after the last pin are then lowered one at a time
@@ -273,6 +276,7 @@ class Search:
         self.data = parse_text(text, where)
         self.line = Timeline.of(self.data)
         self.count = 0
+        self.bar = progress(total=None, desc="retime: solves")  # on a terminal only
 
     def spec(self, factors: np.ndarray) -> tuple[str, Show]:
         """The retimed spec's text and show."""
@@ -286,7 +290,11 @@ class Search:
     def trial(self, factors: np.ndarray) -> Trial:
         text, show = self.spec(factors)
         self.count += 1
-        return Trial(factors, text, show, solve_show(show, executor=self.executor))
+        trial = Trial(factors, text, show, solve_show(show, executor=self.executor))
+        self.bar.update(1)
+        self.bar.set_postfix_str(f"{show.keyframe_times_s[-1] - show.keyframe_times_s[0]:.6g} s "
+                                 f"{'passes' if trial.passed else 'fails'}")
+        return trial
 
     def culprits(self, trial: Trial) -> set[int]:
         """The segments where ``trial`` fails: those its violations' episodes overlap, and those of
@@ -312,19 +320,45 @@ def _clusters(segments: set[int]) -> list[list[int]]:
     return runs
 
 
-def _bisect(passes: Callable[[float], bool], fail: float, ok: float) -> float:
-    """Narrow [fail, ok] (either order) to :data:`STRETCH_TOL` on the ratio; returns the passing end."""
+def _bisect(passes: Callable[[float], bool], fail: float, ok: float,
+            fraction: Callable[[], float] | None = None) -> float:
+    """Narrow [fail, ok] (either order) to :data:`STRETCH_TOL` on the ratio; returns the passing end.
+
+    With ``fraction`` (the binding margin of the latest trial, as a fraction of its limit's scale,
+    negative when broken) the two ends are then joined by a secant in log x, and the point where
+    the margin crosses zero is tried: one more trial, kept if it passes."""
+    seen: dict[float, float] = {}
+
+    def test(x: float) -> bool:
+        result = passes(x)
+        if fraction is not None:
+            seen[x] = fraction()
+        return result
+
     while max(fail, ok) / min(fail, ok) - 1.0 > STRETCH_TOL:
         mid = math.sqrt(fail * ok)
-        if passes(mid):
+        if test(mid):
             ok = mid
         else:
             fail = mid
+    f_ok, f_fail = seen.get(ok), seen.get(fail)
+    if f_ok is not None and f_fail is not None and f_fail < 0.0 < f_ok:
+        u = f_ok / (f_ok - f_fail)  # the zero of the margin, linear in log x between the ends
+        x = ok * (fail / ok) ** (u * (1.0 - SECANT_BACKOFF))
+        if x != ok and test(x):
+            ok = x
     return ok
 
 
 def retime(search: Search, fastest: bool = False) -> Retiming:
     """The smallest stretch that passes (and with ``fastest`` the shortest show), see the module."""
+    try:
+        return _retime(search, fastest)
+    finally:
+        search.bar.close()
+
+
+def _retime(search: Search, fastest: bool) -> Retiming:
     line = search.line
     size = line.t.size - 1
     original = search.trial(np.ones(size))
@@ -338,6 +372,9 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
         if last.passed:
             passing = last
         return last.passed
+
+    def margin() -> float:
+        return binding(last.result).fraction
 
     def give_up(reason: str) -> Retiming:
         return Retiming(line, original, last, search.count, _transitions(search, original), reason)
@@ -358,7 +395,7 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
             if x >= MAX_STRETCH:
                 return give_up(f"no stretch up to {MAX_STRETCH:g}x passes")
             fail, x = x, min(x * RAISE, MAX_STRETCH)
-        x = _bisect(lambda y: attempt(line.layout({j: y for j in culprit})), fail, x)
+        x = _bisect(lambda y: attempt(line.layout({j: y for j in culprit})), fail, x, margin)
         chosen = {j: x for j in culprit}
         clusters = _clusters(culprit)
         if len(clusters) > 1:  # each place that failed on its own stretch
@@ -367,7 +404,7 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
                 def lowered(y: float, run=run) -> bool:
                     return attempt(line.layout({**chosen, **{j: y for j in run}}))
 
-                y = 1.0 if lowered(1.0) else _bisect(lowered, 1.0, chosen[run[0]])
+                y = 1.0 if lowered(1.0) else _bisect(lowered, 1.0, chosen[run[0]], margin)
                 chosen.update({j: y for j in run})
     tail = [j for j in range(size) if line.stretch_of(j)[1] == size] if not line.pinned[-1] else []
     if fastest and tail:
@@ -375,7 +412,7 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
             return attempt(line.layout(chosen, free=y))
 
         if any(j not in chosen for j in tail):
-            y = MIN_FACTOR if shrunk(MIN_FACTOR) else _bisect(shrunk, MIN_FACTOR, 1.0)
+            y = MIN_FACTOR if shrunk(MIN_FACTOR) else _bisect(shrunk, MIN_FACTOR, 1.0, margin)
             chosen.update({j: y for j in tail if j not in chosen})
         if len(tail) <= REFINE_SEGMENTS:  # then each on its own (the stretched too), as far as it passes
             for j in tail:
@@ -386,7 +423,7 @@ def retime(search: Search, fastest: bool = False) -> Retiming:
                 while x > MIN_FACTOR and alone(fail):
                     x, fail = fail, max(MIN_FACTOR, fail * LOWER)
                 if x > MIN_FACTOR and fail < x:
-                    x = _bisect(alone, fail, x)
+                    x = _bisect(alone, fail, x, margin)
                 chosen[j] = x
     return Retiming(line, original, passing, search.count, _transitions(search, original))
 
@@ -475,7 +512,8 @@ def retime_summary(retiming: Retiming, fastest: bool) -> list[str]:
         broken = sorted({v.quantity for v in retiming.chosen.result.diagnostics.all_violations})
         lines = [f"RETIME FAILED: {name}: {retiming.reason}; the last tried ({_time(new_s)} s) still fails: "
                  f"{', '.join(broken) or 'transitions'}"]
-    lines.append(f"binding: {b.quantity}, certified margin {b.margin:.4g} ({100 * b.fraction:.3g} % of its scale)")
+    lines.append(f"{'binding' if retiming.passed else 'worst'}: {b.quantity}, certified margin {b.margin:.4g} "
+                 f"({100 * b.fraction:.3g} % of its scale)")
     for t in retiming.transitions:
         shortest = (f"succeeds from {_time(t.shortest_s)} s" if t.shortest_s is not None
                     else f"does not succeed within {MAX_STRETCH:g}x")
