@@ -495,19 +495,27 @@ def check_actuators(
     limits too. Free fall and heading singularities are violations too (quantities
     ``free_fall`` and ``heading_singular``).
     """
+    return check_quantities(t, actuator_quantities(state, vehicle, position), state.free_fall,
+                            state.heading_singular, names)
+
+
+def check_quantities(t: np.ndarray, quantities: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                     free_fall: np.ndarray, heading_singular: np.ndarray, names: list[str]
+                     ) -> tuple[MarginTable, list[Violation]]:
+    """:func:`check_actuators` from the quantities' (margin, value, limit) arrays (T, N) and the
+    (T, N) free-fall and heading flags."""
     violations: list[Violation] = []
     cols = np.arange(len(names))
-    quantities, table = [], []
-    for quantity, (margin, value, limit) in actuator_quantities(state, vehicle, position).items():
+    table = []
+    for quantity, (margin, value, limit) in quantities.items():
         k = np.argmin(margin, axis=0)  # worst sample of every vehicle at once
         worst_m, worst_v, worst_l = margin[k, cols], value[k, cols], limit[k, cols]
-        quantities.append(quantity)
         table.append((worst_m, worst_v, worst_l, t[k]))
         for n in np.flatnonzero(worst_m < -TOLERANCE):
             for a, b in _episodes(margin[:, n] < -TOLERANCE):
                 w = a + int(np.argmin(margin[a : b + 1, n]))
                 violations.append(Violation(names[n], quantity, float(t[w]), float(value[w, n]), float(limit[w, n]), float(t[a]), float(t[b])))
-    for quantity, flag in (("free_fall", state.free_fall), ("heading_singular", state.heading_singular)):
+    for quantity, flag in (("free_fall", free_fall), ("heading_singular", heading_singular)):
         for n in np.flatnonzero(np.any(flag, axis=0)):
             for a, b in _episodes(flag[:, n]):
                 violations.append(Violation(names[n], quantity, float(t[a]), 1.0, 0.0, float(t[a]), float(t[b])))

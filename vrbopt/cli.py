@@ -35,7 +35,7 @@ from .outputs.parquet import require_pyarrow
 from .outputs.player import is_player, player_html, read_view
 from .outputs.summary import simulation_summary, solve_summary
 from .outputs.tables import is_big, json_text, tracking_csv, warm_worker
-from .pipeline import in_local_frame, solve_show
+from .pipeline import COMPILED_CHECK_SAMPLES, in_local_frame, solve_show
 from .retime import Search, retime, retime_dict, retime_summary, spec_name, table_rows
 from .sim import Disturbances, SimulationSettings, simulate, summary
 from .spec import (
@@ -550,7 +550,7 @@ def main(argv: list[str] | None = None) -> int:
             checks = show.n_vehicles * (show.keyframe_times_s[-1] - show.keyframe_times_s[0]) * show.check_rate_hz
             big_csv = args.command in ("solve", "retime") and args.table_format == "csv" and is_big(show)
             if checks > PARALLEL_SAMPLES or big_csv:  # large: the workers load while the spline is solved here
-                args.executor.start(partial(warm_worker, printer=big_csv))
+                args.executor.start(partial(warm_worker, printer=big_csv, checks=checks >= COMPILED_CHECK_SAMPLES))
         else:
             show = _load(args)
         with threadpool_limits(1):  # one BLAS thread: the matrices are small and the workers are the parallelism

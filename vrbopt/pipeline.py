@@ -20,6 +20,7 @@ from math import comb
 
 import numpy as np
 
+from . import _check_kernel
 from .certificate import LimitCertificate, certify_limits
 from .checks import (
     TOLERANCE,
@@ -28,6 +29,7 @@ from .checks import (
     MarginTable,
     Violation,
     check_actuators,
+    check_quantities,
     merge_episodes,
     with_violations,
 )
@@ -37,7 +39,7 @@ from .executor import Serial
 from .formation import assign_slots, hold, vehicle_positions
 from .polynomial import PiecewisePolynomial, _falling
 from .progress import progress
-from .sampling import Grid, Samples, evaluate_chunks, plan_part
+from .sampling import Grid, Samples, evaluate_chunks, jet_chunks, plan_part
 from .spec import Phase, Show
 from .spline import solve
 from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
@@ -351,6 +353,10 @@ def _switch_continuity(vrb: VrbTrajectory, local: PiecewisePolynomial, phases: l
 
 #: Check-grid chunks per task of the executor (tasks are cut the same way whatever runs them).
 CHUNKS_PER_TASK = 32
+#: Checked vehicle-samples from which the check grid runs compiled when Numba is installed
+#: (:mod:`vrbopt._check_kernel`: about 2.3x faster at 1000 vehicles; below it the array code runs,
+#: whose numbers smaller shows have always had, and no compilation is waited for).
+COMPILED_CHECK_SAMPLES = 20e6
 
 
 def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial, keep_check_samples: bool,
@@ -362,8 +368,10 @@ def _sample_and_check(show: Show, vrb: VrbTrajectory, local: PiecewisePolynomial
     grid = Grid.uniform(vrb.start, vrb.end, show.check_rate_hz)
     chunk = max(1, CHUNK_SAMPLES // show.n_vehicles)
     span = chunk * CHUNKS_PER_TASK
-    tasks = ((*plan_part(vrb, local, grid, a, a + span), show.vehicle, names, grid, a, a + span, chunk, keep_check_samples)
-             for a in range(0, grid.count, span))
+    compiled = (not keep_check_samples and show.n_vehicles * grid.count >= COMPILED_CHECK_SAMPLES
+                and _check_kernel.compiled() is not None)
+    tasks = ((*plan_part(vrb, local, grid, a, a + span), show.vehicle, names, grid, a, a + span, chunk, keep_check_samples,
+              compiled) for a in range(0, grid.count, span))
     margins: MarginTable | None = None
     violations, kept_check = [], []
     for m, v, kept in progress((executor or Serial()).map(_check_task, tasks), total=-(-grid.count // span),
@@ -381,9 +389,18 @@ def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
     """Check the grid's samples a..b-1 in chunks (a task of the executor, carrying only the
     pieces of the plan that own them): the worst margins, the violations, and the samples when
     asked to keep them."""
-    vrb, local, vehicle, names, grid, a, b, chunk, keep = task
+    vrb, local, vehicle, names, grid, a, b, chunk, keep, compiled = task
     margins: MarginTable | None = None
     violations, kept = [], []
+    if compiled:
+        for t, jets in jet_chunks(vrb, local, grid, chunk, a, b):
+            quantities, m_q, v_q, l_q, free_fall, heading = _check_kernel.check_chunk(*jets, vehicle)
+            m, v = check_quantities(t, {q: (m_q[i], v_q[i], l_q[i]) for i, q in enumerate(quantities)}, free_fall,
+                                    heading, names)
+            margins = m if margins is None else margins.merge(m)
+            violations += v
+        assert margins is not None  # a task holds at least one sample
+        return margins, violations, kept
     for samples in evaluate_chunks(vrb, local, grid, vehicle, chunk, a, b):
         m, v = check_actuators(samples.t, samples.flat, vehicle, names, samples.position)
         margins = m if margins is None else margins.merge(m)

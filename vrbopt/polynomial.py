@@ -24,6 +24,10 @@ def _falling(j: np.ndarray | int, k: int) -> np.ndarray:
     return out
 
 
+#: Pieces whose derivative matrices a polynomial keeps (about 2 MB each for 1000 vehicles).
+PIECE_MATRICES = 4
+
+
 @dataclass(frozen=True, eq=False)
 class PiecewisePolynomial:
     """A piecewise polynomial with array values.
@@ -59,6 +63,15 @@ class PiecewisePolynomial:
         coefficients.setflags(write=False)
         object.__setattr__(self, "breaks", breaks)
         object.__setattr__(self, "coefficients", coefficients)
+        object.__setattr__(self, "_matrices", {})
+
+    def __getstate__(self) -> dict:
+        return {"breaks": self.breaks, "coefficients": self.coefficients}  # not the cache below
+
+    def __setstate__(self, state: dict) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_matrices", {})
 
     # ------------------------------------------------------------------ properties
     @property
@@ -155,17 +168,30 @@ class PiecewisePolynomial:
                 sel = order[a:b]
                 tau = (t[sel] - self.breaks[s]) / h_all[s]
                 vander = np.cumprod(np.concatenate([np.ones((tau.size, 1)), np.repeat(tau[:, None], deg, axis=1)], axis=1), axis=1)
-                scale = h_all[s] ** -np.array(ks, dtype=float)
-                mats = (shift @ coeffs[s]) * scale[:, None, None]  # (k, i, V)
                 # a single row would go to BLAS's matrix-vector kernel, which rounds differently
                 # from the matrix-matrix one: pad it, so a sample's numbers never depend on which
                 # other samples share its call (chunked evaluation is bit-identical)
                 rows = vander if tau.size > 1 else np.vstack([vander, vander])
-                vals = (rows @ mats.transpose(1, 0, 2).reshape(deg + 1, -1))[: tau.size]  # (T_s, k*V)
+                vals = (rows @ self._piece_matrix(s, ks, shift, coeffs))[: tau.size]  # (T_s, k*V)
                 # times in order (the usual case) make the piece's samples one slice: no gather
                 rows_out = slice(sel[0], sel[-1] + 1) if sel[-1] - sel[0] == sel.size - 1 and in_order else sel
                 out[ks[0] - k_min : ks[-1] - k_min + 1, rows_out] = vals.reshape(sel.size, len(ks), value_size).transpose(1, 0, 2)
         return out.reshape((n_k,) + shape + self.value_shape)
+
+    def _piece_matrix(self, s: int, ks: list[int], shift: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+        """(degree+1, K*V): piece s's coefficients of derivatives ``ks`` in powers of tau, scaled by
+        1/h^k. Kept for the last :data:`PIECE_MATRICES` pieces asked: a check grid evaluates
+        each piece in many consecutive chunks (the same bits as computing it each time)."""
+        key = (s, tuple(ks))
+        mat = self._matrices.get(key)
+        if mat is None:
+            scale = self.durations[s] ** -np.array(ks, dtype=float)
+            mats = (shift @ coeffs[s]) * scale[:, None, None]  # (k, i, V)
+            mat = mats.transpose(1, 0, 2).reshape(self.degree + 1, -1)
+            if len(self._matrices) >= PIECE_MATRICES:
+                del self._matrices[next(iter(self._matrices))]
+            self._matrices[key] = mat
+        return mat
 
     def derivative(self, k: int = 1) -> PiecewisePolynomial:
         """The k-th derivative as a new piecewise polynomial (degree reduced by k, at least 0)."""

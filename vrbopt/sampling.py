@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import jet
 from .flatness import FlatState, flat_to_state, quaternions
 from .formation import vehicle_positions
 from .polynomial import PiecewisePolynomial
 from .vehicle import VehicleModel
-from .vrb import VrbState, VrbTrajectory
+from .vrb import K_MAX, VrbState, VrbTrajectory
 
 
 @dataclass(frozen=True, eq=False)
@@ -133,6 +134,20 @@ def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, 
         state = vrb.state(t)
         for c in range(0, t.size, chunk):
             yield _carried(state.take(slice(c, c + chunk)), local, vehicle)
+
+
+def jet_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, chunk: int, a: int = 0,
+               b: int | None = None) -> Iterator[tuple[np.ndarray, tuple[np.ndarray, ...]]]:
+    """What the compiled check reads (:mod:`vrbopt._check_kernel`), in :func:`evaluate_chunks`'
+    chunks: the times (T,) and the VRB's rotation jet (5, T, 3, 3), origin jet (5, T, 3), the
+    local positions' jet (5, T, N, 3) and the yaw with two derivatives (3, T)."""
+    span = chunk * max(1, VRB_SPAN_SAMPLES // chunk)
+    for t in grid.chunks(span, a, b):
+        state = vrb.state(t)
+        for c in range(0, t.size, chunk):
+            part = state.take(slice(c, c + chunk))
+            r = jet.from_derivatives(local.derivatives(part.t, K_MAX, "right"))
+            yield part.t, (part.rotation_jet(), part.position_jet(), r, part.angles[:3, :, 2])
 
 
 def plan_part(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, a: int, b: int

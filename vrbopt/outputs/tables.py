@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _check_kernel
 from ..checks import TOLERANCE
 from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
@@ -122,12 +123,15 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
     return path
 
 
-def warm_worker(printer: bool = True) -> None:
+def warm_worker(printer: bool = True, checks: bool = False) -> None:
     """Run by each worker as it starts, for a large show, while the parent solves the spline:
     this module's imports (the pipeline, sampling, flatness) and, with ``printer``, the compiled
-    CSV printer (about 100 MB in each process, so only when a big CSV table is coming)."""
+    CSV printer (about 100 MB in each process, so only when a big CSV table is coming); with
+    ``checks`` the compiled check grid (:mod:`vrbopt._check_kernel`)."""
     if printer and compiled_available():
         load_kernel()
+    if checks:
+        _check_kernel.warm()
 
 
 def is_big(show: Show) -> bool:
