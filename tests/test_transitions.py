@@ -217,7 +217,7 @@ def test_the_recheck_screens_by_the_certificate_and_samples_only_where_it_fails(
     check names the breach as before."""
     import dataclasses
 
-    from vrbopt.certificate import holds_between
+    from vrbopt.certificate import certify_window
     from vrbopt.checks import TOLERANCE, check_actuators
     from vrbopt.flatness import flat_to_state
     from vrbopt.formation import vehicle_positions
@@ -236,10 +236,10 @@ def test_the_recheck_screens_by_the_certificate_and_samples_only_where_it_fails(
     # sound: wherever the certificate holds, the dense grid stays within the limit
     for factor in (0.9, 0.99, 1.0, 1.01, 1.05, 1.2):
         r = with_limit(factor * peak)
-        if holds_between(r.vrb, local, r.vehicle, r.vehicle_names(), r.check_rate_hz, r.t0, r.t1):
+        if certify_window(r.vrb, local, r.vehicle, r.vehicle_names(), r.check_rate_hz, None) is not None:
             assert peak <= factor * peak + TOLERANCE, factor
     holds = with_limit(1.2 * peak)
-    assert holds_between(holds.vrb, local, holds.vehicle, holds.vehicle_names(), holds.check_rate_hz, holds.t0, holds.t1)
+    assert certify_window(holds.vrb, local, holds.vehicle, holds.vehicle_names(), holds.check_rate_hz, None) is not None
 
     def no_sampling(*a, **k):
         raise AssertionError("the grid was sampled where the certificate holds")

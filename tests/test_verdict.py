@@ -303,3 +303,18 @@ def test_a_team_failing_together_costs_the_sum_of_its_vehicles_and_gets_their_ve
         assert g.value == pytest.approx(w.value, rel=1e-12) and g.value == pytest.approx(a * h, rel=1e-9)
         assert abs(g.start_s - 3.0 / a) < 4e-2  # the episode starts on the interval where it crosses
     assert team.intervals == sum(c.intervals for c in alone)
+
+
+def test_the_windows_the_transitions_certified_are_the_show_certificates_own(paper_result):
+    """The show's certificate takes the intervals of a transition that its method's re-check
+    certified from that re-check: the same certificate, bit for bit, as computing them again."""
+    from vrbopt.certificate import certify_limits
+
+    r = paper_result
+    windows = [p.limit_window for p in r.phases if p.limit_window is not None]
+    assert len(windows) == sum(p.outcome is not None for p in r.phases) == 5  # every transition's
+    again = certify_limits(r.vrb, r.local, r.show.vehicle, list(r.show.vehicle_names), r.show.check_rate_hz,
+                           r.show.ground_z_m)
+    got = r.diagnostics.limits
+    assert got.intervals == again.intervals and got.violations == again.violations
+    assert got.worst == again.worst  # Margin dataclasses: margin, value, limit and time equal

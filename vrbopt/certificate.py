@@ -200,55 +200,97 @@ def _flags_and_floor(out: dict, free_fall: np.ndarray, heading_singular: np.ndar
 
 
 def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
-                   check_rate_hz: float, floor_z_m: float | None, executor: Serial | None = None) -> LimitCertificate:
-    """Certify every actuator limit and the floor between samples over the whole plan."""
-    return certify(PlanSource(vrb, local), vehicle, names, check_rate_hz, floor_z_m, executor)
+                   check_rate_hz: float, floor_z_m: float | None, executor: Serial | None = None,
+                   windows: list[WindowCertificate] = ()) -> LimitCertificate:  # type: ignore[assignment]
+    """Certify every actuator limit and the floor between samples over the whole plan (taking the
+    intervals of ``windows`` of the same degree and floor from them)."""
+    usable = [w for w in windows if w.degree == local.degree and w.floor_z_m == floor_z_m]
+    return certify(PlanSource(vrb, local), vehicle, names, check_rate_hz, floor_z_m, executor, usable)
 
 
 def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: float,
-            floor_z_m: float | np.ndarray | None, executor: Serial | None = None) -> LimitCertificate:
+            floor_z_m: float | np.ndarray | None, executor: Serial | None = None,
+            windows: list[WindowCertificate] = ()) -> LimitCertificate:  # type: ignore[assignment]
     """Certify every actuator limit of ``vehicle`` and the floor between samples over a flight
     (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,).
     The intervals are taken in consecutive parts of about :data:`CERTIFY_CHUNK` interval-vehicles,
     each refined to the end on its own (memory bounded whatever the show's length), as tasks of
-    ``executor`` (the result does not depend on what runs them)."""
+    ``executor`` (the result does not depend on what runs them). The intervals of ``windows``
+    (certified already, with the same floor) are taken from them, not computed again."""
     start, end = source.span
     lo, hi = intervals(start, end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
+    done = np.zeros(lo.size, dtype=bool)
+    for w in windows:
+        done |= _inside(lo, hi, w.t0_s, w.t1_s)
     size = max(1, CERTIFY_CHUNK // len(names))
-    tasks = ((source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, floor_z_m, lo[a : a + size],
-              hi[a : a + size]) for a in range(0, lo.size, size))
+    # the parts are those of the whole (their refinement caps count per part), less what is done
+    spans = [(a, np.flatnonzero(~done[a : a + size]) + a) for a in range(0, lo.size, size)]
+    tasks = ((source.restrict(lo[k[0]], hi[k[-1]]), vehicle, names, floor_z_m, lo[k], hi[k]) for _, k in spans if k.size)
     parts = (executor or Serial()).map(_certify_task, tasks)
     if lo.size > size:
-        parts = progress(parts, total=-(-lo.size // size), desc="certificate between samples")
+        parts = progress(parts, total=sum(1 for _, k in spans if k.size), desc="certificate between samples")
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
-    evaluated = 0
+    evaluated = sum(w.evaluated for w in windows)
+    for w in windows:
+        _merge_worst(worst, w.worst)
     for n, v, w in parts:
         evaluated += n
         violations += v
-        for q, m in w.items():  # the earlier time wins a tie, as within a part
-            if q not in worst or (m.margin, m.time_s) < (worst[q].margin, worst[q].time_s):
-                worst[q] = m
+        _merge_worst(worst, w)
     episodes = _localized(source, vehicle, names, floor_z_m, merge_episodes(violations), CERTIFY_STRIDE / check_rate_hz)
     return LimitCertificate(merge_episodes(episodes), worst, evaluated)
 
 
-def holds_between(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
-                  check_rate_hz: float, t0_s: float, t1_s: float) -> bool:
-    """Whether every limit of the certificate (no floor) holds at every instant of [t0_s, t1_s]: no
-    violation, attained or bound. A sound screen for a sampled check on that window: where it
-    holds, no sample can break a limit by more than the tolerance. Stops at the first part with a
-    violation."""
+@dataclass(frozen=True, eq=False)
+class WindowCertificate:
+    """The certificate of a window [t0_s, t1_s] of the plan that passed (no violation): the
+    show's own intervals there, their interval-vehicles evaluated and worst bounds, for the
+    show's certificate to take instead of computing them again (:func:`certify`'s ``windows``).
+    ``degree`` is the window's local plan's: the show's plan pads every piece to its largest
+    degree, and only a window of that degree has the same bits there."""
+
+    t0_s: float
+    t1_s: float
+    degree: int
+    floor_z_m: float | None
+    evaluated: int
+    worst: dict[str, Margin]
+
+
+def _inside(lo: np.ndarray, hi: np.ndarray, t0_s: float, t1_s: float) -> np.ndarray:
+    return (lo >= t0_s) & (hi <= t1_s)
+
+
+def certify_window(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
+                   check_rate_hz: float, floor_z_m: float | None) -> WindowCertificate | None:
+    """Every limit and the floor certified over the span of ``local`` (a window of the show, on
+    the show's VRB), on the intervals the show's certificate cuts there; None at the first part
+    with a violation. Where it holds no sample there can break a limit by more than the
+    tolerance: a sound screen for a sampled check of the window."""
     source = PlanSource(vrb, local)
-    lo, hi = intervals(t0_s, t1_s, CERTIFY_STRIDE / check_rate_hz, source.breaks())
+    lo, hi = intervals(vrb.start, vrb.end, CERTIFY_STRIDE / check_rate_hz, source.breaks())
+    keep = _inside(lo, hi, local.start, local.end)
+    lo, hi = lo[keep], hi[keep]
     size = max(1, CERTIFY_CHUNK // len(names))
+    worst: dict[str, Margin] = {}
+    evaluated = 0
     for a in range(0, lo.size, size):
         violations: list[Violation] = []
-        _certify_part(source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, None, lo[a : a + size],
-                      hi[a : a + size], violations, {})
+        part: dict[str, Margin] = {}
+        evaluated += _certify_part(source.restrict(lo[a], hi[min(a + size, lo.size) - 1]), vehicle, names, floor_z_m,
+                                   lo[a : a + size], hi[a : a + size], violations, part)
         if violations:
-            return False
-    return True
+            return None
+        _merge_worst(worst, part)
+    return WindowCertificate(local.start, local.end, local.degree, floor_z_m, evaluated, worst)
+
+
+def _merge_worst(worst: dict[str, Margin], part: dict[str, Margin]) -> None:
+    """Per quantity the smaller margin, the earlier time on a tie (as within a part)."""
+    for q, m in part.items():
+        if q not in worst or (m.margin, m.time_s) < (worst[q].margin, worst[q].time_s):
+            worst[q] = m
 
 
 def _localized(source, vehicle: VehicleModel, names: list[str], floor_z_m, violations: list[Violation],

@@ -21,7 +21,7 @@ from math import comb
 import numpy as np
 
 from . import _check_kernel
-from .certificate import LimitCertificate, certify_limits
+from .certificate import LimitCertificate, WindowCertificate, certify_limits
 from .checks import (
     TOLERANCE,
     ClearanceReport,
@@ -43,6 +43,7 @@ from .sampling import Grid, Samples, evaluate_chunks, jet_chunks, plan_part
 from .spec import Phase, Show
 from .spline import solve
 from .transitions import Outcome, OutcomeKind, TransitionPlan, TransitionRequest, method
+from .transitions.paths import CERTIFIED
 from .vrb import VrbTrajectory
 
 #: Samples x vehicles evaluated at once (bounds memory whatever the show's length and team).
@@ -71,6 +72,7 @@ class PlannedPhase:
     method: str | None
     outcome: Outcome | None
     solve_time_s: float
+    limit_window: WindowCertificate | None = None  # its plan's limits certified by its method's re-check
 
     @property
     def phase(self) -> Phase:
@@ -264,7 +266,7 @@ def plan_phases(show: Show, vrb: VrbTrajectory, executor: Serial | None = None
         else:
             plan, elapsed = plans[step.index]
             pieces.append(plan.local)
-            planned.append(PlannedPhase(step, plan.method, plan.outcome, elapsed))
+            planned.append(PlannedPhase(step, plan.method, plan.outcome, elapsed, plan.info.get("limit_window")))
     return planned, PiecewisePolynomial.concatenate(pieces)
 
 
@@ -285,11 +287,15 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
     names = tuple(show.vehicle_names[i] for i in order)
     request = TransitionRequest(start[order], goal[order], phase.start_s, phase.end_s,
                                 show.clearance_m[order], names, vrb, show.vehicle, show.check_rate_hz,
-                                None if show.clearance_vertical_m is None else show.clearance_vertical_m[order])
+                                None if show.clearance_vertical_m is None else show.clearance_vertical_m[order],
+                                show.ground_z_m)
     plan = method(method_name, show.method_options).plan(request)
     inverse = np.argsort(order)
     local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
-    return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, plan.info)
+    info = dict(plan.info)
+    if (window := CERTIFIED.get(plan.local)) is not None:  # the re-check certified this very plan
+        info["limit_window"] = window
+    return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, info)
 
 
 #: Names of the derivatives whose continuity at the switches is checked.
@@ -438,7 +444,8 @@ def solve_show(show: Show, keep_check_samples: bool = False, executor: Serial | 
     timings["clearance_certificate"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    limits = certify_limits(vrb, local, show.vehicle, names, show.check_rate_hz, show.ground_z_m, executor)
+    limits = certify_limits(vrb, local, show.vehicle, names, show.check_rate_hz, show.ground_z_m, executor,
+                            [p.limit_window for p in phases if p.limit_window is not None])
     timings["limit_certificate"] = time.perf_counter() - t0
     jump, jumps = _switch_continuity(vrb, local, phases, names)
     violations = merge_episodes(violations + limits.violations + jumps)

@@ -91,6 +91,7 @@ class TransitionRequest:
     vehicle: VehicleModel | None = None
     check_rate_hz: float = 500.0
     clearance_vertical_m: np.ndarray | None = None  # (N,) vertical radii (None: spheres of clearance_m)
+    ground_z_m: float | None = None  # the show's floor (a re-check's certificate includes it)
 
     @property
     def duration_s(self) -> float:

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from functools import lru_cache
 from math import comb
+from weakref import WeakKeyDictionary
 
 import numpy as np
 
-from ..certificate import holds_between
+from ..certificate import WindowCertificate, certify_window
 from ..checks import check_actuators, merge_episodes
 from ..polynomial import PiecewisePolynomial
 from ..sampling import evaluate
@@ -118,6 +119,11 @@ def _integral_product(a: np.ndarray, b: np.ndarray) -> float:
 
 
 
+#: The window certificates :func:`recheck` made of the plans it passed, by plan (gone with the
+#: plan): the pipeline hands a chosen plan's to the show's certificate.
+CERTIFIED: WeakKeyDictionary[PiecewisePolynomial, WindowCertificate] = WeakKeyDictionary()
+
+
 def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=None) -> list[str]:
     """Independent re-check of a transition: certified clearance and, when the request has a
     VRB and a vehicle, every actuator limit on the show's check grid over the window (screened
@@ -125,8 +131,12 @@ def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=No
     names = request.vehicle_names()
     clearance = clearance or request.certify(local)  # reuse one made already
     problems = [v.message() for v in clearance.violations]
-    if request.vrb is not None and request.vehicle is not None and not holds_between(
-            request.vrb, local, request.vehicle, names, request.check_rate_hz, request.t0, request.t1):
+    window = None
+    if request.vrb is not None and request.vehicle is not None:
+        window = certify_window(request.vrb, local, request.vehicle, names, request.check_rate_hz, request.ground_z_m)
+        if window is not None:  # kept for the show's certificate, which then skips the window
+            CERTIFIED[local] = window
+    if request.vrb is not None and request.vehicle is not None and window is None:
         # the sampled check names what breaks; where the certificate holds it would find nothing
         # (about a third of its cost at 500 Hz), so the outcome is the same either way
         n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
