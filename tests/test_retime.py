@@ -190,3 +190,19 @@ def test_bad_input_to_retime_is_exit_2_and_writes_nothing(tmp_path, capsys):
     assert main(["retime", str(spec), "--out", str(out)]) == 2
     assert "sequence: durations add up to 10 s" in capsys.readouterr().err
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
+
+
+def test_fastest_with_a_pin_shrinks_only_after_it():
+    slack = PINNED.replace("max_body_rate_dps: 90", "max_body_rate_dps: 400")
+    found = retime(Search(slack, "slack.yaml"), fastest=True)
+    assert found.original.passed and found.passed
+    data = parse_text(found.chosen.text, "retimed")
+    assert [k["t_s"] for k in data["keyframes"]][:2] == [0, 5] and data["keyframes"][2]["t_s"] < 9
+    assert found.chosen.factors[:3].tolist() == [1.0, 1.0, 1.0] and found.chosen.factors[3] < 1.0
+
+
+def test_a_spec_with_problems_is_refused_before_any_solve():
+    from vrbopt.errors import SpecError
+
+    with pytest.raises(SpecError, match="durations add up"):
+        Search(QUICK.replace("duration_s: 6.5", "duration_s: 7.5"), "bad.yaml")

@@ -274,6 +274,7 @@ class Search:
                  executor: Serial | None = None):
         self.text, self.where, self.prepare, self.executor = text, where, prepare, executor
         self.data = parse_text(text, where)
+        parse_show(self.data)  # a spec with problems is refused here, each named (SpecError)
         self.line = Timeline.of(self.data)
         self.count = 0
         self.bar = progress(total=None, desc="retime: solves")  # on a terminal only
@@ -368,7 +369,10 @@ def _retime(search: Search, fastest: bool) -> Retiming:
         nonlocal last, passing
         if factors is None:  # no room between the pins
             return False
-        last = search.trial(factors)
+        try:
+            last = search.trial(factors)
+        except SpecError:  # e.g. a phase shrunk below one output sample: not a timing to take
+            return False
         if last.passed:
             passing = last
         return last.passed
