@@ -75,9 +75,9 @@ def test_free_fall_and_a_heading_singularity_are_flagged_alike():
 
 
 def test_a_show_large_enough_to_run_compiled_gives_the_array_codes_margins(monkeypatch):
-    from vrbopt.spec import load_show
-
     from conftest import PROBLEMS
+
+    from vrbopt.spec import load_show
 
     show = load_show(PROBLEMS / "paper_airshow.yaml")
     vrb, _ = pipeline.solve_vrb(show)

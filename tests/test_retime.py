@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from conftest import PROBLEMS
 
 from vrbopt.cli import main
 from vrbopt.flatness import flat_to_state
@@ -13,8 +14,6 @@ from vrbopt.formation import vehicle_positions
 from vrbopt.pipeline import solve_show
 from vrbopt.retime import MAX_STRETCH, STRETCH_TOL, Search, Timeline, changes, retime, rewrite
 from vrbopt.spec import load_show, parse_show, parse_text
-
-from conftest import PROBLEMS
 
 #: Two Crazyflies swap rows in 1 s while hovering: the swap turns them faster than 90 deg/s (its
 #: peak is about 132 deg/s), nothing else comes near a limit.
