@@ -397,7 +397,8 @@ def _check_task(task) -> tuple[MarginTable, list[Violation], list[Samples]]:
     asked to keep them."""
     vrb, local, vehicle, names, grid, a, b, chunk, keep, compiled = task
     margins: MarginTable | None = None
-    violations, kept = [], []
+    violations: list[Violation] = []
+    kept: list[Samples] = []
     if compiled:
         for t, jets in jet_chunks(vrb, local, grid, chunk, a, b):
             quantities, m_q, v_q, l_q, free_fall, heading = _check_kernel.check_chunk(*jets, vehicle)

@@ -9,7 +9,7 @@ milliseconds or of hours.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from math import comb, factorial, perm
 
@@ -47,6 +47,8 @@ class PiecewisePolynomial:
 
     breaks: np.ndarray
     coefficients: np.ndarray
+    # derivative matrices of the last pieces evaluated (see _piece_matrix); not part of the value
+    _matrices: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         breaks = np.array(self.breaks, dtype=float)
@@ -63,7 +65,6 @@ class PiecewisePolynomial:
         coefficients.setflags(write=False)
         object.__setattr__(self, "breaks", breaks)
         object.__setattr__(self, "coefficients", coefficients)
-        object.__setattr__(self, "_matrices", {})
 
     def __getstate__(self) -> dict:
         return {"breaks": self.breaks, "coefficients": self.coefficients}  # not the cache below

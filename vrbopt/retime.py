@@ -322,7 +322,7 @@ def _clusters(segments: set[int]) -> list[list[int]]:
 
 
 def _bisect(passes: Callable[[float], bool], fail: float, ok: float,
-            fraction: Callable[[], float] | None = None) -> float:
+            fraction: Callable[[], float | None] | None = None) -> float:
     """Narrow [fail, ok] (either order) to :data:`STRETCH_TOL` on the ratio; returns the passing end.
 
     With ``fraction`` (the binding margin of the latest trial, as a fraction of its limit's scale,
@@ -332,8 +332,8 @@ def _bisect(passes: Callable[[float], bool], fail: float, ok: float,
 
     def test(x: float) -> bool:
         result = passes(x)
-        if fraction is not None:
-            seen[x] = fraction()
+        if fraction is not None and (f := fraction()) is not None:  # None: no trial was made at x
+            seen[x] = f
         return result
 
     while max(fail, ok) / min(fail, ok) - 1.0 > STRETCH_TOL:
@@ -365,20 +365,24 @@ def _retime(search: Search, fastest: bool) -> Retiming:
     original = search.trial(np.ones(size))
     last = passing = original  # the latest trial, and the latest that passed (the bisections end on it)
 
+    fresh = False  # whether the latest attempt made a trial (``last``)
+
     def attempt(factors: np.ndarray | None) -> bool:
-        nonlocal last, passing
+        nonlocal last, passing, fresh
+        fresh = False
         if factors is None:  # no room between the pins
             return False
         try:
             last = search.trial(factors)
         except SpecError:  # e.g. a phase shrunk below one output sample: not a timing to take
             return False
+        fresh = True
         if last.passed:
             passing = last
         return last.passed
 
-    def margin() -> float:
-        return binding(last.result).fraction
+    def margin() -> float | None:
+        return binding(last.result).fraction if fresh else None
 
     def give_up(reason: str) -> Retiming:
         return Retiming(line, original, last, search.count, _transitions(search, original), reason)

@@ -137,7 +137,7 @@ def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, 
 
 
 def jet_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, chunk: int, a: int = 0,
-               b: int | None = None) -> Iterator[tuple[np.ndarray, tuple[np.ndarray, ...]]]:
+               b: int | None = None) -> Iterator[tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
     """What the compiled check reads (:mod:`vrbopt._check_kernel`), in :func:`evaluate_chunks`'
     chunks: the times (T,) and the VRB's rotation jet (5, T, 3, 3), origin jet (5, T, 3), the
     local positions' jet (5, T, N, 3) and the yaw with two derivatives (3, T)."""
