@@ -7,7 +7,7 @@ array code makes a few hundred NumPy calls per chunk, each writing a temporary o
 where this writes only the margins. The matrix products (inertia, mixer) sum in another order than
 NumPy's, so the numbers agree to rounding, not bit for bit (a test holds them to 1e-12 of each
 quantity's scale); the pipeline uses it for the show's own check grid when Numba is installed (the
-``fast`` extra) and the array code otherwise, and every verdict is the certificate's anyway.
+``fast`` extra) and the array code otherwise.
 
 Plain Python in the subset Numba compiles: :func:`compiled` jit-compiles it (or loads its cached
 machine code).

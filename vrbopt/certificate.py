@@ -20,6 +20,7 @@ the merged episodes, so the result does not depend on the parts or on what runs 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -201,7 +202,7 @@ def _flags_and_floor(out: dict, free_fall: np.ndarray, heading_singular: np.ndar
 
 def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: VehicleModel, names: list[str],
                    check_rate_hz: float, floor_z_m: float | None, executor: Serial | None = None,
-                   windows: list[WindowCertificate] = ()) -> LimitCertificate:  # type: ignore[assignment]
+                   windows: Sequence[WindowCertificate] = ()) -> LimitCertificate:
     """Certify every actuator limit and the floor between samples over the whole plan (taking the
     intervals of ``windows`` of the same degree and floor from them)."""
     usable = [w for w in windows if w.degree == local.degree and w.floor_z_m == floor_z_m]
@@ -210,7 +211,7 @@ def certify_limits(vrb: VrbTrajectory, local: PiecewisePolynomial, vehicle: Vehi
 
 def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: float,
             floor_z_m: float | np.ndarray | None, executor: Serial | None = None,
-            windows: list[WindowCertificate] = ()) -> LimitCertificate:  # type: ignore[assignment]
+            windows: Sequence[WindowCertificate] = ()) -> LimitCertificate:
     """Certify every actuator limit of ``vehicle`` and the floor between samples over a flight
     (a :class:`PlanSource` or a :class:`FlownSource`); ``floor_z_m`` may be one per vehicle (N,).
     The intervals are taken in consecutive parts of about :data:`CERTIFY_CHUNK` interval-vehicles,
@@ -224,11 +225,11 @@ def certify(source, vehicle: VehicleModel, names: list[str], check_rate_hz: floa
         done |= _inside(lo, hi, w.t0_s, w.t1_s)
     size = max(1, CERTIFY_CHUNK // len(names))
     # the parts are those of the whole (their refinement caps count per part), less what is done
-    spans = [(a, np.flatnonzero(~done[a : a + size]) + a) for a in range(0, lo.size, size)]
-    tasks = ((source.restrict(lo[k[0]], hi[k[-1]]), vehicle, names, floor_z_m, lo[k], hi[k]) for _, k in spans if k.size)
+    todo = [k for a in range(0, lo.size, size) if (k := np.flatnonzero(~done[a : a + size]) + a).size]
+    tasks = ((source.restrict(lo[k[0]], hi[k[-1]]), vehicle, names, floor_z_m, lo[k], hi[k]) for k in todo)
     parts = (executor or Serial()).map(_certify_task, tasks)
     if lo.size > size:
-        parts = progress(parts, total=sum(1 for _, k in spans if k.size), desc="certificate between samples")
+        parts = progress(parts, total=len(todo), desc="certificate between samples")
     violations: list[Violation] = []
     worst: dict[str, Margin] = {}
     evaluated = sum(w.evaluated for w in windows)

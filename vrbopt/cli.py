@@ -107,11 +107,10 @@ def _parser() -> argparse.ArgumentParser:
                               "pinned keyframes kept")
     s = sub.add_parser("solve", epilog=_epilog("vrbopt solve problems/paper_airshow.yaml --out out/paper_airshow"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run, solving], help="solve a show spec and write setpoints, VRB table, plan and diagnostics")
     s.add_argument("--retime", action="store_true", help="when a check fails, retime the show as vrbopt retime does")
-    t = sub.add_parser("retime", epilog=_epilog("vrbopt retime problems/paper_airshow.yaml --fastest --out out/fastest"),
-                       formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run, solving],
-                       help="the smallest stretch of the durations that passes every check (or with --fastest the "
-                            "shortest timing): the retimed spec, its solve and a table of old -> new times")
-    del t
+    sub.add_parser("retime", epilog=_epilog("vrbopt retime problems/paper_airshow.yaml --fastest --out out/fastest"),
+                   formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp, run, solving],
+                   help="the smallest stretch of the durations that passes every check (or with --fastest the "
+                        "shortest timing): the retimed spec, its solve and a table of old -> new times")
     c = sub.add_parser("compare", epilog=_epilog("vrbopt compare problems/paper_airshow.yaml --out out/compare"), formatter_class=argparse.RawDescriptionHelpFormatter, parents=[quiet, outp], help="plan every transition with each method and compare them")
     c.add_argument("spec", help="show spec (YAML)")
     c.add_argument("--methods", default=",".join(method_names()),

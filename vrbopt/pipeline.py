@@ -266,7 +266,7 @@ def plan_phases(show: Show, vrb: VrbTrajectory, executor: Serial | None = None
         else:
             plan, elapsed = plans[step.index]
             pieces.append(plan.local)
-            planned.append(PlannedPhase(step, plan.method, plan.outcome, elapsed, plan.info.get("limit_window")))
+            planned.append(PlannedPhase(step, plan.method, plan.outcome, elapsed, plan.limit_window))
     return planned, PiecewisePolynomial.concatenate(pieces)
 
 
@@ -292,10 +292,8 @@ def plan_transition(show: Show, vrb: VrbTrajectory, step: PhaseStep, method_name
     plan = method(method_name, show.method_options).plan(request)
     inverse = np.argsort(order)
     local = PiecewisePolynomial(plan.local.breaks, plan.local.coefficients[:, :, inverse])
-    info = dict(plan.info)
-    if (window := CERTIFIED.get(plan.local)) is not None:  # the re-check certified this very plan
-        info["limit_window"] = window
-    return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, info)
+    # the window certificate the method's re-check made of this very plan, if it made one
+    return TransitionPlan(local, plan.method, plan.outcome, plan.solve_time_s, plan.info, CERTIFIED.get(plan.local))
 
 
 #: Names of the derivatives whose continuity at the switches is checked.

@@ -399,6 +399,7 @@ def _retime(search: Search, fastest: bool) -> Retiming:
                 break
             if grown := search.culprits(last) - culprit:  # now it fails elsewhere too: stretch those alike
                 culprit |= grown
+                fail = 1.0  # what failed before was a narrower stretch; only the spec as given is known to fail
                 continue
             if x >= MAX_STRETCH:
                 return give_up(f"no stretch up to {MAX_STRETCH:g}x passes")
@@ -407,7 +408,6 @@ def _retime(search: Search, fastest: bool) -> Retiming:
         chosen = {j: x for j in culprit}
         clusters = _clusters(culprit)
         if len(clusters) > 1:  # each place that failed on its own stretch
-
             for run in clusters:
                 def lowered(y: float, run=run) -> bool:
                     return attempt(line.layout({**chosen, **{j: y for j in run}}))

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
+from ..certificate import WindowCertificate
 from ..clearance import certify_clearance
 from ..polynomial import PiecewisePolynomial, smoothstep_coefficients
 from ..vehicle import VehicleModel
@@ -137,6 +138,9 @@ class TransitionPlan:
     outcome: Outcome
     solve_time_s: float = 0.0
     info: dict = field(default_factory=dict)
+    # the limits certified over the window by the method's re-check (the show's certificate takes
+    # them); set by the pipeline, not by a method
+    limit_window: WindowCertificate | None = None
 
 
 class TransitionMethod(Protocol):

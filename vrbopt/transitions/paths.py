@@ -131,24 +131,23 @@ def recheck(request: TransitionRequest, local: PiecewisePolynomial, clearance=No
     names = request.vehicle_names()
     clearance = clearance or request.certify(local)  # reuse one made already
     problems = [v.message() for v in clearance.violations]
-    window = None
-    if request.vrb is not None and request.vehicle is not None:
-        window = certify_window(request.vrb, local, request.vehicle, names, request.check_rate_hz, request.ground_z_m)
-        if window is not None:  # kept for the show's certificate, which then skips the window
-            CERTIFIED[local] = window
-    if request.vrb is not None and request.vehicle is not None and window is None:
-        # the sampled check names what breaks; where the certificate holds it would find nothing
-        # (about a third of its cost at 500 Hz), so the outcome is the same either way
-        n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
-        t_all = np.linspace(request.t0, request.t1, n_t)
-        chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
-        violations = []
-        for a in range(0, n_t, chunk):
-            t = t_all[a : a + chunk]
-            violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).flat,
-                                          request.vehicle, names)[1]
-        problems += [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
-    return problems
+    if request.vrb is None or request.vehicle is None:
+        return problems
+    window = certify_window(request.vrb, local, request.vehicle, names, request.check_rate_hz, request.ground_z_m)
+    if window is not None:  # no sample can fail: kept for the show's certificate, which skips the window
+        CERTIFIED[local] = window
+        return problems
+    # the sampled check names what breaks (where the certificate holds it would find nothing, at
+    # about three times the cost at 500 Hz, so the outcome is the same either way)
+    n_t = max(int(np.ceil(request.duration_s * request.check_rate_hz)), 8) + 1
+    t_all = np.linspace(request.t0, request.t1, n_t)
+    chunk = max(1, CHECK_CHUNK_SAMPLES // request.n_vehicles)  # bounded memory for large teams
+    violations = []
+    for a in range(0, n_t, chunk):
+        t = t_all[a : a + chunk]
+        violations += check_actuators(t, evaluate(request.vrb, local, t, request.vehicle).flat,
+                                      request.vehicle, names)[1]
+    return problems + [v.message() for v in merge_episodes(violations, 1.5 * request.duration_s / (n_t - 1))]
 
 
 def local_paths(request: TransitionRequest, coeffs: np.ndarray, degree: int) -> PiecewisePolynomial:
