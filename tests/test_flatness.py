@@ -34,6 +34,23 @@ def test_hover_identity_attitude_and_weight_thrust():
     assert np.allclose(st.body_rate_radps, 0) and np.allclose(st.torque_nm, 0, atol=1e-15)
 
 
+def test_quaternions_reproduce_the_matrices_and_scipys_conversion():
+    """Every branch of Shepperd's method (the trace or one diagonal entry the largest: half turns
+    about x, y, z), random rotations and a (T, N) stack: the quaternion's own matrix is the input,
+    w >= 0, and SciPy's conversion (an independent implementation) agrees to rounding."""
+    half_turns = Rotation.from_rotvec(np.pi * 0.999 * np.eye(3)).as_matrix()
+    matrices = np.concatenate([Rotation.random(20_000, random_state=6).as_matrix(), half_turns, np.eye(3)[None]])
+    stack = Rotation.random(12, random_state=7).as_matrix().reshape(3, 4, 3, 3)
+    for rotation in (matrices, stack, np.ascontiguousarray(matrices.transpose(1, 2, 0)).transpose(2, 0, 1)):
+        quat = quaternions(rotation)
+        assert quat.shape == rotation.shape[:-2] + (4,) and np.all(quat[..., 3] >= 0)
+        assert np.allclose(Rotation.from_quat(quat.reshape(-1, 4)).as_matrix().reshape(rotation.shape), rotation,
+                           rtol=0, atol=2e-15)
+        scipy_quat = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).as_quat().reshape(quat.shape)
+        scipy_quat = np.where(scipy_quat[..., 3:4] < 0, -scipy_quat, scipy_quat)
+        assert np.abs(quat - scipy_quat).max() < 1e-15
+
+
 def test_constant_yaw_rate_hover():
     pos = np.zeros((5, 1, 3))
     yaw = np.array([[0.4], [0.7], [0.0]])

@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from . import enclosure as enc
 from . import jet
@@ -56,8 +55,32 @@ class FlatState:
 
 
 def quaternions(rotation: np.ndarray) -> np.ndarray:
-    """Scalar-last unit quaternions (..., 4) with w >= 0 from rotation matrices (..., 3, 3)."""
-    quat = Rotation.from_matrix(rotation.reshape(-1, 3, 3)).as_quat().reshape(rotation.shape[:-2] + (4,))
+    """Scalar-last unit quaternions (..., 4) with w >= 0 from rotation matrices (..., 3, 3).
+
+    Shepperd's method as SciPy's ``Rotation.from_matrix`` computes it for orthonormal matrices
+    (the flatness map's are, to rounding): of 1 + trace and 1 + 2 m_ii - trace the largest is
+    the component computed first, the others follow from the off-diagonal sums and differences,
+    then the quaternion is normalised. The same operations in the same order, so the same numbers
+    as SciPy's (tested), without its per-matrix checks (a quarter of the time)."""
+    m = [[rotation[..., i, j] for j in range(3)] for i in range(3)]
+    trace = m[0][0] + m[1][1] + m[2][2]
+    choice = np.zeros(trace.shape, dtype=np.int8)  # numpy.argmax of (m00, m11, m22, trace): the first largest
+    largest = m[0][0]
+    for index, candidate in ((1, m[1][1]), (2, m[2][2]), (3, trace)):
+        above = candidate > largest
+        choice[above] = index
+        largest = np.where(above, candidate, largest)
+    quat = np.empty(trace.shape + (4,))
+    quat[..., 0], quat[..., 1], quat[..., 2] = m[2][1] - m[1][2], m[0][2] - m[2][0], m[1][0] - m[0][1]
+    quat[..., 3] = 1 + trace
+    for i in range(3):  # where m_ii is the largest: every component computed, then kept there
+        j, k = (i + 1) % 3, (i + 2) % 3
+        pick = choice == i
+        for a, value in ((i, 1 - trace + 2 * m[i][i]), (j, m[j][i] + m[i][j]), (k, m[k][i] + m[i][k]),
+                         (3, m[k][j] - m[j][k])):
+            np.copyto(quat[..., a], value, where=pick)
+    q = [quat[..., a] for a in range(4)]
+    quat /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])[..., None]
     return np.where(quat[..., 3:4] < 0, -quat, quat) + 0.0
 
 
