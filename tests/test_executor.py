@@ -128,3 +128,57 @@ def test_a_worker_started_with_dasks_malloc_threshold_gets_the_dynamic_allocator
     out = subprocess.run([sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True).stdout
     plain, done, _, _ = out.split()
     assert int(plain) < 2_000 and done == "False", out
+
+
+KEEP = """
+import os, resource
+import numpy as np
+from vrbopt import executor
+
+def resident():
+    return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+def tasks(n, arrays):  # a table task's allocations: 2 MiB arrays written, then freed
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(n):
+        held = [np.ones(1 << 18) for _ in range(arrays)]
+        del held
+        executor.release_memory()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+# as in a worker: glibc's threshold raised by a first free, a task's arrays come from the heap
+held = np.ones(1 << 18)
+del held
+# what a task frees lies below memory still in use (free() itself trims a free top of the heap)
+held = [np.ones(1 << 18) for _ in range(40)]
+above = np.ones(1 << 18)
+del held
+kept = tasks(20, 40)  # 80 MiB a task, under KEEP_FREE_BYTES: the same pages serve the next task
+held = [np.ones(1 << 18) for _ in range(200)]  # 400 MiB, more than KEEP_FREE_BYTES
+above_too = np.ones(1 << 18)
+full = resident()
+del held
+executor.release_memory()
+given = full - resident()
+executor.KEEP_FREE_BYTES = 0
+back = tasks(20, 40)  # everything given back after each task: faulted in again
+print(kept, given, back)
+"""
+
+
+def test_a_worker_keeps_a_tasks_freed_memory_for_the_next_but_gives_back_more():
+    """After each task a process gives freed heap memory back only once it holds more than
+    KEEP_FREE_BYTES of it: a table's tasks reuse the same pages (given back every time, each
+    task's 80 MiB were faulted in and zeroed afresh: a fifth of a big table's system time), and
+    a task that frees 400 MiB still gives them back."""
+    import subprocess
+    import sys
+
+    from vrbopt import executor
+
+    if executor._MALLINFO2 is None or executor._TRIM is None:
+        pytest.skip("glibc's mallinfo2 and malloc_trim are not here")
+    out = subprocess.run([sys.executable, "-c", KEEP], capture_output=True, text=True, check=True).stdout
+    kept, given, back = (int(x) for x in out.split())
+    assert kept < 2_000 and back > 20 * 15_000, out  # 80 MiB are 20,480 pages
+    assert given > 300 << 20, out

@@ -55,12 +55,34 @@ def _glibc(name: str):
 _TRIM = _glibc("malloc_trim")
 
 
+class _MallInfo2(ctypes.Structure):
+    """glibc's ``struct mallinfo2`` (2.33 and later): sizes in bytes."""
+
+    _fields_ = [(name, ctypes.c_size_t) for name in
+                ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks",
+                 "keepcost")]
+
+
+_MALLINFO2 = _glibc("mallinfo2")
+if _MALLINFO2 is not None:
+    _MALLINFO2.restype = _MallInfo2
+
+#: Free heap memory a process keeps for its next task instead of giving it back (bytes): a task
+#: of a big table allocates tens of megabytes, and memory given back is faulted in again and
+#: zeroed by the kernel.
+KEEP_FREE_BYTES = 256 << 20
+
+
 def release_memory() -> None:
-    """Give freed heap memory back to the system (glibc; elsewhere nothing). The tasks allocate
-    and free blocks of tens of megabytes (a part's text or columns); without this, glibc keeps
-    them in the heap and a long show's resident memory creeps up with the number of parts."""
-    if _TRIM is not None:
-        _TRIM(0)
+    """Give freed heap memory back to the system (glibc; elsewhere nothing) once more than
+    :data:`KEEP_FREE_BYTES` of it is held. The tasks allocate and free blocks of tens of
+    megabytes (a part's text or columns); without this, glibc keeps them in the heap and a long
+    show's resident memory creeps up with the number of parts."""
+    if _TRIM is None:
+        return
+    if _MALLINFO2 is not None and _MALLINFO2().fordblks <= KEEP_FREE_BYTES:
+        return
+    _TRIM(0)
 
 
 #: glibc's mallopt parameters, and the ceilings its dynamic thresholds reach on 64-bit systems.
