@@ -41,6 +41,8 @@ def flat_to_state(position: np.ndarray, yaw: np.ndarray, vehicle: VehicleModel) 
     thrust_acc = position[2:5].copy()
     thrust_acc[0, ..., 2] += GRAVITY_MPS2
     t_jet = jet.from_derivatives(thrust_acc)  # (3, ..., 3)
+    if vehicle.drag_nspm:  # linear drag, as today's map has it: thrust = m (p'' + g e_z) + d p'
+        t_jet += (vehicle.drag_nspm / vehicle.mass_kg) * jet.from_derivatives(position[1:4])
     free_fall = np.linalg.norm(t_jet[0], axis=-1) < FREE_FALL_MPS2
     if np.any(free_fall):
         # keep the numbers finite: where the thrust vanishes, point it up (flagged, never silent)
