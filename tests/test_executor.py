@@ -56,22 +56,59 @@ def test_one_process_local_processes_and_dask_agree_bit_for_bit(tmp_path, small_
 
 
 def test_a_table_that_fails_half_way_leaves_nothing(tmp_path, small_tasks, monkeypatch):
-    """Local workers leave their parts in files beside the table; when the table fails half way
-    (here the second part's copy), neither the table nor a part nor their folder is left."""
+    """Local workers write their parts into the table in turn; when the table fails half way (here
+    after its first part, while the workers hold later ones), neither the table nor a turn file nor
+    their folder is left, and the waiting workers stop."""
     result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
-    copied = []
+    taken = []
 
-    def failing(dst, src, size):
-        if copied:
+    def failing(parts, **kwargs):
+        for part in parts:
+            taken.append(part)
             raise OSError(28, "No space left on device")
-        copied.append(src)
-        real(dst, src, size)
+        yield from ()
 
-    real = tables.append_file
-    monkeypatch.setattr(tables, "append_file", failing)
+    monkeypatch.setattr(tables, "progress", failing)
     with LocalProcesses(2) as local, pytest.raises(OSError, match="No space"):
         tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
-    assert copied and list(tmp_path.iterdir()) == []
+    assert taken and list(tmp_path.iterdir()) == []
+
+
+def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks):
+    """Part 1 finished before part 0 waits for part 0's end, then writes after it: the table is the
+    header and the parts in order, byte for byte as one process prints them, and only the last
+    part's turn file is left for the caller's clean-up. A part waiting in an abandoned table (its
+    folder renamed away) stops with an error instead of waiting for ever."""
+    import threading
+
+    result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
+    tasks, n_tasks = columns.row_tasks(result)
+    first, second = next(tasks), next(tasks)
+    table, turns = tmp_path / "table.csv", tmp_path / "turns"
+    turns.mkdir()
+    table.write_bytes(tables._SETPOINT_HEADER)
+    ends = {}
+    waiting = threading.Thread(target=lambda: ends.setdefault(1, tables._placed_setpoint_task(
+        (1, second), compiled=True, table=str(table), turns=str(turns))))
+    waiting.start()
+    waiting.join(0.2)
+    assert waiting.is_alive() and table.stat().st_size == len(tables._SETPOINT_HEADER)  # part 1 waits
+    ends[0] = tables._placed_setpoint_task((0, first), compiled=True, table=str(table), turns=str(turns))
+    waiting.join()
+    serial = b"".join(bytes(part) for part in tables.setpoints_csv(result))
+    expected = serial[:ends[1]]
+    assert n_tasks > 2 and table.read_bytes() == expected and len(expected) < len(serial)
+    assert serial[ends[0]:ends[1]] == tables._setpoint_task(second, True)  # part 1 right after part 0
+    assert sorted(p.name for p in turns.iterdir()) == ["1"]
+
+    failed = []
+    waiting = threading.Thread(target=lambda: failed.append(pytest.raises(RuntimeError, tables._placed_setpoint_task,
+        (5, second), compiled=True, table=str(table), turns=str(turns))))
+    waiting.start()
+    waiting.join(0.2)
+    turns.rename(tmp_path / "gone")
+    waiting.join()
+    assert failed and "abandoned" in str(failed[0].value) and table.read_bytes() == expected
 
 
 def test_workers_flag_gives_the_same_files(tmp_path):

@@ -149,31 +149,6 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
 
 
-@pytest.mark.parametrize("failure", ["no_call", "cross_device", "short"])
-def test_appending_a_part_file_without_the_kernel_copy(tmp_path, monkeypatch, failure):
-    """A part appended where the kernel cannot copy it (no copy_file_range, another file system)
-    comes through a buffer, whole; a part shorter than announced is an error, not a short table."""
-    from vrbopt.outputs import files
-
-    part = tmp_path / "part"
-    part.write_bytes(bytes(range(256)) * 4000)
-    if failure == "no_call":
-        monkeypatch.delattr(os, "copy_file_range")
-    elif failure == "cross_device":
-        def refuse(*args):
-            raise OSError(errno.EXDEV, "Invalid cross-device link")
-        monkeypatch.setattr(os, "copy_file_range", refuse)
-    with open(tmp_path / "out", "wb") as f:
-        f.write(b"head,")
-        if failure == "short":
-            with pytest.raises(OSError, match="bytes short"):
-                files.append_file(f, part, part.stat().st_size + 10)
-            return
-        files.append_file(f, part, part.stat().st_size)
-        f.write(b",tail")
-    assert (tmp_path / "out").read_bytes() == b"head," + part.read_bytes() + b",tail"
-
-
 def test_a_signal_interrupts_a_long_native_call_at_once():
     """interruptible(): the call blocks (without the GIL, as SciPy's assignment of 10,000 vehicles
     does for minutes) until an event that is only set afterwards; SIGTERM sent while it blocks

@@ -151,7 +151,7 @@ class Serial:
 
     workers = 1
     #: Whether tasks run apart from this process but on its file system, so that a large result
-    #: is cheaper left in a file than sent back (see :func:`vrbopt.outputs.tables.write_setpoints_csv`).
+    #: is cheaper written there than sent back (see :func:`vrbopt.outputs.tables.write_setpoints_csv`).
     shares_files = False
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:

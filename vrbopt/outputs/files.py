@@ -55,11 +55,11 @@ MANIFEST = "manifest.json"
 def open_atomic(path: str | Path):
     """A binary file to write ``path`` through: a unique temporary file in the same folder,
     renamed onto ``path`` when the block ends normally and removed when it raises, so a reader
-    never sees half a file."""
+    never sees half a file. The file's ``name`` is the temporary file's path."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "wb", opener=lambda _path, _flags: fd) as f:  # the file mkstemp made; named
             yield f
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
@@ -78,25 +78,6 @@ def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str
         for part in parts:
             f.write(part.encode("utf-8") if isinstance(part, str) else part)
     return Path(path)
-
-
-def append_file(dst, src_path: str | Path, size: int) -> None:
-    """Append the ``size`` bytes of the file ``src_path`` to the open binary file ``dst``, copied
-    by the kernel (``copy_file_range``; through a buffer where the system has no such call)."""
-    dst.flush()  # its buffered bytes first: the copy writes at the descriptor's position
-    with open(src_path, "rb") as src:
-        left = size
-        try:
-            while left:
-                n = os.copy_file_range(src.fileno(), dst.fileno(), left)  # advances both positions
-                if n == 0:
-                    raise OSError(f"{src_path}: {left} bytes short")
-                left -= n
-        except (AttributeError, OSError) as exc:
-            if isinstance(exc, OSError) and exc.errno not in (errno.EXDEV, errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
-                raise
-            src.seek(size - left)
-            shutil.copyfileobj(src, dst)
 
 
 def check_output_path(flag: str, text: str, protect: Iterable[Path] = (), force: bool = False) -> Path:

@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator, Sequence
 from functools import partial
 from pathlib import Path
@@ -28,7 +29,7 @@ from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
-from .files import append_file, open_atomic, write_atomic
+from .files import open_atomic, write_atomic
 from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
@@ -93,32 +94,32 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
 
 def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial | None = None) -> Path:
     """Write ``setpoints.csv`` (atomically, see :func:`.files.write_atomic`): the bytes of
-    :func:`setpoints_csv`. Workers on this machine leave each part's text in a file beside
-    ``path``, which the kernel copies onto the table: sent back through a pipe, the text (about
-    480 bytes a row) cost this process a third of a core in copies, on a machine whose cores the
-    workers need."""
+    :func:`setpoints_csv`. Workers on this machine write their parts into the table themselves,
+    in turn (see :func:`_placed_setpoint_task`): sent back through a pipe, the text (about 480
+    bytes a row) cost this process a third of a core in copies, and copied in from part files a
+    second copy of the whole table, on a machine whose cores the workers need."""
     executor = executor or Serial()
     tasks, n_tasks = row_tasks(result)
     if not executor.shares_files or n_tasks <= 1:  # (one part is computed here anyway)
         return write_atomic(path, setpoints_csv(result, executor))
     path = Path(path)
-    folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.parts-", dir=path.parent))
+    turns = Path(tempfile.mkdtemp(prefix=f".{path.name}.turns-", dir=path.parent))
     try:
-        task = partial(_spooled_setpoint_task, compiled=is_big(result.show), folder=str(folder))
-        parts = executor.map(task, tasks, window=executor.workers + 1)
         with open_atomic(path) as f:
             f.write(_SETPOINT_HEADER)
-            for part_path, size in progress(parts, total=n_tasks, desc="setpoints.csv"):
-                append_file(f, part_path, size)
-                os.unlink(part_path)
+            f.flush()  # at offset 0, before any part
+            task = partial(_placed_setpoint_task, compiled=is_big(result.show), table=f.name, turns=str(turns))
+            for _end in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
+                                 total=n_tasks, desc="setpoints.csv"):
+                pass  # each part is in the table once its task returns
     finally:
-        # renamed first: a worker still running after a failure can then no longer create a part
-        # in it once its listing for removal has begun
-        gone = folder.with_name(folder.name + "-removed")
+        # renamed first: a worker still running after a failure then finds no folder to wait in
+        # or to leave its turn in, and stops, once the listing for removal has begun
+        gone = turns.with_name(turns.name + "-removed")
         try:
-            os.rename(folder, gone)
+            os.rename(turns, gone)
         except OSError:
-            gone = folder
+            gone = turns
         shutil.rmtree(gone, ignore_errors=True)
     return path
 
@@ -148,12 +149,49 @@ def _setpoint_task(task, compiled: bool) -> bytes:
     return b"".join(_part_rows(task, compiled))
 
 
-def _spooled_setpoint_task(task, compiled: bool, folder: str) -> tuple[str, int]:
-    """:func:`_setpoint_task` written to a new file in ``folder``: its path and size."""
-    fd, part_path = tempfile.mkstemp(suffix=".csv", dir=folder)
-    with os.fdopen(fd, "wb") as f:
-        size = sum(f.write(rows) for rows in _part_rows(task, compiled))
-    return part_path, size
+#: Seconds between looks for the previous part's turn file: parts take tenths of a second.
+TURN_POLL_S = 0.0005
+
+
+def _placed_setpoint_task(indexed_task, compiled: bool, table: str, turns: str) -> int:
+    """Part ``k`` of the table (``indexed_task`` = (k, task)), written into the file ``table``
+    where part ``k - 1`` ended, once that part is written; returns where this part ends.
+
+    Parts are computed in any order but written in turn: part ``k - 1``'s end offset is in the
+    file ``turns/k-1`` (written aside and renamed, so it is read whole), which this task removes
+    and replaces by ``turns/k``. Part 0 starts after the header. The tasks are submitted in
+    order and a worker runs one at a time, so part ``k - 1`` is running or done while ``k``
+    waits; if the table fails, the folder ``turns`` is renamed away and a waiting task stops."""
+    k, task = indexed_task
+    text = list(_part_rows(task, compiled))  # about 15 MB: one part waits in memory for its turn
+    folder = Path(turns)
+    start = len(_SETPOINT_HEADER)
+    if k:
+        previous = folder / str(k - 1)
+        while True:
+            try:
+                start = int(previous.read_text())
+                break
+            except FileNotFoundError:
+                if not folder.is_dir():
+                    raise RuntimeError("the table was abandoned") from None
+                time.sleep(TURN_POLL_S)
+        previous.unlink()
+    fd = os.open(table, os.O_WRONLY)
+    end = start
+    try:
+        for rows in text:
+            view = memoryview(rows).cast("B")
+            while view:
+                n = os.pwrite(fd, view, end)
+                end += n
+                view = view[n:]
+    finally:
+        os.close(fd)
+    aside = folder / f"{k}.tmp"
+    aside.write_text(str(end))
+    os.rename(aside, folder / str(k))
+    return end
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
