@@ -3,11 +3,16 @@ results, because the tasks are cut the same way whatever runs them."""
 
 from __future__ import annotations
 
+import os
+import signal
+from functools import partial
+
 import pytest
 from conftest import PROBLEMS
 
 from vrbopt import certificate, load_show, pipeline, solve_show
 from vrbopt.cli import main
+from vrbopt.errors import ExecutionError
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial
 from vrbopt.outputs import columns, tables
 from vrbopt.outputs.tables import write_outputs
@@ -72,6 +77,27 @@ def test_a_table_that_fails_half_way_leaves_nothing(tmp_path, small_tasks, monke
     with LocalProcesses(2) as local, pytest.raises(OSError, match="No space"):
         tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
     assert taken and list(tmp_path.iterdir()) == []
+
+
+def _die_at_part_3(indexed_task, **kwargs):  # a table's task whose worker is killed (the OOM killer)
+    if indexed_task[0] == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return tables._placed_setpoint_task(indexed_task, **kwargs)
+
+
+class _DyingWorkers(LocalProcesses):
+    def map(self, fn, tasks, window=None, worthwhile=True):
+        return super().map(partial(_die_at_part_3, **fn.keywords), tasks, window, worthwhile)
+
+
+def test_a_worker_killed_while_the_table_is_written_leaves_nothing(tmp_path, small_tasks):
+    """Part 3's worker is killed while the other worker holds a later part waiting for its turn:
+    a typed error, and neither the table nor a turn file nor their folder is left."""
+    result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
+    assert columns.row_tasks(result)[1] > 5
+    with _DyingWorkers(2) as local, pytest.raises(ExecutionError, match="a local worker process died"):
+        tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks):
