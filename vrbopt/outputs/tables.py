@@ -100,7 +100,8 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
     second copy of the whole table, on a machine whose cores the workers need."""
     executor = executor or Serial()
     tasks, n_tasks = row_tasks(result)
-    if not executor.shares_files or n_tasks <= 1:  # (one part is computed here anyway)
+    # one part is computed here anyway; without pwrite (not Unix) the parts come back through pipes
+    if not executor.shares_files or n_tasks <= 1 or not hasattr(os, "pwrite"):
         return write_atomic(path, setpoints_csv(result, executor))
     path = Path(path)
     turns = Path(tempfile.mkdtemp(prefix=f".{path.name}.turns-", dir=path.parent))
