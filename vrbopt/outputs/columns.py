@@ -37,30 +37,29 @@ def vrb_values(t: np.ndarray, state) -> list[np.ndarray]:
     return [t] + [coords[k, :, c] for k in range(5) for c in range(6)]
 
 
+def setpoint_values(s: Samples) -> np.ndarray:
+    """The setpoint table's numbers, (T * N, 34) float64: ``t_s`` then the float columns after
+    ``vehicle`` (SETPOINT_COLUMNS[2:]), one row per sample and vehicle, time then vehicle order.
+    Filled in place: one copy of each quantity, where columns stacked afterwards made two."""
+    n_t, n_v = s.t.size, s.position.shape[2]
+    st = s.flat
+    out = np.empty((n_t, n_v, len(SETPOINT_COLUMNS) - 1))
+    out[:, :, 0] = s.t[:, None]
+    for k in range(5):  # position and derivatives to snap (m, m/s, ..., m/s^4)
+        out[:, :, 1 + 3 * k: 4 + 3 * k] = s.position[k]
+    out[:, :, 16:19] = np.moveaxis(s.yaw, 0, -1)
+    out[:, :, 19:23] = s.quaternions()
+    out[:, :, 23:26] = st.body_rate_radps
+    out[:, :, 26] = st.thrust_n
+    out[:, :, 27:30] = st.torque_nm
+    out[:, :, 30:34] = st.rotor_force_n
+    return out.reshape(n_t * n_v, out.shape[2])
+
+
 def setpoint_columns(s: Samples) -> list[np.ndarray]:
     """The float columns of the setpoint table after ``t_s`` and ``vehicle`` (SETPOINT_COLUMNS[2:]),
-    one row per sample and vehicle, time then vehicle order."""
-    n_t, n_v = s.t.size, s.position.shape[2]
-    flat = lambda a: a.reshape(n_t * n_v, *a.shape[2:])  # noqa: E731  (T, N, ...) -> rows
-    p = s.position
-    st = s.flat
-    cols: list = []
-    for k in range(5):
-        for a in range(3):
-            cols.append(flat(p[k])[:, a])
-    for k in range(3):
-        cols.append(flat(s.yaw[k]))
-    quaternion = s.quaternions()
-    for a in range(4):
-        cols.append(flat(quaternion)[:, a])
-    for a in range(3):
-        cols.append(flat(st.body_rate_radps)[:, a])
-    cols.append(flat(st.thrust_n))
-    for a in range(3):
-        cols.append(flat(st.torque_nm)[:, a])
-    for a in range(4):
-        cols.append(flat(st.rotor_force_n)[:, a])
-    return cols
+    one row per sample and vehicle, time then vehicle order (views of :func:`setpoint_values`)."""
+    return list(setpoint_values(s)[:, 1:].T)
 
 
 #: Output chunks per task of the executor when writing (a task's text is about 15 MB).

@@ -28,7 +28,7 @@ from ..sampling import Samples
 from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
-from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
 from .files import open_atomic, write_atomic
 from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
 from .parquet import write_parquet_tables
@@ -69,8 +69,10 @@ def rows_to_text(header: list[str] | None, columns: Sequence[Any]) -> str:
 def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool | None = None) -> memoryview:
     """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
     n_t, n_v = s.t.size, len(names)
-    return rows_to_bytes([np.repeat(s.t, n_v), Labels(names, np.tile(np.arange(n_v), n_t)),
-                          *setpoint_columns(s)], compiled)
+    values = setpoint_values(s)
+    layout = [0, -1, *range(1, values.shape[1])]  # t_s, the vehicle's name, the rest
+    return format_rows(values, layout, [Labels(names, np.tile(np.arange(n_v), n_t))],
+                       values.shape[0] >= COMPILED_MIN_ROWS if compiled is None else compiled)
 
 
 def vrb_rows(t: np.ndarray, state: VrbState, compiled: bool | None = None) -> memoryview:
