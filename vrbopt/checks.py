@@ -191,9 +191,10 @@ def _bernstein_bounds(q: np.ndarray, n_sub: int) -> tuple[np.ndarray, np.ndarray
             vals += qb[:, j : j + 1]
         best = np.argmin(vals, axis=1)
         rows = np.arange(qb.shape[0])
-        attained[a : a + qb.shape[0]] = vals[rows, best]
-        where[a : a + qb.shape[0]] = tau[rows, best]
-        lower[a : a + qb.shape[0]] = np.minimum(low.min(axis=1), vals[rows, best])
+        block = slice(a, a + qb.shape[0])
+        attained[block] = vals[rows, best]
+        where[block] = tau[rows, best]
+        lower[block] = np.minimum(low.min(axis=1), attained[block])
     return lower, attained, where
 
 

@@ -56,12 +56,6 @@ def setpoint_values(s: Samples) -> np.ndarray:
     return out.reshape(n_t * n_v, out.shape[2])
 
 
-def setpoint_columns(s: Samples) -> list[np.ndarray]:
-    """The float columns of the setpoint table after ``t_s`` and ``vehicle`` (SETPOINT_COLUMNS[2:]),
-    one row per sample and vehicle, time then vehicle order (views of :func:`setpoint_values`)."""
-    return list(setpoint_values(s)[:, 1:].T)
-
-
 #: Output chunks per task of the executor when writing (a task's text is about 15 MB).
 WRITE_CHUNKS_PER_TASK = 2
 

@@ -19,7 +19,7 @@ from ..errors import UsageError
 from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
-from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_columns, vrb_columns, vrb_values
+from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
 from .files import open_atomic
 
 
@@ -37,10 +37,9 @@ def _setpoint_part(task) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
     """The output grid's samples a..b-1 as columns: times, vehicle indices and the float columns."""
     parts = list(part_samples(task))
     n_v = len(task[3])
-    t = np.concatenate([np.repeat(p.t, n_v) for p in parts])
     index = np.concatenate([np.tile(np.arange(n_v, dtype=np.int32), p.t.size) for p in parts])
-    columns = [np.concatenate(cols) for cols in zip(*(setpoint_columns(p) for p in parts))]
-    return t, index, columns
+    columns = np.ascontiguousarray(np.concatenate([setpoint_values(p) for p in parts]).T)  # (34, rows)
+    return columns[0], index, list(columns[1:])
 
 
 def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Serial | None = None) -> list[Path]:

@@ -57,7 +57,7 @@ def rows_to_bytes(columns: Sequence[np.ndarray | list[str] | Labels], compiled: 
     if any(len(c) != n for c in columns):
         raise ValueError("columns of unequal length")
     values = np.stack(floats, axis=1) if floats else np.zeros((n, 0))
-    return format_rows(values, layout, labels, n >= COMPILED_MIN_ROWS if compiled is None else compiled)
+    return format_rows(values, layout, labels, _by_kernel(n, compiled))
 
 
 def rows_to_text(header: list[str] | None, columns: Sequence[Any]) -> str:
@@ -71,8 +71,13 @@ def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool | None = No
     n_t, n_v = s.t.size, len(names)
     values = setpoint_values(s)
     layout = [0, -1, *range(1, values.shape[1])]  # t_s, the vehicle's name, the rest
-    return format_rows(values, layout, [Labels(names, np.tile(np.arange(n_v), n_t))],
-                       values.shape[0] >= COMPILED_MIN_ROWS if compiled is None else compiled)
+    return format_rows(values, layout, [Labels(names, np.tile(np.arange(n_v), n_t))], _by_kernel(n_t * n_v, compiled))
+
+
+def _by_kernel(rows: int, compiled: bool | None) -> bool:
+    """Whether rows are printed by the compiled kernel: as asked, by default from
+    :data:`~.numtext.COMPILED_MIN_ROWS` rows."""
+    return rows >= COMPILED_MIN_ROWS if compiled is None else compiled
 
 
 def vrb_rows(t: np.ndarray, state: VrbState, compiled: bool | None = None) -> memoryview:
