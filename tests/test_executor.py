@@ -100,13 +100,22 @@ def test_a_worker_killed_while_the_table_is_written_leaves_nothing(tmp_path, sma
     assert list(tmp_path.iterdir()) == []
 
 
-def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks):
-    """Part 1 finished before part 0 waits for part 0's end, then writes after it: the table is the
+def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks, monkeypatch):
+    """Part 1, computed first, waits for part 0's end, then writes after it: the table is the
     header and the parts in order, byte for byte as one process prints them, and only the last
     part's turn file is left for the caller's clean-up. A part waiting in an abandoned table (its
     folder renamed away) stops with an error instead of waiting for ever."""
     import threading
+    import time
+    import types
 
+    polling = threading.Event()  # set by a part's first look that finds no turn yet: it waits
+
+    def sleep(seconds):
+        polling.set()
+        time.sleep(seconds)
+
+    monkeypatch.setattr(tables, "time", types.SimpleNamespace(sleep=sleep))
     result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
     tasks, n_tasks = columns.row_tasks(result)
     first, second = next(tasks), next(tasks)
@@ -117,7 +126,7 @@ def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_t
     waiting = threading.Thread(target=lambda: ends.setdefault(1, tables._placed_setpoint_task(
         (1, second), compiled=True, table=str(table), turns=str(turns))))
     waiting.start()
-    waiting.join(0.2)
+    assert polling.wait(120.0)  # a bound for a broken build only: the wait takes milliseconds
     assert waiting.is_alive() and table.stat().st_size == len(tables._SETPOINT_HEADER)  # part 1 waits
     ends[0] = tables._placed_setpoint_task((0, first), compiled=True, table=str(table), turns=str(turns))
     waiting.join()
@@ -127,11 +136,12 @@ def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_t
     assert serial[ends[0]:ends[1]] == tables._setpoint_task(second, True)  # part 1 right after part 0
     assert sorted(p.name for p in turns.iterdir()) == ["1"]
 
+    polling.clear()
     failed = []
     waiting = threading.Thread(target=lambda: failed.append(pytest.raises(RuntimeError, tables._placed_setpoint_task,
         (5, second), compiled=True, table=str(table), turns=str(turns))))
     waiting.start()
-    waiting.join(0.2)
+    assert polling.wait(120.0)  # a bound for a broken build only: the wait takes milliseconds
     turns.rename(tmp_path / "gone")
     waiting.join()
     assert failed and "abandoned" in str(failed[0].value) and table.read_bytes() == expected
