@@ -57,6 +57,17 @@ def test_powers_of_ten_and_the_notation_boundaries():
     assert compiled_text(values) == python_text(values)
 
 
+def test_every_five_digit_half_at_every_digit_count():
+    """The digits come in two halves of five, each printed by fixed-point fractions: every half
+    h < 1e5, as the leading and as the trailing half, at each of the three notations."""
+    h = np.arange(100_000, dtype=np.int64)
+    leading = h[h >= 10_000] * 100_000 + 12_345  # ten-digit integers, exact in binary64
+    trailing = 3_000_000_000 + h  # "3" then four zeros, then h's five digits
+    integers = np.concatenate([leading, trailing]).astype(float)
+    values = np.concatenate([integers, integers * 1e-12, -integers * 1e-9, integers * 1e7])
+    assert compiled_text(values) == python_text(values)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=50))
 def test_any_double(xs):

@@ -33,6 +33,12 @@ SIGNATURE = ("void(float64[:, ::1], int64[::1], uint8[::1], int64[::1], int64[::
              "int64[::1], boolean[::1])")
 
 
+_FIXED_1E4 = np.uint64(429_497)  # ceil(2^32 / 1e4)
+_LOW32 = np.uint64(0xFFFF_FFFF)
+_U32 = np.uint64(32)
+_U100 = np.uint64(100)
+_U10 = np.uint64(10)
+
 _u = np.uint64  # an index of unsigned type: Numba then leaves out its wraparound of negative indices
 
 
@@ -42,7 +48,6 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
 
     Plain Python, compiled by :func:`.numtext.load_kernel`. One function on purpose: arrays handed
     to a helper cost Numba reference counting per call, which was half the time."""
-    digits = np.empty(10, dtype=np.uint8)
     bits = values.view(np.uint64)
     w = 0
     for i in range(values.shape[0]):
@@ -111,58 +116,68 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
             if m == np.uint64(10_000_000_000):
                 m = np.uint64(1_000_000_000)
                 e += 1
-            # ten digits as two halves of five: short independent chains of divisions by constants
-            hi = np.uint32(m // np.uint64(100_000))
-            lo = np.uint32(m - np.uint64(hi) * np.uint64(100_000))
-            for o in (0, 5):
-                half = hi if o == 0 else lo
-                d = half // np.uint32(10_000)
-                r = half - d * np.uint32(10_000)
-                b2 = 2 * (r // np.uint32(100))
-                c2 = 2 * (r % np.uint32(100))
-                digits[_u(o)] = 48 + d
-                digits[_u(o + 1)] = _PAIRS[b2]
-                digits[_u(o + 2)] = _PAIRS[b2 + 1]
-                digits[_u(o + 3)] = _PAIRS[c2]
-                digits[_u(o + 4)] = _PAIRS[c2 + 1]
+            out[_u(w)] = 45  # '-', kept only for a negative x: a branch on the sign mispredicts
+            w += np.int64(bits[_u(i), _u(j)] >> np.uint64(63))
+            # the ten digits go after "0." and -e-1 zeros for -4 <= e < 0, otherwise one byte on
+            # (the first p + 1 then move back a byte to make room for the point); "0.000" is
+            # written either way, and overwritten by the digits where it does not belong
+            small = -4 <= e < 0
+            p = e if 0 <= e < 10 else 0
+            out[_u(w)] = 48
+            out[_u(w + 1)] = 46
+            out[_u(w + 2)] = 48
+            out[_u(w + 3)] = 48
+            out[_u(w + 4)] = 48
+            at = w + 1 - (e if small else 0)
+            # two halves of five digits, each by fixed-point fractions: h * ceil(2^32 / 1e4) / 2^32
+            # is h / 1e4 with a fraction exact enough for two more pairs (every h < 1e5 is tested);
+            # written out twice: a loop over the halves was slower
+            hi = m // np.uint64(100_000)
+            lo = m - hi * np.uint64(100_000)
+            y = hi * _FIXED_1E4
+            d = _u(at + 0)
+            out[d] = np.uint8(48 + (y >> _U32))
+            y = (y & _LOW32) * _U100
+            pair = _u(2) * (y >> _U32)
+            out[d + _u(1)] = _PAIRS[pair]
+            out[d + _u(2)] = _PAIRS[pair + _u(1)]
+            y = (y & _LOW32) * _U100
+            pair = _u(2) * (y >> _U32)
+            out[d + _u(3)] = _PAIRS[pair]
+            out[d + _u(4)] = _PAIRS[pair + _u(1)]
+            y = lo * _FIXED_1E4
+            d = _u(at + 5)
+            out[d] = np.uint8(48 + (y >> _U32))
+            y = (y & _LOW32) * _U100
+            pair = _u(2) * (y >> _U32)
+            out[d + _u(1)] = _PAIRS[pair]
+            out[d + _u(2)] = _PAIRS[pair + _u(1)]
+            y = (y & _LOW32) * _U100
+            pair = _u(2) * (y >> _U32)
+            out[d + _u(3)] = _PAIRS[pair]
+            out[d + _u(4)] = _PAIRS[pair + _u(1)]
             last = 9  # the last nonzero digit (the first is never zero)
-            if lo % np.uint32(10) == 0:
-                while digits[_u(last)] == 48:
+            if lo % _U10 == _u(0):
+                while out[_u(at + last)] == 48:
                     last -= 1
-            if x < 0:
-                out[_u(w)] = 45  # '-'
-                w += 1
-            if 0 <= e < 10:  # fixed notation: the ten digits with the point after digit e, then cut
-                out[_u(w)] = digits[0]
-                for k in range(1, 11):  # a fixed count of byte selects: no branch on e
-                    out[_u(w + k)] = digits[_u(k)] if k <= e else (46 if k == e + 1 else digits[_u(k - 1)])
-                w += last + 2 if last > e else e + 1
-            elif -4 <= e < 0:  # "0.", -e-1 zeros, the digits
-                out[_u(w)] = 48
-                out[_u(w + 1)] = 46
-                out[_u(w + 2)] = 48
-                out[_u(w + 3)] = 48
-                out[_u(w + 4)] = 48
-                w += 1 - e
-                for k in range(10):
-                    out[_u(w + k)] = digits[_u(k)]
-                w += last + 1
-            else:  # d.ddddddddde+XX
-                out[_u(w)] = digits[0]
-                out[_u(w + 1)] = 46
-                for k in range(1, 10):
-                    out[_u(w + k + 1)] = digits[_u(k)]
-                w += last + 2 if last > 0 else 1
-                out[_u(w)] = 101  # 'e'
-                out[_u(w + 1)] = 45 if e < 0 else 43
-                e = abs(e)
-                w += 2
-                if e >= 100:
-                    out[_u(w)] = _DIGITS[_u(e // 100)]
-                    w += 1
-                out[_u(w)] = _DIGITS[_u((e // 10) % 10)]
-                out[_u(w + 1)] = _DIGITS[_u(e % 10)]
-                w += 2
+            if small:
+                w = at + last + 1
+            else:
+                for k in range(p + 1):
+                    out[_u(w + k)] = out[_u(w + k + 1)]
+                out[_u(w + p + 1)] = 46  # '.'
+                w += last + 2 if last > p else p + 1
+                if not 0 <= e < 10:  # d.ddddddddde+XX
+                    out[_u(w)] = 101  # 'e'
+                    out[_u(w + 1)] = 45 if e < 0 else 43
+                    e = abs(e)
+                    w += 2
+                    if e >= 100:
+                        out[_u(w)] = _DIGITS[_u(e // 100)]
+                        w += 1
+                    out[_u(w)] = _DIGITS[_u((e // 10) % 10)]
+                    out[_u(w + 1)] = _DIGITS[_u(e % 10)]
+                    w += 2
         if ok:
             out[_u(w)] = 10
             w += 1
