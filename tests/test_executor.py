@@ -116,6 +116,8 @@ def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_t
         time.sleep(seconds)
 
     monkeypatch.setattr(tables, "time", types.SimpleNamespace(sleep=sleep))
+    handed = []  # the ranges handed to the disk as they are written
+    monkeypatch.setattr(tables, "start_writeback", lambda fd, offset, length: handed.append((offset, length)))
     result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
     tasks, n_tasks = columns.row_tasks(result)
     first, second = next(tasks), next(tasks)
@@ -135,6 +137,8 @@ def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_t
     assert n_tasks > 2 and table.read_bytes() == expected and len(expected) < len(serial)
     assert serial[ends[0]:ends[1]] == tables._setpoint_task(second, True)  # part 1 right after part 0
     assert sorted(p.name for p in turns.iterdir()) == ["1"]
+    start = len(tables._SETPOINT_HEADER)
+    assert handed == [(start, ends[0] - start), (ends[0], ends[1] - ends[0])]
 
     polling.clear()
     failed = []

@@ -7,12 +7,14 @@ import fcntl
 import json
 import os
 import shutil
+import sys
 
 import pytest
 from conftest import PROBLEMS
 
 from vrbopt.cli import main
-from vrbopt.outputs.files import STAGING_MARK, verify_folder
+from vrbopt.outputs import files as output_files
+from vrbopt.outputs.files import STAGING_MARK, start_writeback, verify_folder
 
 SPEC = PROBLEMS / "two_vehicle.yaml"
 COMMANDS = {
@@ -170,3 +172,27 @@ def test_a_failed_run_leaves_nothing_anywhere(tmp_path, capsys):
     assert main(["solve", str(bad), "--out", str(out)]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml"]
     capsys.readouterr()
+
+
+def test_a_written_range_is_handed_to_the_disk_where_the_system_can(tmp_path):
+    """start_writeback asks Linux to write a range now (sync_file_range), says whether it was
+    taken, and refuses a bad descriptor without raising; the file is unchanged by it."""
+    data = os.urandom(1 << 20)
+    with open(tmp_path / "part", "wb") as f:
+        f.write(data)
+        f.flush()
+        assert start_writeback(f.fileno(), 0, len(data)) == sys.platform.startswith("linux")
+    assert not start_writeback(-1, 0, len(data))
+    assert (tmp_path / "part").read_bytes() == data
+
+
+def test_a_big_file_is_handed_to_the_disk_part_by_part(tmp_path, monkeypatch):
+    """write_atomic hands every WRITEBACK_BYTES written to the disk, in order and without gaps,
+    and the file is exactly its parts."""
+    handed = []
+    monkeypatch.setattr(output_files, "WRITEBACK_BYTES", 1000)
+    monkeypatch.setattr(output_files, "start_writeback", lambda fd, offset, length: handed.append((offset, length)))
+    parts = [b"a" * 600, "b" * 700, b"c" * 2500, b"d" * 10]
+    output_files.write_atomic(tmp_path / "big", parts)
+    assert handed == [(0, 1300), (1300, 2500)]
+    assert (tmp_path / "big").read_bytes() == b"a" * 600 + b"b" * 700 + b"c" * 2500 + b"d" * 10

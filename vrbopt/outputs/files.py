@@ -39,6 +39,7 @@ import tempfile
 import time
 from collections.abc import Iterable
 from contextlib import contextmanager
+from functools import lru_cache
 from pathlib import Path
 
 from ..errors import UsageError
@@ -72,12 +73,22 @@ def open_atomic(path: str | Path):
 def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str | bytes | memoryview]) -> Path:
     """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
     written part by part so a file larger than memory never is in memory) to ``path`` through
-    :func:`open_atomic`. Returns the path."""
+    :func:`open_atomic`; every :data:`WRITEBACK_BYTES` are handed to the disk as they are
+    written. Returns the path."""
     parts = [data] if isinstance(data, (str, bytes, bytearray, memoryview)) else data
     with open_atomic(path) as f:
+        handed = 0  # the bytes handed to the disk so far
         for part in parts:
             f.write(part.encode("utf-8") if isinstance(part, str) else part)
+            if f.tell() - handed >= WRITEBACK_BYTES:  # a big table's part: to the disk now
+                f.flush()
+                start_writeback(f.fileno(), handed, f.tell() - handed)
+                handed = f.tell()
     return Path(path)
+
+
+#: Bytes written before :func:`write_atomic` hands them to the disk (:func:`start_writeback`).
+WRITEBACK_BYTES = 8 << 20
 
 
 def check_output_path(flag: str, text: str, protect: Iterable[Path] = (), force: bool = False) -> Path:
@@ -203,6 +214,30 @@ def _exchange(a: Path, b: Path) -> bool:
     if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
         return False
     raise OSError(err, os.strerror(err), str(b))
+
+
+_SYNC_FILE_RANGE_WRITE = 2  # linux/fs.h
+
+
+@lru_cache(maxsize=1)
+def _sync_file_range():
+    """Linux's sync_file_range(2) from the C library, or None where there is none."""
+    try:
+        function = ctypes.CDLL(None, use_errno=True).sync_file_range
+    except (AttributeError, OSError):
+        return None
+    function.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, ctypes.c_uint]
+    return function
+
+
+def start_writeback(fd: int, offset: int, length: int) -> bool:
+    """Start writing a range of a file to the disk now, without waiting for it (Linux's
+    ``sync_file_range(SYNC_FILE_RANGE_WRITE)``; nothing elsewhere); whether the system took it.
+    A big table's parts are handed to the disk as they are written, so the fsync that publishes
+    the folder waits only for the last ones instead of for gigabytes at the end. A hint: the
+    fsync still reports any write error, so a refusal here is left to it."""
+    function = _sync_file_range()
+    return function is not None and function(fd, offset, length, _SYNC_FILE_RANGE_WRITE) == 0
 
 
 def _fsync_dir(path: Path) -> None:

@@ -29,7 +29,7 @@ from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
-from .files import open_atomic, write_atomic
+from .files import open_atomic, start_writeback, write_atomic
 from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
@@ -194,6 +194,7 @@ def _placed_setpoint_task(indexed_task, compiled: bool, table: str, turns: str) 
                 n = os.pwrite(fd, view, end)
                 end += n
                 view = view[n:]
+        start_writeback(fd, start, end - start)
     finally:
         os.close(fd)
     aside = folder / f"{k}.tmp"
