@@ -14,7 +14,7 @@ from vrbopt import certificate, load_show, pipeline, solve_show
 from vrbopt.cli import main
 from vrbopt.errors import ExecutionError
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial
-from vrbopt.outputs import columns, tables
+from vrbopt.outputs import columns, files, tables
 from vrbopt.outputs.tables import write_outputs
 
 
@@ -77,6 +77,21 @@ def test_a_table_that_fails_half_way_leaves_nothing(tmp_path, small_tasks, monke
     with LocalProcesses(2) as local, pytest.raises(OSError, match="No space"):
         tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
     assert taken and list(tmp_path.iterdir()) == []
+
+
+def test_a_table_written_in_turn_is_the_serial_table_and_its_digest_is_remembered(tmp_path, small_tasks):
+    """The parent reads each part back as its task returns, for the manifest's digest: the
+    remembered digest is the file's, and the file is the table one process writes."""
+    import hashlib
+
+    result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
+    with LocalProcesses(2) as local:
+        path = tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
+    data = path.read_bytes()
+    assert columns.row_tasks(result)[1] > 5
+    assert data == b"".join(bytes(part) for part in tables.setpoints_csv(result))
+    st = path.stat()
+    assert files._WRITTEN[(st.st_dev, st.st_ino)][1] == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def _die_at_part_3(indexed_task, **kwargs):  # a table's task whose worker is killed (the OOM killer)

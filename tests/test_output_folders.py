@@ -14,7 +14,7 @@ from conftest import PROBLEMS
 
 from vrbopt.cli import main
 from vrbopt.outputs import files as output_files
-from vrbopt.outputs.files import STAGING_MARK, start_writeback, verify_folder
+from vrbopt.outputs.files import MANIFEST, STAGING_MARK, start_writeback, verify_folder
 
 SPEC = PROBLEMS / "two_vehicle.yaml"
 COMMANDS = {
@@ -196,3 +196,25 @@ def test_a_big_file_is_handed_to_the_disk_part_by_part(tmp_path, monkeypatch):
     output_files.write_atomic(tmp_path / "big", parts)
     assert handed == [(0, 1300), (1300, 2500)]
     assert (tmp_path / "big").read_bytes() == b"a" * 600 + b"b" * 700 + b"c" * 2500 + b"d" * 10
+
+
+def test_the_manifest_takes_a_written_files_digest_while_it_is_unchanged(tmp_path):
+    """A file write_atomic wrote is not read again for the manifest (its digest was taken as it was
+    written) unless it changed since; verification reads every file whatever was remembered."""
+    import hashlib
+
+    path = output_files.write_atomic(tmp_path / "table.csv", [b"t_s,x\n", "0,1\n"])
+    expected = {"bytes": 10, "sha256": hashlib.sha256(b"t_s,x\n0,1\n").hexdigest()}
+    st = path.stat()
+    key = (st.st_dev, st.st_ino)
+    assert output_files._WRITTEN[key][1] == expected
+    assert output_files.manifest(tmp_path)["files"]["table.csv"] == expected
+    (tmp_path / MANIFEST).write_text(json.dumps(output_files.manifest(tmp_path)))
+    # a remembered digest that is not the file's: the manifest would take it, verification does not
+    output_files._WRITTEN[key] = (output_files._WRITTEN[key][0], {"bytes": 10, "sha256": "0" * 64})
+    assert output_files.manifest(tmp_path)["files"]["table.csv"]["sha256"] == "0" * 64
+    assert verify_folder(tmp_path) == []
+    with open(path, "ab") as f:  # changed since: read again
+        f.write(b"1,2\n")
+    assert output_files.manifest(tmp_path)["files"]["table.csv"] == {
+        "bytes": 14, "sha256": hashlib.sha256(b"t_s,x\n0,1\n1,2\n").hexdigest()}

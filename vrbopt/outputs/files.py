@@ -16,6 +16,8 @@ what vrbopt did not write:
   nothing else is ever created beside the result. Publishing fsyncs the files and swaps
   ``result`` with the target by one ``renameat2(RENAME_EXCHANGE)`` (Linux) or one ``rename``
   (no previous result); the previous result is then inside the staging area, which is removed.
+  The manifest's digests of files this process wrote are taken as they were written (nothing
+  else writes in the locked staging area), so a gigabyte table is not read again to publish it.
   POSIX renames within one file system are atomic, so whatever kills the process the target
   holds the complete previous result or the complete new one.
 - **Cleanup.** A run removes only staging areas it can prove are vrbopt's and dead: the exact
@@ -74,16 +76,21 @@ def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str
     """Write ``data`` (text as UTF-8 with ``\\n`` line ends, bytes, or an iterable of either,
     written part by part so a file larger than memory never is in memory) to ``path`` through
     :func:`open_atomic`; every :data:`WRITEBACK_BYTES` are handed to the disk as they are
-    written. Returns the path."""
+    written, and the file's digest is remembered (:func:`remember_digest`). Returns the path."""
     parts = [data] if isinstance(data, (str, bytes, bytearray, memoryview)) else data
+    digest = hashlib.sha256()  # of the bytes as they are written: the manifest need not read them again
     with open_atomic(path) as f:
         handed = 0  # the bytes handed to the disk so far
         for part in parts:
-            f.write(part.encode("utf-8") if isinstance(part, str) else part)
+            chunk = part.encode("utf-8") if isinstance(part, str) else part
+            f.write(chunk)
+            digest.update(chunk)
             if f.tell() - handed >= WRITEBACK_BYTES:  # a big table's part: to the disk now
                 f.flush()
                 start_writeback(f.fileno(), handed, f.tell() - handed)
                 handed = f.tell()
+        size = f.tell()
+    remember_digest(path, size, digest)
     return Path(path)
 
 
@@ -169,8 +176,32 @@ def check_free_space(flag: str, path: Path, need_bytes: float) -> None:
                          f"{free / 1e9:.3g} GB are free there")
 
 
-def _digest(path: Path) -> dict:
-    """Size and SHA-256 of a file, read in blocks (a table of gigabytes is never in memory)."""
+#: Digests of files this process wrote, by (device, inode): the size and times the file had then,
+#: and its manifest entry. The manifest takes a file's entry from here while the file is unchanged
+#: (a gigabyte table then is not read again to publish it); verification always reads.
+_WRITTEN: dict[tuple[int, int], tuple[tuple[int, int, int], dict]] = {}
+
+
+def _identity(st: os.stat_result) -> tuple[int, int, int]:
+    """What changes when a file is written to, truncated, renamed, linked or its mode changed."""
+    return st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+def remember_digest(path: str | Path, size: int, digest) -> None:
+    """Remember the SHA-256 ``digest`` (a hashlib object) of the ``size`` bytes just written to
+    ``path``, for :func:`manifest`; call it once the file is in its place and complete."""
+    st = os.stat(path)
+    if st.st_size == size:  # anything else is not the file that was hashed: it is read instead
+        _WRITTEN[(st.st_dev, st.st_ino)] = (_identity(st), {"bytes": size, "sha256": digest.hexdigest()})
+
+
+def _digest(path: Path, remembered: bool = True) -> dict:
+    """Size and SHA-256 of a file, read in blocks (a table of gigabytes is never in memory), or,
+    with ``remembered``, as this process wrote it while it is unchanged (:func:`remember_digest`)."""
+    st = os.stat(path)
+    known = _WRITTEN.get((st.st_dev, st.st_ino))
+    if remembered and known is not None and known[0] == _identity(st):
+        return known[1]
     h, size = hashlib.sha256(), 0
     with open(path, "rb") as f:
         while block := f.read(1 << 20):
@@ -179,10 +210,12 @@ def _digest(path: Path) -> dict:
     return {"bytes": size, "sha256": h.hexdigest()}
 
 
-def manifest(folder: Path) -> dict:
-    """Size and SHA-256 of every file of a folder (the manifest itself excluded), marked as ours."""
+def manifest(folder: Path, remembered: bool = True) -> dict:
+    """Size and SHA-256 of every file of a folder (the manifest itself excluded), marked as ours;
+    without ``remembered`` every file is read (see :func:`_digest`)."""
     return {"written_by": "vrbopt",
-            "files": {p.name: _digest(p) for p in sorted(folder.iterdir()) if p.name != MANIFEST and p.is_file()}}
+            "files": {p.name: _digest(p, remembered) for p in sorted(folder.iterdir())
+                      if p.name != MANIFEST and p.is_file()}}
 
 
 def verify_folder(folder: str | Path) -> list[str]:
@@ -192,7 +225,7 @@ def verify_folder(folder: str | Path) -> list[str]:
         listed = json.loads((folder / MANIFEST).read_text())["files"]
     except (OSError, ValueError, KeyError) as exc:
         return [f"{folder}: no readable manifest ({exc})"]
-    actual = manifest(folder)["files"]
+    actual = manifest(folder, remembered=False)["files"]
     problems = [f"{name}: missing" for name in listed if name not in actual]
     problems += [f"{name}: not in the manifest" for name in actual if name not in listed]
     problems += [f"{name}: size or checksum differs" for name in listed if name in actual and actual[name] != listed[name]]

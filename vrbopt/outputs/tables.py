@@ -7,6 +7,7 @@ bytes. Files are written through :func:`vrbopt.outputs.files.write_atomic`.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -29,7 +30,7 @@ from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
-from .files import open_atomic, start_writeback, write_atomic
+from .files import open_atomic, remember_digest, start_writeback, write_atomic
 from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
@@ -112,14 +113,24 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
         return write_atomic(path, setpoints_csv(result, executor))
     path = Path(path)
     turns = Path(tempfile.mkdtemp(prefix=f".{path.name}.turns-", dir=path.parent))
+    digest = hashlib.sha256(_SETPOINT_HEADER)  # of each part as it is in the file, in turn
     try:
-        with open_atomic(path) as f:
+        with open_atomic(path) as f, open(f.name, "rb") as written:
             f.write(_SETPOINT_HEADER)
             f.flush()  # at offset 0, before any part
             task = partial(_placed_setpoint_task, compiled=is_big(result.show), table=f.name, turns=str(turns))
-            for _end in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
-                                 total=n_tasks, desc="setpoints.csv"):
-                pass  # each part is in the table once its task returns
+            size = len(_SETPOINT_HEADER)
+            for end in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
+                                total=n_tasks, desc="setpoints.csv"):
+                # each part is in the table once its task returns: read back (from the page
+                # cache) while the workers compute the next, not all at the end for the manifest
+                while size < end:
+                    block = os.pread(written.fileno(), min(end - size, 1 << 20), size)
+                    if not block:
+                        raise OSError(f"{path}: the table ends at byte {size}, its part at {end}")
+                    digest.update(block)
+                    size += len(block)
+        remember_digest(path, size, digest)
     finally:
         # renamed first: a worker still running after a failure then finds no folder to wait in
         # or to leave its turn in, and stops, once the listing for removal has begun
