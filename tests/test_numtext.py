@@ -91,6 +91,26 @@ def test_rows_with_labels_and_a_row_python_prints():
     assert got == expected.encode()
 
 
+def test_a_number_equal_to_the_one_above_it_is_the_same_text():
+    """Numbers equal to the one above them are copied from the row before (the time and the
+    VRB's yaw repeat for every vehicle): runs of equal values of every length and notation,
+    -0.0 under 0.0, and rows Python prints (a NaN, a tie) inside and between the runs."""
+    rng = np.random.default_rng(12)
+    n = 6000
+    kinds = np.array([1.0, -2.5e-7, 12345.678901234, 3.0e21, -0.0, 0.0, 7.123456789e-3, 1e-300])
+    runs = np.repeat(rng.integers(0, kinds.size, n // 3), 3)[:n]
+    values = np.stack([kinds[runs], kinds[np.roll(runs, 1)], rng.standard_normal(n), kinds[runs] * 10.0], axis=1)
+    values[100:103, 1] = np.nan  # three rows for Python in a run of equal numbers
+    values[200, 0] = 1234567890.5  # a tie in a run
+    values[201:205, 0] = values[200, 0]
+    names = ("cf1", "cf2")
+    index = np.arange(n) % 2
+    got = bytes(format_rows(values, [0, -1, 1, 2, 3], [Labels(names, index)]))
+    expected = "".join("%.10g,%s,%.10g,%.10g,%.10g\n" % (values[i, 0] + 0.0, names[index[i]], values[i, 1] + 0.0,  # noqa: UP031
+                                                         values[i, 2] + 0.0, values[i, 3] + 0.0) for i in range(n))
+    assert got == expected.encode()
+
+
 def test_python_path_is_the_same_text():
     rng = np.random.default_rng(12)
     values = rng.standard_normal((500, 2))

@@ -49,10 +49,18 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
     Plain Python, compiled by :func:`.numtext.load_kernel`. One function on purpose: arrays handed
     to a helper cost Numba reference counting per call, which was half the time."""
     bits = values.view(np.uint64)
+    # each number's bits, place and length in the row before (slot 1 - cur) and this row (cur):
+    # a number equal to the one above it (the time, the VRB's yaw, shared heights) is copied
+    seen_bits = np.empty((2, layout.size), dtype=np.uint64)
+    seen_at = np.empty((2, layout.size), dtype=np.int64)
+    seen_len = np.empty((2, layout.size), dtype=np.int64)
+    cur = 0
+    above = False  # whether the row before was printed here
     w = 0
     for i in range(values.shape[0]):
         start = w
         ok = True
+        before = 1 - cur
         for c in range(layout.size):
             if c > 0:
                 out[_u(w)] = 44  # ','
@@ -66,9 +74,21 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                 w += label_len[_u(lab)]
                 continue
             x = values[_u(i), _u(j)]
+            xb = bits[_u(i), _u(j)]
+            seen_bits[_u(cur), _u(c)] = xb
+            seen_at[_u(cur), _u(c)] = w
+            if above and xb == seen_bits[_u(before), _u(c)]:
+                # always 17 bytes (a number's room): read before they can be overwritten
+                src_at = seen_at[_u(before), _u(c)]
+                for k in range(17):
+                    out[_u(w + k)] = out[_u(src_at + k)]
+                w += seen_len[_u(before), _u(c)]
+                seen_len[_u(cur), _u(c)] = seen_len[_u(before), _u(c)]
+                continue
             if x == 0.0:
                 out[_u(w)] = 48
                 w += 1
+                seen_len[_u(cur), _u(c)] = 1
                 continue
             a = abs(x)
             be = (bits[_u(i), _u(j)] >> np.uint64(52)) & np.uint64(0x7FF)
@@ -178,9 +198,12 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                     out[_u(w)] = _DIGITS[_u((e // 10) % 10)]
                     out[_u(w + 1)] = _DIGITS[_u(e % 10)]
                     w += 2
+            seen_len[_u(cur), _u(c)] = w - seen_at[_u(cur), _u(c)]
         if ok:
             out[_u(w)] = 10
             w += 1
+            above = True
+            cur = before
         else:
             failed[_u(i)] = True
             w = start
