@@ -19,6 +19,8 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
 5. ``problems/show_1000.yaml`` (1000 vehicles, 3 minutes, 2 optimized transitions): wall and
    peak with 2 workers: CSV at 5 Hz, Parquet and CSV at 100 Hz (left out with ``--quick``).
 6. The files of ``grid_25`` with 1 process, 2 worker processes and a Dask LocalCluster: equal?
+7. (after 2) A 2.9 GB setpoints.csv (the 1-minute hold) written and published as ``vrbopt solve``
+   does (manifest, fsync) with 1 and 2 workers, against ``cp`` of it with and without fsync.
 
 Whole runs are single runs (minutes each); the machine is shared, so expect 10-30 % between runs.
 """
@@ -212,6 +214,50 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
     return out
 
 
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
+    """A big setpoints.csv against ``cp`` of the same file, in MB/s: the table written, then
+    published (manifest and fsync, as ``vrbopt solve`` leaves it: on the disk), with 1 and 2 warm
+    workers; ``cp`` of the published table to a new file, then fsync-ed. Medians of ``repeat``,
+    each from a synced disk."""
+    from vrbopt.outputs.files import OutputFolder
+
+    result = solve_show(load_show(spec))
+    out: dict = {}
+    for workers in (1, 2):
+        with LocalProcesses(workers) as executor:
+            executor.start(warm_worker)
+            list(executor.map(abs, range(workers)))
+            times: dict[str, list[float]] = {"table": [], "published": [], "cp": [], "cp + fsync": []}
+            for _ in range(repeat):
+                subprocess.run(["sync"], check=True)
+                t0 = time.perf_counter()
+                with OutputFolder(work / "disk", force=True) as folder:
+                    write_setpoints_csv(result, folder.path / "setpoints.csv", executor)
+                    times["table"].append(time.perf_counter() - t0)
+                times["published"].append(time.perf_counter() - t0)
+                table = work / "disk" / "setpoints.csv"
+                size = table.stat().st_size
+                subprocess.run(["sync"], check=True)
+                t0 = time.perf_counter()
+                subprocess.run(["cp", str(table), str(work / "copy.csv")], check=True)
+                times["cp"].append(time.perf_counter() - t0)
+                _fsync(work / "copy.csv")
+                times["cp + fsync"].append(time.perf_counter() - t0)
+                (work / "copy.csv").unlink()
+                shutil_rm(work / "disk")
+            out[workers] = {name: size / statistics.median(v) / 1e6 for name, v in times.items()}
+    out["bytes"] = size
+    return out
+
+
 def same_files(spec: Path, work: Path) -> dict:
     show = load_show(spec)
     digests = {}
@@ -291,6 +337,13 @@ def main() -> int:
     for name in ("1 process", "2 processes"):
         print(f"  evaluated and printed, {name:12s} {r[name]['rows_per_s'] / 1e3:7.1f} k rows/s   (target >= 500 k); "
               f"written to a file {r[name]['file_rows_per_s'] / 1e3:7.1f} k rows/s")
+
+    r = report["disk"] = disk_speed(work / "hold_60.yaml", work, max(3, args.repeat // 2))
+    print(f"setpoints.csv of the 1-minute hold, {r['bytes'] / 1e9:.2f} GB, against cp of it (medians, MB/s)")
+    for workers in (1, 2):
+        m = r[workers]
+        print(f"  {workers} worker(s): table {m['table']:5.0f}, published (manifest, fsync) {m['published']:5.0f}; "
+              f"cp {m['cp']:5.0f}, cp + fsync {m['cp + fsync']:5.0f}")
 
     report["memory"] = {}
     for fmt in ("csv", "parquet"):

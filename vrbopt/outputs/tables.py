@@ -105,7 +105,10 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
     :func:`setpoints_csv`. Workers on this machine write their parts into the table themselves,
     in turn (see :func:`_placed_setpoint_task`): sent back through a pipe, the text (about 480
     bytes a row) cost this process a third of a core in copies, and copied in from part files a
-    second copy of the whole table, on a machine whose cores the workers need."""
+    second copy of the whole table, on a machine whose cores the workers need. Each worker hands
+    its part to the disk as it writes it (:func:`.files.start_writeback`), and this process reads
+    each part back as its task returns for the manifest's digest (:func:`.files.remember_digest`),
+    so publishing neither waits for gigabytes of dirty pages nor reads the table again."""
     executor = executor or Serial()
     tasks, n_tasks = row_tasks(result)
     # one part is computed here anyway; without pwrite (not Unix) the parts come back through pipes
