@@ -214,6 +214,10 @@ def test_the_manifest_takes_a_written_files_digest_while_it_is_unchanged(tmp_pat
     output_files._WRITTEN[key] = (output_files._WRITTEN[key][0], {"bytes": 10, "sha256": "0" * 64})
     assert output_files.manifest(tmp_path)["files"]["table.csv"]["sha256"] == "0" * 64
     assert verify_folder(tmp_path) == []
+    # the same inode, size and times at another path (an inode number freed and given again): read
+    identity = output_files._WRITTEN[key][0]
+    output_files._WRITTEN[key] = ((identity[0] + ".gone",) + identity[1:], {"bytes": 10, "sha256": "0" * 64})
+    assert output_files.manifest(tmp_path)["files"]["table.csv"] == expected
     with open(path, "ab") as f:  # changed since: read again
         f.write(b"1,2\n")
     assert output_files.manifest(tmp_path)["files"]["table.csv"] == {

@@ -176,15 +176,16 @@ def check_free_space(flag: str, path: Path, need_bytes: float) -> None:
                          f"{free / 1e9:.3g} GB are free there")
 
 
-#: Digests of files this process wrote, by (device, inode): the size and times the file had then,
-#: and its manifest entry. The manifest takes a file's entry from here while the file is unchanged
-#: (a gigabyte table then is not read again to publish it); verification always reads.
-_WRITTEN: dict[tuple[int, int], tuple[tuple[int, int, int], dict]] = {}
+#: Digests of files this process wrote, by (device, inode): the path, size and times the file had
+#: then, and its manifest entry. The manifest takes a file's entry from here while the file is
+#: unchanged (a gigabyte table then is not read again to publish it); verification always reads.
+_WRITTEN: dict[tuple[int, int], tuple[tuple, dict]] = {}
 
 
-def _identity(st: os.stat_result) -> tuple[int, int, int]:
-    """What changes when a file is written to, truncated, renamed, linked or its mode changed."""
-    return st.st_size, st.st_mtime_ns, st.st_ctime_ns
+def _identity(path: str | Path, st: os.stat_result) -> tuple:
+    """What changes when a file is written to, truncated, renamed, linked or its mode changed, and
+    where it is (an inode number freed by a deletion is given to the next new file)."""
+    return os.path.realpath(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns
 
 
 def remember_digest(path: str | Path, size: int, digest) -> None:
@@ -192,7 +193,7 @@ def remember_digest(path: str | Path, size: int, digest) -> None:
     ``path``, for :func:`manifest`; call it once the file is in its place and complete."""
     st = os.stat(path)
     if st.st_size == size:  # anything else is not the file that was hashed: it is read instead
-        _WRITTEN[(st.st_dev, st.st_ino)] = (_identity(st), {"bytes": size, "sha256": digest.hexdigest()})
+        _WRITTEN[(st.st_dev, st.st_ino)] = (_identity(path, st), {"bytes": size, "sha256": digest.hexdigest()})
 
 
 def _digest(path: Path, remembered: bool = True) -> dict:
@@ -200,7 +201,7 @@ def _digest(path: Path, remembered: bool = True) -> dict:
     with ``remembered``, as this process wrote it while it is unchanged (:func:`remember_digest`)."""
     st = os.stat(path)
     known = _WRITTEN.get((st.st_dev, st.st_ino))
-    if remembered and known is not None and known[0] == _identity(st):
+    if remembered and known is not None and known[0] == _identity(path, st):
         return known[1]
     h, size = hashlib.sha256(), 0
     with open(path, "rb") as f:
