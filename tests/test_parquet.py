@@ -76,3 +76,18 @@ def test_parquet_without_pyarrow_is_bad_input_before_any_work(tmp_path, monkeypa
     out = tmp_path / "out"
     assert main(["solve", str(PROBLEMS / "two_vehicle.yaml"), "--out", str(out), "--table-format", "parquet"]) == 2
     assert 'pip install "vrbopt[parquet]"' in capsys.readouterr().err and not out.exists()
+
+
+def test_parquet_digests_are_taken_as_pyarrow_writes(both):
+    """pyarrow writes through HashedWriter: the digests remembered for the manifest are the files'
+    (the manifest was published from them; verification reads the files)."""
+    import hashlib
+
+    from vrbopt.outputs import files
+
+    assert files.verify_folder(both / "parquet") == []
+    for name in ("setpoints.parquet", "vrb.parquet"):
+        path = both / "parquet" / name
+        st = path.stat()
+        data = path.read_bytes()
+        assert files._WRITTEN[(st.st_dev, st.st_ino)][1] == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}

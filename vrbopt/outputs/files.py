@@ -94,6 +94,56 @@ def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str
     return Path(path)
 
 
+class HashedWriter:
+    """A binary file that a library writes through (pyarrow's ParquetWriter), passed on to the
+    file ``f`` of :func:`open_atomic` while its SHA-256 is taken and every
+    :data:`WRITEBACK_BYTES` are handed to the disk, as :func:`write_atomic` does; call
+    :meth:`remember` once the file is in its place. Sequential writes only."""
+
+    def __init__(self, f):
+        self._f = f
+        self._digest = hashlib.sha256()
+        self._handed = 0
+        self.size = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        self._f.write(view)
+        self._digest.update(view)
+        self.size += view.nbytes
+        if self.size - self._handed >= WRITEBACK_BYTES:
+            self._f.flush()
+            start_writeback(self._f.fileno(), self._handed, self.size - self._handed)
+            self._handed = self.size
+        return view.nbytes
+
+    def tell(self) -> int:
+        return self.size
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    @property
+    def closed(self) -> bool:
+        return self._f.closed
+
+    def close(self) -> None:  # the file is open_atomic's to close (and rename)
+        self._f.flush()
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readable(self) -> bool:
+        return False
+
+    def remember(self, path: str | Path) -> None:
+        """Remember the digest of what was written for ``path`` (:func:`remember_digest`)."""
+        remember_digest(path, self.size, self._digest)
+
+
 #: Bytes written before :func:`write_atomic` hands them to the disk (:func:`start_writeback`).
 WRITEBACK_BYTES = 8 << 20
 

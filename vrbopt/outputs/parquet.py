@@ -20,7 +20,7 @@ from ..executor import Serial
 from ..pipeline import CHUNK_SAMPLES, ShowResult
 from ..progress import progress
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
-from .files import open_atomic
+from .files import HashedWriter, open_atomic
 
 
 def require_pyarrow():
@@ -52,17 +52,19 @@ def write_parquet_tables(result: ShowResult, out_dir: str | Path, executor: Seri
                         *[(c, pa.float64()) for c in floats]])
     tasks, n_tasks = row_tasks(result)
     path = out / "setpoints.parquet"
-    with open_atomic(path) as f, pq.ParquetWriter(f, schema, compression="zstd") as writer:
+    with open_atomic(path) as f, pq.ParquetWriter(sink := HashedWriter(f), schema, compression="zstd") as writer:
         executor = executor or Serial()
         for t, index, values in progress(executor.map(_setpoint_part, tasks, window=executor.workers + 1),
                                          total=n_tasks, desc="setpoints.parquet"):
             vehicle = pa.DictionaryArray.from_arrays(pa.array(index, type=pa.int32()), names)
             writer.write_table(pa.Table.from_arrays([pa.array(t), vehicle, *map(pa.array, values)], schema=schema))
             pa.default_memory_pool().release_unused()  # pyarrow's own pool keeps freed blocks otherwise
+    sink.remember(path)
     vrb_path = out / "vrb.parquet"
     vrb_schema = pa.schema([(c, pa.float64()) for c in vrb_columns()])
-    with open_atomic(vrb_path) as f, pq.ParquetWriter(f, vrb_schema, compression="zstd") as writer:
+    with open_atomic(vrb_path) as f, pq.ParquetWriter(sink := HashedWriter(f), vrb_schema, compression="zstd") as writer:
         for t in result.output_grid.chunks(CHUNK_SAMPLES):
             cols = vrb_values(t, result.vrb.state(t))
             writer.write_table(pa.Table.from_arrays([pa.array(c) for c in cols], schema=vrb_schema))
+    sink.remember(vrb_path)
     return [path, vrb_path]
