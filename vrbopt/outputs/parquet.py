@@ -1,12 +1,13 @@
 """The tables as Parquet (``vrbopt solve --table-format parquet``): ``setpoints.parquet`` and
-``vrb.parquet``, for shows whose CSV would take minutes to format and gigabytes to store.
+``vrb.parquet``, for shows whose CSV would take gigabytes to store, and for every bit of the plan.
 
 The columns are those of the CSV tables with the same names and units, as float64 with every bit
 of the plan (the CSV rounds to 10 significant digits); ``vehicle`` is a dictionary-encoded string.
 The setpoints are written one row group per part of the output grid, evaluated as tasks of the
-executor (memory bounded by the part, bit-identical whatever runs them); zstd compression. The
-same spec gives the same bytes with the same pyarrow version. Needs the ``parquet`` extra
-(``pip install "vrbopt[parquet]"``), the only pyarrow importer.
+executor (memory bounded by the part, bit-identical whatever runs them); zstd compression, in
+this process (so on 2 cores a 1000-vehicle table takes longer than the CSV, whose text the
+workers make and write). The same spec gives the same bytes with the same pyarrow version.
+Needs the ``parquet`` extra (``pip install "vrbopt[parquet]"``), the only pyarrow importer.
 """
 
 from __future__ import annotations
