@@ -9,8 +9,6 @@ to snap exactly.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
@@ -80,13 +78,10 @@ def vehicle_positions(vrb: VrbState, local: PiecewisePolynomial, side: str = "ri
     -------
     (5, T, N, 3): p_i^(k) = p_v^(k) + sum_j binom(k, j) R_v^(k-j) r_i^(j), k = 0..4.
     """
-    # in place where a fresh array is at hand (the same operations, so the same bits): each pass
-    # over (5, T, N, 3) saved is an allocation and a copy per vehicle-sample
-    factorial = np.array([float(math.factorial(k)) for k in range(K_MAX + 1)])[:, None, None, None]  # jet <-> derivatives
-    r_jet = local.derivatives(vrb.t, K_MAX, side)  # (5, T, N, 3)
-    r_jet *= 1.0 / factorial
+    # in place on the arrays just made (the same operations, so the same bits): each pass over
+    # (5, T, N, 3) saved is an allocation and a copy per vehicle-sample
+    r_jet = jet.from_derivatives(local.derivatives(vrb.t, K_MAX, side), in_place=True)  # (5, T, N, 3)
     rot = vrb.rotation_jet()[:, :, None, :, :]  # (5, T, 1, 3, 3)
     p = jet.matvec(rot, r_jet)  # a component-first view: the flatness map reads each component
     p += vrb.position_jet()[:, :, None, :]
-    p *= factorial
-    return p
+    return jet.to_derivatives(p, in_place=True)

@@ -15,17 +15,19 @@ from math import factorial
 import numpy as np
 
 
-def from_derivatives(derivs: np.ndarray) -> np.ndarray:
-    """Convert stacked derivatives ``(K+1, ...)`` into a jet (divide the k-th by k!)."""
+def from_derivatives(derivs: np.ndarray, in_place: bool = False) -> np.ndarray:
+    """Convert stacked derivatives ``(K+1, ...)`` into a jet (divide the k-th by k!); with
+    ``in_place``, a float array of the caller's is scaled and returned (the same numbers)."""
     derivs = np.asarray(derivs, dtype=float)
-    scale = np.array([1.0 / factorial(k) for k in range(derivs.shape[0])])
-    return derivs * scale.reshape((-1,) + (1,) * (derivs.ndim - 1))
+    scale = np.array([1.0 / factorial(k) for k in range(derivs.shape[0])]).reshape((-1,) + (1,) * (derivs.ndim - 1))
+    return np.multiply(derivs, scale, out=derivs if in_place else None)
 
 
-def to_derivatives(jet: np.ndarray) -> np.ndarray:
-    """Convert a jet ``(K+1, ...)`` back into stacked derivatives (multiply the k-th by k!)."""
-    scale = np.array([float(factorial(k)) for k in range(jet.shape[0])])
-    return jet * scale.reshape((-1,) + (1,) * (jet.ndim - 1))
+def to_derivatives(jet: np.ndarray, in_place: bool = False) -> np.ndarray:
+    """Convert a jet ``(K+1, ...)`` back into stacked derivatives (multiply the k-th by k!); with
+    ``in_place``, the jet itself is scaled and returned (the same numbers)."""
+    scale = np.array([float(factorial(k)) for k in range(jet.shape[0])]).reshape((-1,) + (1,) * (jet.ndim - 1))
+    return np.multiply(jet, scale, out=jet if in_place else None)
 
 
 def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -146,7 +146,7 @@ def jet_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, chunk
         state = vrb.state(t)
         for c in range(0, t.size, chunk):
             part = state.take(slice(c, c + chunk))
-            r = jet.from_derivatives(local.derivatives(part.t, K_MAX, "right"))
+            r = jet.from_derivatives(local.derivatives(part.t, K_MAX, "right"), in_place=True)
             yield part.t, (part.rotation_jet(), part.position_jet(), r, part.angles[:3, :, 2])
 
 

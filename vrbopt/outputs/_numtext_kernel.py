@@ -91,7 +91,7 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                 seen_len[_u(cur), _u(c)] = 1
                 continue
             a = abs(x)
-            be = (bits[_u(i), _u(j)] >> np.uint64(52)) & np.uint64(0x7FF)
+            be = (xb >> np.uint64(52)) & np.uint64(0x7FF)
             if be == 0 or be == 2047:  # subnormal, NaN, infinite
                 ok = False
                 break
@@ -137,7 +137,7 @@ def format_rows(values, layout, pool, label_start, label_len, label_index, out, 
                 m = np.uint64(1_000_000_000)
                 e += 1
             out[_u(w)] = 45  # '-', kept only for a negative x: a branch on the sign mispredicts
-            w += np.int64(bits[_u(i), _u(j)] >> np.uint64(63))
+            w += np.int64(xb >> np.uint64(63))
             # the ten digits go after "0." and -e-1 zeros for -4 <= e < 0, otherwise one byte on
             # (the first p + 1 then move back a byte to make room for the point); "0.000" is
             # written either way, and overwritten by the digits where it does not belong

@@ -78,27 +78,19 @@ def write_atomic(path: str | Path, data: str | bytes | memoryview | Iterable[str
     :func:`open_atomic`; every :data:`WRITEBACK_BYTES` are handed to the disk as they are
     written, and the file's digest is remembered (:func:`remember_digest`). Returns the path."""
     parts = [data] if isinstance(data, (str, bytes, bytearray, memoryview)) else data
-    digest = hashlib.sha256()  # of the bytes as they are written: the manifest need not read them again
     with open_atomic(path) as f:
-        handed = 0  # the bytes handed to the disk so far
+        sink = HashedWriter(f)
         for part in parts:
-            chunk = part.encode("utf-8") if isinstance(part, str) else part
-            f.write(chunk)
-            digest.update(chunk)
-            if f.tell() - handed >= WRITEBACK_BYTES:  # a big table's part: to the disk now
-                f.flush()
-                start_writeback(f.fileno(), handed, f.tell() - handed)
-                handed = f.tell()
-        size = f.tell()
-    remember_digest(path, size, digest)
+            sink.write(part.encode("utf-8") if isinstance(part, str) else part)
+    sink.remember(path)
     return Path(path)
 
 
 class HashedWriter:
-    """A binary file that a library writes through (pyarrow's ParquetWriter), passed on to the
-    file ``f`` of :func:`open_atomic` while its SHA-256 is taken and every
-    :data:`WRITEBACK_BYTES` are handed to the disk, as :func:`write_atomic` does; call
-    :meth:`remember` once the file is in its place. Sequential writes only."""
+    """Sequential writes to the file ``f`` of :func:`open_atomic` (by :func:`write_atomic`, or by a
+    library such as pyarrow's ParquetWriter), while their SHA-256 is taken (the manifest need not
+    read them again) and every :data:`WRITEBACK_BYTES` are handed to the disk; call
+    :meth:`remember` once the file is in its place."""
 
     def __init__(self, f):
         self._f = f
@@ -111,7 +103,7 @@ class HashedWriter:
         self._f.write(view)
         self._digest.update(view)
         self.size += view.nbytes
-        if self.size - self._handed >= WRITEBACK_BYTES:
+        if self.size - self._handed >= WRITEBACK_BYTES:  # a big table's part: to the disk now
             self._f.flush()
             start_writeback(self._f.fileno(), self._handed, self.size - self._handed)
             self._handed = self.size
@@ -144,7 +136,7 @@ class HashedWriter:
         remember_digest(path, self.size, self._digest)
 
 
-#: Bytes written before :func:`write_atomic` hands them to the disk (:func:`start_writeback`).
+#: Bytes written before :class:`HashedWriter` hands them to the disk (:func:`start_writeback`).
 WRITEBACK_BYTES = 8 << 20
 
 
