@@ -189,9 +189,9 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
     for _ in range(repeat):
         for name, flag in (("compiled", True), ("python", False)):
             t0 = time.perf_counter()
-            texts = [bytes(setpoint_rows(s, show.vehicle_names, flag)) for s in samples]
+            texts = [b"".join(setpoint_rows(s, show.vehicle_names, flag)) for s in samples]
             times[name].append(time.perf_counter() - t0)
-        assert texts == [bytes(setpoint_rows(s, show.vehicle_names, True)) for s in samples]
+        assert texts == [b"".join(setpoint_rows(s, show.vehicle_names, True)) for s in samples]
     out["printing"] = {name: part_rows / statistics.median(v) for name, v in times.items()}
     for name, executor in (("1 process", Serial()), ("2 processes", LocalProcesses(2))):
         with executor:

@@ -167,3 +167,23 @@ def test_without_numba_every_table_is_printed_by_python(tmp_path, monkeypatch, p
     assert not tables.is_big(paper_result.show)
     tables.write_outputs(paper_result, tmp_path / "out", timings=False)
     assert (tmp_path / "out" / "setpoints.csv").stat().st_size > 1_000_000
+
+
+def test_rows_handed_back_leave_the_kernels_text_in_place():
+    """Rows Python prints come back between slices of the kernel's one buffer, not joined into a
+    copy of the whole chunk; together they are the text, each handed-back part one whole row."""
+    from vrbopt.outputs.numtext import format_parts
+
+    rng = np.random.default_rng(13)
+    values = rng.standard_normal((3000, 3))
+    values[[7, 1500, 1501, 2999], 1] = [np.nan, 1234567890.5, np.inf, 2.5e-7 + 5e-17]  # Python's rows
+    layout = [0, -1, 1, 2]
+    labels = [Labels(("cf1", "cf2"), np.arange(3000) % 2)]
+    parts = format_parts(values, layout, labels)
+    python = [p for p in parts if isinstance(p, bytes)]
+    kernel = [p for p in parts if not isinstance(p, bytes)]
+    assert len(python) >= 3 and all(p.count(b"\n") == 1 and p.endswith(b"\n") for p in python)
+    assert len(kernel) == len(python) + 1 and all(k.base is kernel[0].base is not None for k in kernel)
+    expected = "".join("%.10g,%s,%.10g,%.10g\n" % (values[i, 0] + 0.0, labels[0].labels[i % 2], values[i, 1] + 0.0,  # noqa: UP031
+                                                 values[i, 2] + 0.0) for i in range(3000))
+    assert b"".join(parts) == expected.encode() == bytes(format_rows(values, layout, labels))

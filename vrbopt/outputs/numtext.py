@@ -68,19 +68,30 @@ _NUMBER_BYTES = 17
 
 
 def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], compiled: bool = True) -> memoryview:
-    """CSV rows (each ended by a newline; UTF-8 bytes, not copied out of the kernel's buffer) of
-    ``values`` (n, k) float64 and label columns, by the kernel or (``compiled`` False) by Python.
+    """CSV rows (each ended by a newline; UTF-8 bytes) of ``values`` (n, k) float64 and label
+    columns, by the kernel or (``compiled`` False) by Python: :func:`format_parts` in one buffer
+    (the kernel's own where Python printed no row).
 
     ``layout`` lists the row's columns in order: ``j >= 0`` is float column ``values[:, j]``,
     ``-1 - j`` is ``labels[j]``. Numbers are printed as ``"%.10g" % (x + 0.0)``."""
+    parts = format_parts(values, layout, labels, compiled)
+    return memoryview(parts[0]) if len(parts) == 1 else memoryview(b"".join(parts))
+
+
+def format_parts(values: np.ndarray, layout: list[int], labels: list[Labels], compiled: bool = True
+                 ) -> list[Any]:
+    """The text of :func:`format_rows` as consecutive buffers (uint8 arrays and bytes), not
+    joined: the kernel's buffer in slices, and between them the rows it handed back to Python.
+    A chunk of 16,000 rows of a big team has such a row more often than not, and joining the
+    slices copied 8 MB into a new object each time (0.26 us a row, 14 % of printing)."""
     values = np.ascontiguousarray(values, dtype=np.float64)
     n = values.shape[0]
     if any(len(lab.index) != n for lab in labels):
         raise ValueError("columns of unequal length")
     if n == 0:
-        return memoryview(b"")
+        return [b""]
     if not compiled or not compiled_available():
-        return memoryview(b"".join(python_rows(values, layout, labels, np.arange(n))))
+        return [b"".join(python_rows(values, layout, labels, np.arange(n)))]
     # every label column's labels in one pool: label j of column c is entry first[c] + j
     encoded = [s.encode() for lab in labels for s in lab.labels]
     pool = np.frombuffer(b"".join(encoded) or b"\0", dtype=np.uint8).copy()
@@ -96,8 +107,8 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
     failed = np.zeros(n, dtype=np.bool_)
     load_kernel()(values, layout_arr, pool, label_start, label_len, label_index, out, row_end, failed)
     if not failed.any():
-        return memoryview(out[: row_end[-1]])  # type: ignore[arg-type]  # numpy arrays are buffers
-    parts: list[Any] = []  # uint8 arrays and bytes, joined by their buffers
+        return [out[: row_end[-1]]]
+    parts: list[Any] = []
     start = 0
     failed_rows = np.flatnonzero(failed)
     for i, text in zip(failed_rows, python_rows(values, layout, labels, failed_rows)):
@@ -105,7 +116,7 @@ def format_rows(values: np.ndarray, layout: list[int], labels: list[Labels], com
         parts.append(text)
         start = row_end[i]
     parts.append(out[start: row_end[-1]])
-    return memoryview(b"".join(parts))
+    return parts
 
 
 def python_rows(values: np.ndarray, layout: list[int], labels: list[Labels], rows: np.ndarray) -> list[bytes]:

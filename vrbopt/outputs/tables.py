@@ -31,7 +31,7 @@ from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
 from .files import open_atomic, remember_digest, start_writeback, write_atomic
-from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_rows, load_kernel
+from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_parts, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
 
@@ -67,12 +67,13 @@ def rows_to_text(header: list[str] | None, columns: Sequence[Any]) -> str:
     return body if header is None else ",".join(header) + "\n" + body
 
 
-def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool | None = None) -> memoryview:
-    """Rows of the long-format setpoint table (no header) for some samples: time then vehicle order."""
+def setpoint_rows(s: Samples, names: tuple[str, ...], compiled: bool | None = None) -> list[Any]:
+    """Rows of the long-format setpoint table (no header) for some samples, time then vehicle
+    order, as consecutive buffers (:func:`.numtext.format_parts`: written or joined by the caller)."""
     n_t, n_v = s.t.size, len(names)
     values = setpoint_values(s)
     layout = [0, -1, *range(1, values.shape[1])]  # t_s, the vehicle's name, the rest
-    return format_rows(values, layout, [Labels(names, np.tile(np.arange(n_v), n_t))], _by_kernel(n_t * n_v, compiled))
+    return format_parts(values, layout, [Labels(names, np.tile(np.arange(n_v), n_t))], _by_kernel(n_t * n_v, compiled))
 
 
 def _by_kernel(rows: int, compiled: bool | None) -> bool:
@@ -162,9 +163,10 @@ def is_big(show: Show) -> bool:
     return compiled_available() and output_rows(show) >= COMPILED_MIN_ROWS
 
 
-def _part_rows(task, compiled: bool) -> Iterator[memoryview]:
-    """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk."""
-    return (setpoint_rows(samples, task[3], compiled) for samples in part_samples(task))
+def _part_rows(task, compiled: bool) -> Iterator[Any]:
+    """The setpoint rows of the output grid's samples a..b-1, evaluated chunk by chunk, as
+    consecutive buffers."""
+    return (part for samples in part_samples(task) for part in setpoint_rows(samples, task[3], compiled))
 
 
 def _setpoint_task(task, compiled: bool) -> bytes:
