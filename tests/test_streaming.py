@@ -1,5 +1,6 @@
 """Streaming evaluation: the show is sampled, checked and written in chunks, and the result does
-not depend on the chunk size (a sample's numbers never depend on the samples evaluated with it)."""
+not depend on the chunk size beyond rounding (a sample's numbers agree to ulps whichever
+samples share its matrix products)."""
 
 from __future__ import annotations
 

@@ -170,8 +170,8 @@ class PiecewisePolynomial:
                 tau = (t[sel] - self.breaks[s]) / h_all[s]
                 vander = np.cumprod(np.concatenate([np.ones((tau.size, 1)), np.repeat(tau[:, None], deg, axis=1)], axis=1), axis=1)
                 # a single row would go to BLAS's matrix-vector kernel, which rounds differently
-                # from the matrix-matrix one: pad it, so a sample's numbers never depend on which
-                # other samples share its call (chunked evaluation is bit-identical)
+                # from the matrix-matrix one: pad it (other row counts still take other SIMD
+                # paths on some CPUs, so chunked evaluation agrees to ulps, not bit for bit)
                 rows = vander if tau.size > 1 else np.vstack([vander, vander])
                 vals = (rows @ self._piece_matrix(s, ks, shift, coeffs))[: tau.size]  # (T_s, k*V)
                 # times in order (the usual case) make the piece's samples one slice: no gather

@@ -128,7 +128,8 @@ def evaluate_chunks(vrb: VrbTrajectory, local: PiecewisePolynomial, grid: Grid, 
                     chunk: int, a: int = 0, b: int | None = None) -> Iterator[Samples]:
     """:func:`evaluate` over the grid's samples a..b-1 (all by default) in consecutive chunks of
     at most ``chunk`` samples (memory bounded by the chunk, whatever the grid's length). A
-    sample's numbers do not depend on the chunk it is evaluated in."""
+    sample's numbers depend on its chunk only to rounding (matrix products of other row counts
+    round differently; the tasks' chunks never depend on who runs them)."""
     span = chunk * max(1, VRB_SPAN_SAMPLES // chunk)
     for t in grid.chunks(span, a, b):
         state = vrb.state(t)
