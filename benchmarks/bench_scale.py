@@ -104,6 +104,25 @@ def tree_rss_kb(pid: int) -> int:
     return total
 
 
+def tree_cpu_s(pid: int) -> float:
+    """CPU seconds (user and system) of a process and its living descendants so far, and of
+    the children it has waited for (Linux's /proc; the kernel's own flusher threads are not in it)."""
+    total, stack = 0.0, [pid]
+    tick = os.sysconf("SC_CLK_TCK")
+    while stack:
+        p = stack.pop()
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += sum(int(x) for x in fields[11:15]) / tick  # utime, stime, cutime, cstime
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    stack += [int(c) for c in f.read().split()]
+        except OSError:
+            continue
+    return total
+
+
 def run_cli(args: list[str]) -> dict:
     """Run ``python -m vrbopt ARGS``: wall time, exit code and the peak memory of its process tree."""
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
@@ -226,7 +245,9 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
     """A big setpoints.csv against ``cp`` of the same file, in MB/s: the table written, then
     published (manifest and fsync, as ``vrbopt solve`` leaves it: on the disk), with 1 and 2 warm
     workers; ``cp`` of the published table to a new file, then fsync-ed. Medians of ``repeat``,
-    each from a synced disk."""
+    each from a synced disk. With each, the CPU seconds per GB it cost this process tree (the
+    workers' and cp's included): on a machine whose cores are busy making the text, what the
+    kernel's write path costs a process decides how near the disk's speed a table can come."""
     from vrbopt.outputs.files import OutputFolder
 
     result = solve_show(load_show(spec))
@@ -236,24 +257,28 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
             executor.start(warm_worker)
             list(executor.map(abs, range(workers)))
             times: dict[str, list[float]] = {"table": [], "published": [], "cp": [], "cp + fsync": []}
+            cpu: dict[str, list[float]] = {"published": [], "cp + fsync": []}
             for _ in range(repeat):
                 subprocess.run(["sync"], check=True)
-                t0 = time.perf_counter()
+                c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
                 with OutputFolder(work / "disk", force=True) as folder:
                     write_setpoints_csv(result, folder.path / "setpoints.csv", executor)
                     times["table"].append(time.perf_counter() - t0)
                 times["published"].append(time.perf_counter() - t0)
+                cpu["published"].append(tree_cpu_s(os.getpid()) - c0)
                 table = work / "disk" / "setpoints.csv"
                 size = table.stat().st_size
                 subprocess.run(["sync"], check=True)
-                t0 = time.perf_counter()
+                c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
                 subprocess.run(["cp", str(table), str(work / "copy.csv")], check=True)
                 times["cp"].append(time.perf_counter() - t0)
                 _fsync(work / "copy.csv")
                 times["cp + fsync"].append(time.perf_counter() - t0)
+                cpu["cp + fsync"].append(tree_cpu_s(os.getpid()) - c0)
                 (work / "copy.csv").unlink()
                 shutil_rm(work / "disk")
             out[workers] = {name: size / statistics.median(v) / 1e6 for name, v in times.items()}
+            out[workers]["cpu_s_per_gb"] = {name: statistics.median(v) / (size / 1e9) for name, v in cpu.items()}
     out["bytes"] = size
     return out
 
@@ -344,6 +369,9 @@ def main() -> int:
         m = r[workers]
         print(f"  {workers} worker(s): table {m['table']:5.0f}, published (manifest, fsync) {m['published']:5.0f}; "
               f"cp {m['cp']:5.0f}, cp + fsync {m['cp + fsync']:5.0f}")
+        c = m["cpu_s_per_gb"]
+        print(f"    CPU s per GB: published {c['published']:.2f}, cp + fsync {c['cp + fsync']:.2f}; cores the table "
+              f"would need at cp + fsync's speed: {c['published'] * m['cp + fsync'] / 1e3:.1f}")
 
     report["memory"] = {}
     for fmt in ("csv", "parquet"):
