@@ -188,7 +188,7 @@ def test_bad_executor_flags_are_named(tmp_path, capsys, flags, message):
 FAULTS = """
 import resource, sys
 import numpy as np
-from vrbopt.executor import dynamic_allocator
+from vrbopt.executor import task_allocator
 
 def faults():
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -198,16 +198,15 @@ def faults():
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
 
 fixed = faults()
-done = dynamic_allocator()
-print(fixed, done, faults(), dynamic_allocator())
+done = task_allocator()
+print(fixed, done, faults(), task_allocator())
 """
 
 
-def test_a_worker_started_with_dasks_malloc_threshold_gets_the_dynamic_allocator_back():
+def test_a_worker_started_with_dasks_malloc_threshold_gets_a_heap_for_its_arrays():
     """Dask's nanny starts workers with MALLOC_TRIM_THRESHOLD_=65536, which pins glibc's mmap
     threshold at 128 KiB: every 1 MiB array then faults its 256 pages in afresh. After
-    dynamic_allocator() (run once before a worker's first task) the heap reuses them; without the
-    variable it changes nothing."""
+    task_allocator() (run once before a worker's first task) the heap reuses them."""
     import os
     import subprocess
     import sys
@@ -216,10 +215,46 @@ def test_a_worker_started_with_dasks_malloc_threshold_gets_the_dynamic_allocator
     out = subprocess.run([sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True).stdout
     fixed, done, dynamic, again = out.split()
     assert int(fixed) >= 200 * 200 and done == "True" and int(dynamic) < 2_000 and again == "False", out
-    env.pop("MALLOC_TRIM_THRESHOLD_")
-    out = subprocess.run([sys.executable, "-c", FAULTS], env=env, capture_output=True, text=True, check=True).stdout
-    plain, done, _, _ = out.split()
-    assert int(plain) < 2_000 and done == "False", out
+
+
+TOP = """
+import resource, sys
+import numpy as np
+from vrbopt import executor
+
+def part():  # a table task's text and columns: 12 arrays of 2 MiB written, then freed together
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(20):
+        held = [np.ones(1 << 18) for _ in range(12)]
+        del held
+        executor.release_memory()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+held = np.ones(1 << 18)  # glibc's threshold raised by a first free: the arrays come from the heap
+del held
+if sys.argv[1] == "set":
+    executor.task_allocator()
+part()  # the first part's pages are new either way
+print(part())
+"""
+
+
+def test_a_tasks_memory_freed_at_the_top_of_the_heap_serves_the_next_task():
+    """A part's arrays freed together leave 24 MiB free at the heap's top: glibc's own free()
+    trims it (past twice its mmap threshold) and the next part faults every page in again (a
+    quarter of a big table's time went to it); with task_allocator() the pages are reused."""
+    import subprocess
+    import sys
+
+    from vrbopt import executor
+
+    if executor._glibc("mallopt") is None:
+        pytest.skip("glibc's mallopt is not here")
+    counts = {}
+    for mode in ("set", "glibc"):
+        out = subprocess.run([sys.executable, "-c", TOP, mode], capture_output=True, text=True, check=True).stdout
+        counts[mode] = int(out)
+    assert counts["glibc"] > 20 * 6_000 and counts["set"] < 2_000, counts  # 24 MiB are 6,144 pages
 
 
 KEEP = """

@@ -85,34 +85,38 @@ def release_memory() -> None:
     _TRIM(0)
 
 
-#: glibc's mallopt parameters, and the ceilings its dynamic thresholds reach on 64-bit systems.
+#: glibc's mallopt parameters, and the ceiling its dynamic mmap threshold reaches on 64-bit systems.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-_MMAP_CEILING, _TRIM_CEILING = 32 << 20, 64 << 20
+_MMAP_CEILING = 32 << 20
 _allocator_set = False
 
 
-def dynamic_allocator() -> bool:
-    """Undo a fixed malloc threshold in this process (once; glibc only), returns whether it did.
+def task_allocator() -> bool:
+    """Set glibc's allocator for the tasks of the process that runs them, a worker or this one
+    (once; glibc only), returns whether it did: arrays
+    up to 32 MiB from the heap, and freed memory at the heap's top kept up to
+    :data:`KEEP_FREE_BYTES` (:func:`release_memory` gives back the rest after each task).
 
-    Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536. Any such variable turns off
-    glibc's dynamic mmap threshold, which then stays at 128 KiB: every array above it is a fresh
-    mmap whose pages fault in again and are unmapped when freed (measured here: the sampling and
-    checks 5x slower, a whole show 3.8x slower than local processes on the same cores). The
-    thresholds are set to the ceilings the dynamic ones reach (32 MiB mmap, 64 MiB trim); memory
-    is still given back after each task (:func:`release_memory`)."""
+    Left alone, glibc trims the heap's top in free() once more than twice its mmap threshold
+    (about 20 MB after a table's first part) lies free there: a table task's text and columns,
+    freed together at the end of a part, were given back and faulted in again by the next, 770,000
+    page faults and 2.2 s of kernel time per 2.9 GB table with 2 workers (a quarter of the
+    table's time). Dask's nanny also starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which
+    turns off the dynamic mmap threshold (128 KiB for good: every array a fresh mmap, the checks
+    5x slower); this sets both thresholds either way."""
     global _allocator_set
-    if _allocator_set or not any(k in os.environ for k in ("MALLOC_TRIM_THRESHOLD_", "MALLOC_MMAP_THRESHOLD_")):
+    if _allocator_set:
         return False
     _allocator_set = True
     mallopt = _glibc("mallopt")
     return mallopt is not None and bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_CEILING)) \
-        and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_CEILING))
+        and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREE_BYTES))
 
 
 def _run_task(fn: Callable, task: Any) -> Any:
-    """A task in a worker (the allocator's thresholds dynamic again where a launcher fixed them),
-    its freed memory given back when it is done."""
-    dynamic_allocator()
+    """A task in a worker (the allocator set for tasks, :func:`task_allocator`), its freed
+    memory beyond :data:`KEEP_FREE_BYTES` given back when it is done."""
+    task_allocator()
     result = fn(task)
     release_memory()
     return result
@@ -157,6 +161,7 @@ class Serial:
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         """fn over the tasks, results in order. ``worthwhile`` False: the tasks are too small to
         pay for sending them away (a local pool runs them here; a cluster asked for runs them)."""
+        task_allocator()  # this process runs the tasks
         for task in tasks:
             yield fn(task)
             release_memory()
