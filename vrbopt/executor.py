@@ -85,17 +85,17 @@ def release_memory() -> None:
     _TRIM(0)
 
 
-#: glibc's mallopt parameters, and the ceiling its dynamic mmap threshold reaches on 64-bit systems.
+#: glibc's mallopt parameters, and the ceilings its dynamic thresholds reach on 64-bit systems.
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-_MMAP_CEILING = 32 << 20
+_MMAP_CEILING, _TRIM_CEILING = 32 << 20, 64 << 20
 _allocator_set = False
 
 
 def task_allocator() -> bool:
     """Set glibc's allocator for the tasks of the process that runs them, a worker or this one
-    (once; glibc only), returns whether it did: arrays
-    up to 32 MiB from the heap, and freed memory at the heap's top kept up to
-    :data:`KEEP_FREE_BYTES` (:func:`release_memory` gives back the rest after each task).
+    (once; glibc only), returns whether it did: arrays up to 32 MiB from the heap, and up to 64
+    MiB free at the heap's top kept there (the ceilings glibc's dynamic thresholds reach), beyond
+    what :func:`release_memory` keeps after each task.
 
     Left alone, glibc trims the heap's top in free() once more than twice its mmap threshold
     (about 20 MB after a table's first part) lies free there: a table task's text and columns,
@@ -110,7 +110,7 @@ def task_allocator() -> bool:
     _allocator_set = True
     mallopt = _glibc("mallopt")
     return mallopt is not None and bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_CEILING)) \
-        and bool(mallopt(_M_TRIM_THRESHOLD, KEEP_FREE_BYTES))
+        and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_CEILING))
 
 
 def _run_task(fn: Callable, task: Any) -> Any:
