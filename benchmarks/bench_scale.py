@@ -233,14 +233,6 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
     return out
 
 
-def _fsync(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
     """A big setpoints.csv against ``cp`` of the same file, in MB/s: the table written, then
     published (manifest and fsync, as ``vrbopt solve`` leaves it: on the disk), with 1 and 2 warm
@@ -248,7 +240,7 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
     each from a synced disk. With each, the CPU seconds per GB it cost this process tree (the
     workers' and cp's included): on a machine whose cores are busy making the text, what the
     kernel's write path costs a process decides how near the disk's speed a table can come."""
-    from vrbopt.outputs.files import OutputFolder
+    from vrbopt.outputs.files import OutputFolder, fsync_path
 
     result = solve_show(load_show(spec))
     out: dict = {}
@@ -272,7 +264,7 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
                 c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
                 subprocess.run(["cp", str(table), str(work / "copy.csv")], check=True)
                 times["cp"].append(time.perf_counter() - t0)
-                _fsync(work / "copy.csv")
+                fsync_path(work / "copy.csv")
                 times["cp + fsync"].append(time.perf_counter() - t0)
                 cpu["cp + fsync"].append(tree_cpu_s(os.getpid()) - c0)
                 (work / "copy.csv").unlink()

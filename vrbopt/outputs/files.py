@@ -316,7 +316,8 @@ def start_writeback(fd: int, offset: int, length: int) -> bool:
     return function is not None and function(fd, offset, length, _SYNC_FILE_RANGE_WRITE) == 0
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_path(path: Path) -> None:
+    """fsync a file or a folder by its path (opened read-only: a folder cannot be opened to write)."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -449,7 +450,7 @@ class OutputFolder:
         for p in result.iterdir():
             with open(p, "rb") as f:
                 os.fsync(f.fileno())
-        _fsync_dir(result)
+        fsync_path(result)
         if not self.force:  # again: files may have been added while the show was solved
             refuse_foreign("--out", self.target, self.target)
         if not self.target.exists():
@@ -460,4 +461,4 @@ class OutputFolder:
             assert self._area is not None
             os.rename(self.target, self._area / "previous")
             os.rename(result, self.target)
-        _fsync_dir(self.target.parent)
+        fsync_path(self.target.parent)
