@@ -307,7 +307,10 @@ def test_a_team_failing_together_costs_the_sum_of_its_vehicles_and_gets_their_ve
 
 def test_the_windows_the_transitions_certified_are_the_show_certificates_own(paper_result):
     """The show's certificate takes the intervals of a transition that its method's re-check
-    certified from that re-check: the same certificate, bit for bit, as computing them again."""
+    certified from that re-check: the same certificate as computing them again, the same
+    intervals and violations, the worst margins at the same times and to rounding (the re-check
+    evaluates its window in other row counts, which BLAS rounds differently on some CPUs: an ulp
+    apart on an AMD EPYC with AVX-512)."""
     from vrbopt.certificate import certify_limits
 
     r = paper_result
@@ -317,4 +320,9 @@ def test_the_windows_the_transitions_certified_are_the_show_certificates_own(pap
                            r.show.ground_z_m)
     got = r.diagnostics.limits
     assert got.intervals == again.intervals and got.violations == again.violations
-    assert got.worst == again.worst  # Margin dataclasses: margin, value, limit and time equal
+    assert got.worst.keys() == again.worst.keys()
+    for name, m in got.worst.items():
+        a = again.worst[name]
+        assert (m.time_s, m.limit) == (a.time_s, a.limit), name
+        assert m.value == pytest.approx(a.value, rel=1e-12, abs=1e-12) and m.margin == pytest.approx(a.margin, rel=1e-12,
+                                                                                                     abs=1e-12), name
