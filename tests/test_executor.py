@@ -79,19 +79,54 @@ def test_a_table_that_fails_half_way_leaves_nothing(tmp_path, small_tasks, monke
     assert taken and list(tmp_path.iterdir()) == []
 
 
-def test_a_table_written_in_turn_is_the_serial_table_and_its_digest_is_remembered(tmp_path, small_tasks):
+@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("direct", [False, True], ids=["page cache", "direct I/O"])
+def test_a_table_written_in_turn_is_the_serial_table_and_its_digest_is_remembered(tmp_path, small_tasks, direct,
+                                                                                  workers, monkeypatch):
     """The parent reads each part back as its task returns, for the manifest's digest: the
-    remembered digest is the file's, and the file is the table one process writes."""
+    remembered digest is the file's, and the file is the table one process writes, through the
+    page cache and with direct I/O (the last part's last bytes written by the parent), with 2
+    workers and with 1 (which runs the parts in the parent itself)."""
     import hashlib
 
+    probe = tmp_path / "probe"
+    probe.write_bytes(b"")
+    if direct and not files.takes_direct_io(probe):
+        pytest.skip("this file system takes no direct I/O")
+    probe.unlink()
+    chosen = []
+    monkeypatch.setattr(tables, "takes_direct_io", lambda path: chosen.append(path) or direct)
     result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
-    with LocalProcesses(2) as local:
+    with LocalProcesses(workers) as local:
         path = tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", local)
     data = path.read_bytes()
     assert columns.row_tasks(result)[1] > 5
     assert data == b"".join(bytes(part) for part in tables.setpoints_csv(result))
+    assert len(chosen) == 1 and len(data) % files.DIRECT_ALIGN  # a last part that ends short of a page
     st = path.stat()
     assert files._WRITTEN[(st.st_dev, st.st_ino)][1] == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def test_a_file_system_without_direct_io_is_told_apart(tmp_path, monkeypatch):
+    """takes_direct_io tries a page; a file system that refuses O_DIRECT (EINVAL at open, as
+    tmpfs did before Linux 6.6) is answered False and the file is left as it was."""
+    import errno
+
+    path = tmp_path / "table"
+    path.write_bytes(b"")
+    capable = files.takes_direct_io(path)  # ext4, this machine's disk: True
+    assert path.read_bytes() == b""
+    real_open = os.open
+
+    def refusing(name, flags, *args):
+        if flags & os.O_DIRECT:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_open(name, flags, *args)
+
+    monkeypatch.setattr(files.os, "open", refusing)
+    assert files.takes_direct_io(path) is False and path.read_bytes() == b""
+    if not capable:
+        pytest.skip("this file system takes no direct I/O: the refusal above was the real one's")
 
 
 def _die_at_part_3(indexed_task, **kwargs):  # a table's task whose worker is killed (the OOM killer)
@@ -115,11 +150,15 @@ def test_a_worker_killed_while_the_table_is_written_leaves_nothing(tmp_path, sma
     assert list(tmp_path.iterdir()) == []
 
 
-def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks, monkeypatch):
+@pytest.mark.parametrize("direct", [False, True], ids=["page cache", "direct I/O"])
+def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_tasks, monkeypatch, direct):
     """Part 1, computed first, waits for part 0's end, then writes after it: the table is the
     header and the parts in order, byte for byte as one process prints them, and only the last
-    part's turn file is left for the caller's clean-up. A part waiting in an abandoned table (its
-    folder renamed away) stops with an error instead of waiting for ever."""
+    part's turn file is left for the caller's clean-up. Through the page cache each part is
+    handed to the disk as it is written; with direct I/O whole pages are written and each part's
+    last bytes short of a page wait in its turn file for the next part (part 0 writes the
+    header). A part waiting in an abandoned table (its folder renamed away) stops with an error
+    instead of waiting for ever."""
     import threading
     import time
     import types
@@ -138,32 +177,44 @@ def test_parts_are_written_in_turn_whichever_is_computed_first(tmp_path, small_t
     first, second = next(tasks), next(tasks)
     table, turns = tmp_path / "table.csv", tmp_path / "turns"
     turns.mkdir()
-    table.write_bytes(tables._SETPOINT_HEADER)
+    table.write_bytes(b"")
+    if direct and not files.takes_direct_io(table):
+        pytest.skip("this file system takes no direct I/O")
+    header = b"" if direct else tables._SETPOINT_HEADER
+    table.write_bytes(header)
     ends = {}
     waiting = threading.Thread(target=lambda: ends.setdefault(1, tables._placed_setpoint_task(
-        (1, second), compiled=True, table=str(table), turns=str(turns))))
+        (1, second), compiled=True, table=str(table), turns=str(turns), direct=direct)))
     waiting.start()
     assert polling.wait(120.0)  # a bound for a broken build only: the wait takes milliseconds
-    assert waiting.is_alive() and table.stat().st_size == len(tables._SETPOINT_HEADER)  # part 1 waits
-    ends[0] = tables._placed_setpoint_task((0, first), compiled=True, table=str(table), turns=str(turns))
+    assert waiting.is_alive() and table.stat().st_size == len(header)  # part 1 waits
+    ends[0] = tables._placed_setpoint_task((0, first), compiled=True, table=str(table), turns=str(turns),
+                                           direct=direct)
     waiting.join()
+    (end_0, tail_0), (end_1, tail_1) = ends[0], ends[1]
     serial = b"".join(bytes(part) for part in tables.setpoints_csv(result))
-    expected = serial[:ends[1]]
-    assert n_tasks > 2 and table.read_bytes() == expected and len(expected) < len(serial)
-    assert serial[ends[0]:ends[1]] == tables._setpoint_task(second, True)  # part 1 right after part 0
+    assert n_tasks > 2 and end_1 < len(serial)
+    assert serial[end_0:end_1] == tables._setpoint_task(second, True)  # part 1 right after part 0
+    assert table.read_bytes() == serial[:end_1 - len(tail_1)]
     assert sorted(p.name for p in turns.iterdir()) == ["1"]
+    assert (turns / "1").read_bytes() == b"%d\n" % end_1 + tail_1
     start = len(tables._SETPOINT_HEADER)
-    assert handed == [(start, ends[0] - start), (ends[0], ends[1] - ends[0])]
+    if direct:
+        assert handed == [] and 0 < len(tail_0) < files.DIRECT_ALIGN and 0 < len(tail_1) < files.DIRECT_ALIGN
+        assert (end_0 - len(tail_0)) % files.DIRECT_ALIGN == (end_1 - len(tail_1)) % files.DIRECT_ALIGN == 0
+        assert tail_1 == serial[end_1 - len(tail_1):end_1]
+    else:
+        assert tail_0 == tail_1 == b"" and handed == [(start, end_0 - start), (end_0, end_1 - end_0)]
 
     polling.clear()
     failed = []
     waiting = threading.Thread(target=lambda: failed.append(pytest.raises(RuntimeError, tables._placed_setpoint_task,
-        (5, second), compiled=True, table=str(table), turns=str(turns))))
+        (5, second), compiled=True, table=str(table), turns=str(turns), direct=direct)))
     waiting.start()
     assert polling.wait(120.0)  # a bound for a broken build only: the wait takes milliseconds
     turns.rename(tmp_path / "gone")
     waiting.join()
-    assert failed and "abandoned" in str(failed[0].value) and table.read_bytes() == expected
+    assert failed and "abandoned" in str(failed[0].value) and table.read_bytes() == serial[:end_1 - len(tail_1)]
 
 
 def test_workers_flag_gives_the_same_files(tmp_path):

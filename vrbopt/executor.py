@@ -154,9 +154,10 @@ class Serial:
     """Every task in this process, in order."""
 
     workers = 1
-    #: Whether tasks run apart from this process but on its file system, so that a large result
-    #: is cheaper written there than sent back (see :func:`vrbopt.outputs.tables.write_setpoints_csv`).
-    shares_files = False
+    #: Whether tasks run on this process's file system (here, or in local workers), so that a
+    #: large result is written into its file by the task (see
+    #: :func:`vrbopt.outputs.tables.write_setpoints_csv`) instead of handed back to be written.
+    shares_files = True
 
     def map(self, fn: Callable, tasks: Iterable, window: int | None = None, worthwhile: bool = True) -> Iterator[Any]:
         """fn over the tasks, results in order. ``worthwhile`` False: the tasks are too small to
@@ -197,8 +198,6 @@ def _windowed(submit: Callable, result: Callable, fn: Callable, tasks: Iterable,
 
 class LocalProcesses(Serial):
     """A pool of ``workers`` fresh processes (spawned: no state inherited from this one)."""
-
-    shares_files = True
 
     def __init__(self, workers: int):
         self.workers = workers
@@ -367,6 +366,8 @@ class DaskCluster(Serial):
     version, is refused before any work), and each task during the run (:data:`DASK_TASK_S`; a
     cluster left with no worker for :data:`DASK_NO_WORKER_S` is lost). A problem before the work
     is a UsageError (exit 2); one during it an ExecutionError (exit 1)."""
+
+    shares_files = False  # a worker may be on another machine
 
     def __init__(self, address: str | None = None, client=None):
         if client is None:

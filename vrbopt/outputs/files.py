@@ -33,6 +33,7 @@ import errno
 import fcntl
 import hashlib
 import json
+import mmap
 import os
 import re
 import secrets
@@ -314,6 +315,57 @@ def start_writeback(fd: int, offset: int, length: int) -> bool:
     fsync still reports any write error, so a refusal here is left to it."""
     function = _sync_file_range()
     return function is not None and function(fd, offset, length, _SYNC_FILE_RANGE_WRITE) == 0
+
+
+#: Direct I/O's unit: offsets, lengths and buffer addresses of direct reads and writes are
+#: multiples of it (the page size, a multiple of a disk's logical block).
+DIRECT_ALIGN = mmap.PAGESIZE
+
+
+def takes_direct_io(path: str | Path) -> bool:
+    """Whether the (empty) file ``path`` takes direct writes and reads (Linux's O_DIRECT: the
+    page cache bypassed), tried with one page at its start and truncated again; False where the
+    system or the file system has none (tmpfs before Linux 6.6, most network file systems)."""
+    if not hasattr(os, "O_DIRECT"):
+        return False
+    page = mmap.mmap(-1, DIRECT_ALIGN)  # page-aligned, zeros
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_DIRECT)
+        try:
+            written = os.pwrite(fd, page, 0)
+            read = os.preadv(fd, [page], 0)
+            os.ftruncate(fd, 0)
+        finally:
+            os.close(fd)
+    except OSError:
+        return False
+    finally:
+        page.close()
+    return written == read == DIRECT_ALIGN
+
+
+_staging: mmap.mmap | None = None
+
+
+def aligned_buffer(size: int) -> mmap.mmap:
+    """A page-aligned buffer of at least ``size`` bytes for direct I/O, this process's one
+    (grown when a bigger one is asked for, reused otherwise: a table's parts are of a size)."""
+    global _staging
+    if _staging is None or len(_staging) < size:
+        if _staging is not None:
+            _staging.close()
+        _staging = mmap.mmap(-1, max(DIRECT_ALIGN, -(-size // DIRECT_ALIGN) * DIRECT_ALIGN))
+    return _staging
+
+
+def pwrite_all(fd: int, data, offset: int) -> int:
+    """Write all of ``data`` (a buffer) at ``offset`` of ``fd``; returns where it ends."""
+    view = memoryview(data).cast("B")
+    while view:
+        n = os.pwrite(fd, view, offset)
+        offset += n
+        view = view[n:]
+    return offset
 
 
 def fsync_path(path: Path) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import mmap
 import os
 import shutil
 import tempfile
@@ -30,7 +31,16 @@ from ..sim.closed_loop import SimulationResult
 from ..spec import Show, output_rows
 from ..vrb import VrbState
 from .columns import SETPOINT_COLUMNS, part_samples, row_tasks, setpoint_values, vrb_columns, vrb_values
-from .files import open_atomic, remember_digest, start_writeback, write_atomic
+from .files import (
+    DIRECT_ALIGN,
+    aligned_buffer,
+    open_atomic,
+    pwrite_all,
+    remember_digest,
+    start_writeback,
+    takes_direct_io,
+    write_atomic,
+)
 from .numtext import COMPILED_MIN_ROWS, Labels, compiled_available, format_parts, format_rows, load_kernel
 from .parquet import write_parquet_tables
 
@@ -103,37 +113,54 @@ def setpoints_csv(result: ShowResult, executor: Serial | None = None) -> Iterato
 
 def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial | None = None) -> Path:
     """Write ``setpoints.csv`` (atomically, see :func:`.files.write_atomic`): the bytes of
-    :func:`setpoints_csv`. Workers on this machine write their parts into the table themselves,
-    in turn (see :func:`_placed_setpoint_task`): sent back through a pipe, the text (about 480
-    bytes a row) cost this process a third of a core in copies, and copied in from part files a
-    second copy of the whole table, on a machine whose cores the workers need. Each worker hands
-    its part to the disk as it writes it (:func:`.files.start_writeback`), and this process reads
-    each part back as its task returns for the manifest's digest (:func:`.files.remember_digest`),
-    so publishing neither waits for gigabytes of dirty pages nor reads the table again."""
+    :func:`setpoints_csv`. Tasks on this machine (in local workers or here) write their parts
+    into the table themselves, in turn (see :func:`_placed_setpoint_task`): sent back through a
+    pipe, the text (about 480 bytes a row) cost this process a third of a core in copies, and
+    copied in from part files a second copy of the whole table, on a machine whose cores the
+    workers need. A cluster's workers send their parts back.
+
+    Where the file system takes direct I/O (:func:`.files.takes_direct_io`), the parts go to the
+    disk past the page cache: a buffered write cost the workers 0.9-3 core-seconds per GB in the
+    kernel here, a direct one about 0.15, on cores the text needs. This process then reads each
+    part back from the disk as its task returns, for the manifest's digest
+    (:func:`.files.remember_digest`). Otherwise each worker hands its part to the disk as it
+    writes it (:func:`.files.start_writeback`) and the part is read back from the page cache.
+    Either way publishing neither waits for gigabytes of dirty pages nor reads the table again."""
     executor = executor or Serial()
     tasks, n_tasks = row_tasks(result)
-    # one part is computed here anyway; without pwrite (not Unix) the parts come back through pipes
+    # one part is written as it comes; without pwrite (not Unix) the parts come back through pipes
     if not executor.shares_files or n_tasks <= 1 or not hasattr(os, "pwrite"):
         return write_atomic(path, setpoints_csv(result, executor))
     path = Path(path)
     turns = Path(tempfile.mkdtemp(prefix=f".{path.name}.turns-", dir=path.parent))
-    digest = hashlib.sha256(_SETPOINT_HEADER)  # of each part as it is in the file, in turn
+    digest = hashlib.sha256()  # of each part as it is in the file, in turn
     try:
-        with open_atomic(path) as f, open(f.name, "rb") as written:
-            f.write(_SETPOINT_HEADER)
-            f.flush()  # at offset 0, before any part
-            task = partial(_placed_setpoint_task, compiled=is_big(result.show), table=f.name, turns=str(turns))
-            size = len(_SETPOINT_HEADER)
-            for end in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
-                                total=n_tasks, desc="setpoints.csv"):
-                # each part is in the table once its task returns: read back (from the page
-                # cache) while the workers compute the next, not all at the end for the manifest
-                while size < end:
-                    block = os.pread(written.fileno(), min(end - size, 1 << 20), size)
-                    if not block:
-                        raise OSError(f"{path}: the table ends at byte {size}, its part at {end}")
-                    digest.update(block)
-                    size += len(block)
+        with open_atomic(path) as f:
+            direct = takes_direct_io(f.name)
+            if not direct:
+                f.write(_SETPOINT_HEADER)
+                f.flush()  # at offset 0, before any part
+            task = partial(_placed_setpoint_task, compiled=is_big(result.show), table=f.name, turns=str(turns),
+                           direct=direct)
+            read_back = os.open(f.name, os.O_RDONLY | (os.O_DIRECT if direct else 0))
+            # its own page-aligned block: with one worker the parts are made in this process,
+            # in its staging buffer (files.aligned_buffer)
+            block = mmap.mmap(-1, _READ_BACK_BYTES)
+            try:
+                size, end, tail = 0, 0, b""
+                for end, tail in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
+                                          total=n_tasks, desc="setpoints.csv"):
+                    # the part is in the table once its task returns but for its last bytes
+                    # short of a whole page (``tail``, written by the next part): read back
+                    # while the workers compute the next, not all at the end for the manifest
+                    size = _read_back(read_back, block, digest, size, end - len(tail))
+            finally:
+                os.close(read_back)
+                block.close()
+            if tail:  # the last part's last bytes: nothing comes after them to write them
+                pwrite_all(f.fileno(), tail, end - len(tail))
+                digest.update(tail)
+                size = end
         remember_digest(path, size, digest)
     finally:
         # renamed first: a worker still running after a failure then finds no folder to wait in
@@ -145,6 +172,25 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
             gone = turns
         shutil.rmtree(gone, ignore_errors=True)
     return path
+
+
+#: Bytes read back at a time for the digest (a multiple of :data:`.files.DIRECT_ALIGN`): a direct
+#: read waits for the disk, so few and large (8 MiB read 5-10 % faster tables than 1 MiB here).
+_READ_BACK_BYTES = 8 << 20
+
+
+def _read_back(fd: int, block, digest, size: int, end: int) -> int:
+    """Feed bytes ``size..end-1`` of the table ``fd`` to ``digest`` through ``block`` (a buffer,
+    page-aligned for a file opened for direct reads, whose reads are then of whole pages: size
+    and end are multiples of a page there); returns ``end``."""
+    with memoryview(block) as view:  # released before the block is closed
+        while size < end:
+            n = os.preadv(fd, [view[: min(end - size, len(view))]], size)
+            if not n:
+                raise OSError(f"the table being written ends at byte {size}, its part at {end}")
+            digest.update(view[:n])
+            size += n
+    return size
 
 
 def warm_worker(printer: bool = True, checks: bool = False) -> None:
@@ -177,46 +223,68 @@ def _setpoint_task(task, compiled: bool) -> bytes:
 TURN_POLL_S = 0.0005
 
 
-def _placed_setpoint_task(indexed_task, compiled: bool, table: str, turns: str) -> int:
+def _placed_setpoint_task(indexed_task, compiled: bool, table: str, turns: str, direct: bool = False
+                          ) -> tuple[int, bytes]:
     """Part ``k`` of the table (``indexed_task`` = (k, task)), written into the file ``table``
-    where part ``k - 1`` ended, once that part is written; returns where this part ends.
+    where part ``k - 1`` ended, once that part is written; returns where this part ends and,
+    with ``direct``, its last bytes short of a whole page, which the next part writes.
 
     Parts are computed in any order but written in turn: part ``k - 1``'s end offset is in the
     file ``turns/k-1`` (written aside and renamed, so it is read whole), which this task removes
     and replaces by ``turns/k``. Part 0 starts after the header. The tasks are submitted in
     order and a worker runs one at a time, so part ``k - 1`` is running or done while ``k``
-    waits; if the table fails, the folder ``turns`` is renamed away and a waiting task stops."""
+    waits; if the table fails, the folder ``turns`` is renamed away and a waiting task stops.
+
+    With ``direct`` the part is written past the page cache (O_DIRECT), in whole pages from a
+    page-aligned buffer: it begins with the bytes part ``k - 1`` left over (kept after its end
+    offset in its turn file; part 0's are the header) and leaves its own in its turn file."""
     k, task = indexed_task
     text = list(_part_rows(task, compiled))  # about 15 MB: one part waits in memory for its turn
     folder = Path(turns)
-    start = len(_SETPOINT_HEADER)
+    start, before = len(_SETPOINT_HEADER), (_SETPOINT_HEADER if direct else b"")
     if k:
         previous = folder / str(k - 1)
         while True:
             try:
-                start = int(previous.read_text())
+                line, _, before = previous.read_bytes().partition(b"\n")
+                start = int(line)
                 break
             except FileNotFoundError:
                 if not folder.is_dir():
                     raise RuntimeError("the table was abandoned") from None
                 time.sleep(TURN_POLL_S)
         previous.unlink()
-    fd = os.open(table, os.O_WRONLY)
-    end = start
-    try:
-        for rows in text:
-            view = memoryview(rows).cast("B")
-            while view:
-                n = os.pwrite(fd, view, end)
-                end += n
-                view = view[n:]
-        start_writeback(fd, start, end - start)
-    finally:
-        os.close(fd)
+    after = b""
+    if direct:
+        views = [memoryview(rows).cast("B") for rows in text]
+        total = len(before) + sum(len(v) for v in views)
+        staged = aligned_buffer(total)
+        staged[: len(before)] = before
+        at = len(before)
+        for v in views:
+            staged[at: at + len(v)] = v
+            at += len(v)
+        whole = total - total % DIRECT_ALIGN
+        after = bytes(staged[whole:total])
+        fd = os.open(table, os.O_WRONLY | os.O_DIRECT)
+        try:
+            pwrite_all(fd, memoryview(staged)[:whole], start - len(before))
+        finally:
+            os.close(fd)
+        end = start - len(before) + total
+    else:
+        fd = os.open(table, os.O_WRONLY)
+        end = start
+        try:
+            for rows in text:
+                end = pwrite_all(fd, rows, end)
+            start_writeback(fd, start, end - start)
+        finally:
+            os.close(fd)
     aside = folder / f"{k}.tmp"
-    aside.write_text(str(end))
+    aside.write_bytes(b"%d\n" % end + after)
     os.rename(aside, folder / str(k))
-    return end
+    return end, after
 
 
 def vrb_csv(result: ShowResult) -> Iterator[str | bytes | memoryview]:
