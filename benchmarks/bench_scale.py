@@ -20,7 +20,9 @@ Run from the repository root (the ``cluster`` extra for the Dask line: ``pip ins
    peak with 2 workers: CSV at 5 Hz, Parquet and CSV at 100 Hz (left out with ``--quick``).
 6. The files of ``grid_25`` with 1 process, 2 worker processes and a Dask LocalCluster: equal?
 7. (after 2) A 2.9 GB setpoints.csv (the 1-minute hold) written and published as ``vrbopt solve``
-   does (manifest, fsync) with 1 and 2 workers, against ``cp`` of it with and without fsync.
+   does (manifest, fsync) with 1 and 2 workers, against ``cp`` of it with and without fsync, the
+   same text made by the same workers and dropped (the ceiling the cores set) and as many bytes
+   written straight to the disk past the page cache (the disk's own speed).
 
 Whole runs are single runs (minutes each); the machine is shared, so expect 10-30 % between runs.
 """
@@ -58,7 +60,14 @@ from vrbopt.checks import TOLERANCE, Margin, Violation, _episodes, actuator_quan
 from vrbopt.executor import DaskCluster, LocalProcesses, Serial  # noqa: E402
 from vrbopt.outputs.columns import part_samples, row_tasks  # noqa: E402
 from vrbopt.outputs.numtext import load_kernel  # noqa: E402
-from vrbopt.outputs.tables import setpoint_rows, setpoints_csv, warm_worker, write_outputs, write_setpoints_csv  # noqa: E402
+from vrbopt.outputs.tables import (  # noqa: E402
+    _part_rows,
+    setpoint_rows,
+    setpoints_csv,
+    warm_worker,
+    write_outputs,
+    write_setpoints_csv,
+)
 from vrbopt.pipeline import plan_phases, solve_show, solve_vrb  # noqa: E402
 from vrbopt.sampling import Grid, evaluate, evaluate_chunks  # noqa: E402
 
@@ -234,9 +243,11 @@ def table_writing(spec: Path, work: Path, repeat: int) -> dict:
 
 
 def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
-    """A big setpoints.csv against ``cp`` of the same file, in MB/s: the table written, then
-    published (manifest and fsync, as ``vrbopt solve`` leaves it: on the disk), with 1 and 2 warm
-    workers; ``cp`` of the published table to a new file, then fsync-ed. Medians of ``repeat``,
+    """A big setpoints.csv against ``cp`` of the same file, in MB/s: the table's text made by the
+    workers and dropped; the table written, then published (manifest and fsync, as ``vrbopt
+    solve`` leaves it: on the disk), with 1 and 2 warm workers; ``cp`` of the published table to
+    a new file, then fsync-ed; as many bytes written from memory past the page cache (O_DIRECT,
+    then fsync: what the disk itself takes). Medians of ``repeat``,
     each from a synced disk. With each, the CPU seconds per GB it cost this process tree (the
     workers' and cp's included): on a machine whose cores are busy making the text, what the
     kernel's write path costs a process decides how near the disk's speed a table can come."""
@@ -248,9 +259,16 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
         with LocalProcesses(workers) as executor:
             executor.start(warm_worker)
             list(executor.map(abs, range(workers)))
-            times: dict[str, list[float]] = {"table": [], "published": [], "cp": [], "cp + fsync": []}
-            cpu: dict[str, list[float]] = {"published": [], "cp + fsync": []}
+            times: dict[str, list[float]] = {"text only": [], "table": [], "published": [], "cp": [], "cp + fsync": [],
+                                             "direct": []}
+            cpu: dict[str, list[float]] = {"text only": [], "published": [], "cp + fsync": [], "direct": []}
             for _ in range(repeat):
+                # the ceiling the cores set: every part made by the same workers and dropped
+                tasks, _ = row_tasks(result)
+                c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
+                made = sum(executor.map(_text_length, tasks, window=workers + 1))
+                times["text only"].append(time.perf_counter() - t0)
+                cpu["text only"].append(tree_cpu_s(os.getpid()) - c0)
                 subprocess.run(["sync"], check=True)
                 c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
                 with OutputFolder(work / "disk", force=True) as folder:
@@ -268,11 +286,42 @@ def disk_speed(spec: Path, work: Path, repeat: int) -> dict:
                 times["cp + fsync"].append(time.perf_counter() - t0)
                 cpu["cp + fsync"].append(tree_cpu_s(os.getpid()) - c0)
                 (work / "copy.csv").unlink()
+                # the disk itself: as many bytes from memory, past the page cache (dd oflag=direct)
+                subprocess.run(["sync"], check=True)
+                c0, t0 = tree_cpu_s(os.getpid()), time.perf_counter()
+                _direct_copy(work / "direct.bin", size)
+                times["direct"].append(time.perf_counter() - t0)
+                cpu["direct"].append(tree_cpu_s(os.getpid()) - c0)
+                (work / "direct.bin").unlink()
+                assert made < size < made + 1000  # the same text, and the header
                 shutil_rm(work / "disk")
             out[workers] = {name: size / statistics.median(v) / 1e6 for name, v in times.items()}
             out[workers]["cpu_s_per_gb"] = {name: statistics.median(v) / (size / 1e9) for name, v in cpu.items()}
     out["bytes"] = size
     return out
+
+
+def _text_length(task) -> int:
+    """Bytes of a setpoint table's part, made as a table's task makes it, then dropped."""
+    return sum(memoryview(rows).nbytes for rows in _part_rows(task, True))
+
+
+def _direct_copy(path: Path, size: int) -> None:
+    """Write ``size`` bytes (whole 8 MiB blocks and the rest rounded up to a page) to a new file
+    past the page cache, then fsync it."""
+    from vrbopt.outputs.files import DIRECT_ALIGN, aligned_buffer, pwrite_all
+
+    block = aligned_buffer(8 << 20)
+    block[:] = b"0" * len(block)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_DIRECT)
+    try:
+        at = 0
+        while at < size:
+            n = min(len(block), -(-(size - at) // DIRECT_ALIGN) * DIRECT_ALIGN)
+            at = pwrite_all(fd, memoryview(block)[:n], at)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def same_files(spec: Path, work: Path) -> dict:
@@ -359,11 +408,13 @@ def main() -> int:
     print(f"setpoints.csv of the 1-minute hold, {r['bytes'] / 1e9:.2f} GB, against cp of it (medians, MB/s)")
     for workers in (1, 2):
         m = r[workers]
-        print(f"  {workers} worker(s): table {m['table']:5.0f}, published (manifest, fsync) {m['published']:5.0f}; "
-              f"cp {m['cp']:5.0f}, cp + fsync {m['cp + fsync']:5.0f}")
+        print(f"  {workers} worker(s): text only {m['text only']:5.0f}, table {m['table']:5.0f}, published (manifest, "
+              f"fsync) {m['published']:5.0f}; cp {m['cp']:5.0f}, cp + fsync {m['cp + fsync']:5.0f}; the disk "
+              f"(direct) {m['direct']:5.0f}")
         c = m["cpu_s_per_gb"]
-        print(f"    CPU s per GB: published {c['published']:.2f}, cp + fsync {c['cp + fsync']:.2f}; cores the table "
-              f"would need at cp + fsync's speed: {c['published'] * m['cp + fsync'] / 1e3:.1f}")
+        print(f"    published / cp + fsync {m['published'] / m['cp + fsync']:.2f}, / text only "
+              f"{m['published'] / m['text only']:.2f}; CPU s per GB: text only {c['text only']:.2f}, published "
+              f"{c['published']:.2f}, cp + fsync {c['cp + fsync']:.2f}, direct {c['direct']:.2f}")
 
     report["memory"] = {}
     for fmt in ("csv", "parquet"):
