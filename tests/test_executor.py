@@ -107,6 +107,25 @@ def test_a_table_written_in_turn_is_the_serial_table_and_its_digest_is_remembere
     assert files._WRITTEN[(st.st_dev, st.st_ino)][1] == {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 
 
+def test_a_read_back_that_fails_fails_the_table_and_leaves_nothing(tmp_path, small_tasks, monkeypatch):
+    """The parts are read back for the digest by a thread while the next ones are made: a read
+    that fails there (an I/O error) fails the table with that error, and neither the table nor
+    a turn file nor their folder is left."""
+    result = solve_show(load_show(PROBLEMS / "grid_25.yaml"))
+    real, calls = tables._read_back, []
+
+    def failing(fd, block, digest, size, end):
+        calls.append(end)
+        if len(calls) == 2:
+            raise OSError(5, "Input/output error")
+        return real(fd, block, digest, size, end)
+
+    monkeypatch.setattr(tables, "_read_back", failing)
+    with pytest.raises(OSError, match="Input/output error"):
+        tables.write_setpoints_csv(result, tmp_path / "setpoints.csv", Serial())
+    assert len(calls) == 2 and list(tmp_path.iterdir()) == []
+
+
 def test_a_file_system_without_direct_io_is_told_apart(tmp_path, monkeypatch):
     """takes_direct_io tries a page; a file system that refuses O_DIRECT (EINVAL at open, as
     tmpfs did before Linux 6.6) is answered False and the file is left as it was."""

@@ -11,8 +11,10 @@ import hashlib
 import json
 import mmap
 import os
+import queue
 import shutil
 import tempfile
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from functools import partial
@@ -146,15 +148,18 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
             # its own page-aligned block: with one worker the parts are made in this process,
             # in its staging buffer (files.aligned_buffer)
             block = mmap.mmap(-1, _READ_BACK_BYTES)
+            digester = _Digester(read_back, block, digest)
             try:
-                size, end, tail = 0, 0, b""
+                end, tail = 0, b""
                 for end, tail in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
                                           total=n_tasks, desc="setpoints.csv"):
                     # the part is in the table once its task returns but for its last bytes
                     # short of a whole page (``tail``, written by the next part): read back
-                    # while the workers compute the next, not all at the end for the manifest
-                    size = _read_back(read_back, block, digest, size, end - len(tail))
+                    # while the next parts are made, not all at the end for the manifest
+                    digester.upto(end - len(tail))
+                size = digester.finish()
             finally:
+                digester.close()  # before the block and the file it reads go
                 os.close(read_back)
                 block.close()
             if tail:  # the last part's last bytes: nothing comes after them to write them
@@ -177,6 +182,46 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
 #: Bytes read back at a time for the digest (a multiple of :data:`.files.DIRECT_ALIGN`): a direct
 #: read waits for the disk, so few and large (8 MiB read 5-10 % faster tables than 1 MiB here).
 _READ_BACK_BYTES = 8 << 20
+
+
+class _Digester:
+    """The table read back and hashed in order by a thread of this process, up to where it is
+    told the parts are written: the reads wait for the disk and hashlib lets go of the GIL, so
+    the next part is made meanwhile (one process, a 2.9 GB table: 335-385 -> 522-542 MB/s)."""
+
+    def __init__(self, fd: int, block, digest):
+        self._fd, self._block, self._digest = fd, block, digest
+        self._ends: queue.SimpleQueue = queue.SimpleQueue()
+        self._size = 0
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="setpoints digest", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while (end := self._ends.get()) is not None:
+            if self._error is None:
+                try:
+                    self._size = _read_back(self._fd, self._block, self._digest, self._size, end)
+                except BaseException as error:  # raised in the caller's thread
+                    self._error = error
+
+    def upto(self, end: int) -> None:
+        """Hash the table up to byte ``end`` (later, in order); raises what a read raised."""
+        if self._error is not None:
+            raise self._error
+        self._ends.put(end)
+
+    def finish(self) -> int:
+        """Wait for every byte asked for; returns how many are hashed."""
+        self.close()
+        if self._error is not None:
+            raise self._error
+        return self._size
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            self._ends.put(None)
+            self._thread.join()
 
 
 def _read_back(fd: int, block, digest, size: int, end: int) -> int:
