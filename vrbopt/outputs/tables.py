@@ -144,12 +144,13 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
                 f.flush()  # at offset 0, before any part
             task = partial(_placed_setpoint_task, compiled=is_big(result.show), table=f.name, turns=str(turns),
                            direct=direct)
-            read_back = os.open(f.name, os.O_RDONLY | (os.O_DIRECT if direct else 0))
             # its own page-aligned block: with one worker the parts are made in this process,
             # in its staging buffer (files.aligned_buffer)
             block = mmap.mmap(-1, _READ_BACK_BYTES)
-            digester = _Digester(read_back, block, digest)
+            read_back = os.open(f.name, os.O_RDONLY | (os.O_DIRECT if direct else 0))
+            digester = None
             try:
+                digester = _Digester(read_back, block, digest)
                 end, tail = 0, b""
                 for end, tail in progress(executor.map(task, enumerate(tasks), window=executor.workers + 1),
                                           total=n_tasks, desc="setpoints.csv"):
@@ -159,7 +160,8 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
                     digester.upto(end - len(tail))
                 size = digester.finish()
             finally:
-                digester.close()  # before the block and the file it reads go
+                if digester is not None:
+                    digester.close()  # before the block and the file it reads go
                 os.close(read_back)
                 block.close()
             if tail:  # the last part's last bytes: nothing comes after them to write them
