@@ -122,8 +122,8 @@ def write_setpoints_csv(result: ShowResult, path: str | Path, executor: Serial |
     workers need. A cluster's workers send their parts back.
 
     Where the file system takes direct I/O (:func:`.files.takes_direct_io`), the parts go to the
-    disk past the page cache: a buffered write cost the workers 0.9-3 core-seconds per GB in the
-    kernel here, a direct one about 0.15, on cores the text needs. This process then reads each
+    disk past the page cache: a buffered write cost each of two workers 0.9-1.8 core-seconds per
+    GB in the kernel here, a direct one 0.03-0.08, on cores the text needs. This process then reads each
     part back from the disk as its task returns, for the manifest's digest
     (:func:`.files.remember_digest`). Otherwise each worker hands its part to the disk as it
     writes it (:func:`.files.start_writeback`) and the part is read back from the page cache.
